@@ -1,0 +1,97 @@
+"""The one 2-DOF device interface that every backend implements (python-can's ``BusABC`` style).
+
+Conventions: axis 0 = x, axis 1 = y; positions in m (0 = workspace centre), velocities in m/s, forces in N,
+times in s. ``command(fx, fy)`` sets the motor force held for the next period. ``read()`` returns the
+*same* :class:`Sample` object every call, updated in place (nothing is allocated per tick).
+
+Lifecycle (ros2_control's states): ``unconfigured -> (open) inactive -> (enable) active -> (disable)
+inactive -> (close) finalized``; any fault moves to ``error`` with forces off, left only by ``reset()``
+from the caller followed by ``enable()``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from enum import IntFlag
+from typing import Protocol
+
+import numpy as np
+
+
+class Status(IntFlag):
+    """Status flags of a sample (bitwise)."""
+
+    ENABLED = 1
+    FAULT = 2
+    WATCHDOG = 4  # firmware watchdog tripped: no command for too many periods
+    STALE = 8  # no new status frame arrived this period (the sample repeats the last one)
+    RANGE = 16  # a frame carried an out-of-range value and was rejected
+    BUS_ERROR = 32
+
+
+@dataclass(frozen=True)
+class DeviceSpec:
+    """What a device can do: workspace half-range per axis (m), maximum force per axis (N), period (s)."""
+
+    name: str
+    workspace_m: tuple[float, float] = (0.15, 0.15)
+    max_force_N: float = 300.0
+    period_s: float = 0.001
+
+
+@dataclass
+class Sample:
+    """One device reading; mutated in place by ``Device.read()``."""
+
+    t: float = 0.0  # device timestamp (s)
+    seq: int = 0  # device sample counter
+    p: np.ndarray = field(default_factory=lambda: np.zeros(2))  # position (m)
+    v: np.ndarray = field(default_factory=lambda: np.zeros(2))  # velocity (m/s)
+    f: np.ndarray = field(default_factory=lambda: np.zeros(2))  # measured interaction force at the grasp (N)
+    status: int = 0  # Status flags
+
+
+class Human(Protocol):
+    """A simulated human holding the handle: fills ``out`` with the force (N) it exerts at time ``t``."""
+
+    def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None: ...
+
+
+class Device(ABC):
+    """Abstract 2-DOF device; use as a context manager (``with open_device("sim") as dev``)."""
+
+    spec: DeviceSpec
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def enable(self) -> None: ...
+
+    @abstractmethod
+    def disable(self) -> None:
+        """Forces off and motors disabled; must be safe to call at any time, repeatedly."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @abstractmethod
+    def read(self) -> Sample: ...
+
+    @abstractmethod
+    def command(self, fx: float, fy: float) -> None:
+        """Send the motor force (N) for the next period."""
+
+    def reset(self) -> None:
+        """Clear a latched device fault (does not enable)."""
+
+    def __enter__(self) -> Device:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.disable()
+        finally:
+            self.close()

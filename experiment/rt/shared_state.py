@@ -1,0 +1,84 @@
+"""Latest loop state in shared memory, for the display and the protocol process (one writer, many readers).
+
+A flat float64 array in :mod:`multiprocessing.shared_memory` guarded by a seqlock: the writer (the real-time
+loop) makes ``seq`` odd, writes, then makes it even; a reader copies and retries if ``seq`` was odd or changed.
+The writer never waits for a reader, so no reader can delay a tick.
+"""
+
+from __future__ import annotations
+
+from multiprocessing import shared_memory
+
+import numpy as np
+
+FIELDS: tuple[str, ...] = (
+    "seq",  # seqlock counter
+    "t",  # loop time since condition start (s)
+    "tick",  # tick index
+    "px",
+    "py",  # handle position (m)
+    "vx",
+    "vy",  # velocity (m/s)
+    "fx",
+    "fy",  # measured interaction force (N)
+    "ux",
+    "uy",  # force command sent (N)
+    "status",  # Status flags of the device sample
+    "fault",  # fault code (0 = none), see experiment.rt.supervisor
+    "estop",  # 1 while the e-stop is latched
+    "running",  # 1 while a condition runs
+    "condition",  # condition index in the session order (-1 = none)
+    "target",  # exp 2: index of the current target (-1 = none)
+    "targets_done",  # exp 2: targets finished (hit or missed)
+    "n_targets",  # exp 2: targets in this condition
+    "feedback",  # exp 2: 0 none, 1 hit, 2 miss (of the last finished target)
+    "feedback_t",  # time of that feedback (s)
+    "late",  # late ticks so far in this condition
+    "heartbeat",  # wall-clock time of the last write (time.monotonic())
+)
+INDEX: dict[str, int] = {name: i for i, name in enumerate(FIELDS)}
+
+
+class SharedState:
+    """Create (``create=True``, the loop) or attach to (readers) the named shared block."""
+
+    def __init__(self, name: str | None = None, create: bool = False) -> None:
+        size = len(FIELDS) * 8
+        self.shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
+        self.owner = create
+        self.a = np.ndarray((len(FIELDS),), dtype=np.float64, buffer=self.shm.buf)
+        if create:
+            self.a[:] = 0.0
+            self.a[INDEX["condition"]] = -1
+            self.a[INDEX["target"]] = -1
+        self._copy = np.zeros(len(FIELDS))
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def begin(self) -> np.ndarray:
+        """Writer: open a write; returns the raw array to fill (use INDEX)."""
+        self.a[0] += 1.0
+        return self.a
+
+    def end(self) -> None:
+        """Writer: close the write."""
+        self.a[0] += 1.0
+
+    def snapshot(self, retries: int = 100) -> dict[str, float] | None:
+        """Reader: a consistent copy as a dict, or None if the writer kept it busy for ``retries`` tries."""
+        for _ in range(retries):
+            s1 = self.a[0]
+            if int(s1) % 2:
+                continue
+            self._copy[:] = self.a
+            if self.a[0] == s1:
+                return dict(zip(FIELDS, self._copy.tolist(), strict=True))
+        return None
+
+    def close(self) -> None:
+        del self.a
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()

@@ -1,0 +1,118 @@
+"""Crash-safe 1 kHz time-series files: raw little-endian float64 rows plus a JSON column dictionary.
+
+Layout of one condition's trace ``<stem>.f64`` + ``<stem>.json``:
+- ``<stem>.json`` (written first, atomically): ``{"format": "phri-timeseries/1", "columns": [{"name", "unit",
+  "description"}], "rate_hz", "pilot", ...}``;
+- ``<stem>.f64``: rows of ``len(columns)`` float64 values, appended in blocks (at most 1 s of samples each) and
+  fsynced at condition boundaries. A file cut by a crash is readable up to its last whole row.
+
+Appending raw rows is the cheapest crash-safe format (no compression block, no footer to lose); numpy reads it
+with ``np.fromfile``. ``read_timeseries`` returns a pandas DataFrame with the named columns.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from experiment.errors import UserError
+
+FORMAT = "phri-timeseries/1"
+
+
+def write_json_atomic(path: Path, obj: object) -> None:
+    """Write JSON via a temporary file, fsync and rename, so a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(obj, fh, indent=2, sort_keys=False, default=str)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    fsync_dir(path.parent)
+
+
+def fsync_dir(path: Path) -> None:
+    """fsync a directory so a newly created or renamed entry survives a power cut."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class TimeseriesWriter:
+    """Appends float64 row blocks to ``<stem>.f64``; refuses to touch an existing file (no overwrite)."""
+
+    def __init__(
+        self,
+        stem: Path,
+        columns: Sequence[tuple[str, str, str]],
+        rate_hz: float,
+        meta: dict | None = None,
+    ) -> None:
+        self.stem = Path(stem)
+        self.data_path = self.stem.with_suffix(".f64")
+        self.meta_path = self.stem.with_suffix(".json")
+        if self.data_path.exists() or self.meta_path.exists():
+            raise UserError(f"{self.data_path}: already exists; refusing to overwrite recorded data")
+        self.n_cols = len(columns)
+        header = {
+            "format": FORMAT,
+            "dtype": "<f8",
+            "rate_hz": rate_hz,
+            "columns": [{"name": n, "unit": u, "description": d} for n, u, d in columns],
+            **(meta or {}),
+        }
+        write_json_atomic(self.meta_path, header)
+        self._fh = open(self.data_path, "xb")  # noqa: SIM115 - kept open for appends
+        self.rows = 0
+
+    def append(self, block: np.ndarray) -> None:
+        """Append rows (shape ``(n, n_cols)``, float64) and flush them to the OS."""
+        if block.ndim != 2 or block.shape[1] != self.n_cols:
+            raise ValueError(f"block shape {block.shape} does not match {self.n_cols} columns")
+        self._fh.write(np.ascontiguousarray(block, dtype="<f8").tobytes())
+        self._fh.flush()
+        self.rows += block.shape[0]
+
+    def sync(self) -> None:
+        """fsync the data file (called at condition boundaries)."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.sync()
+            self._fh.close()
+
+
+def read_timeseries_meta(stem_or_path: Path | str) -> dict:
+    """The column dictionary of a trace, given its stem, ``.json`` or ``.f64`` path."""
+    meta_path = Path(stem_or_path).with_suffix(".json")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise UserError(f"{meta_path}: missing column dictionary") from exc
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{meta_path}:{exc.lineno}: corrupt JSON ({exc.msg})") from exc
+    if meta.get("format") != FORMAT or not isinstance(meta.get("columns"), list):
+        raise UserError(f"{meta_path}: format: not a {FORMAT} column dictionary")
+    return meta
+
+
+def read_timeseries(stem_or_path: Path | str) -> pd.DataFrame:
+    """Read a trace as a DataFrame; a trailing partial row (crash mid-write) is dropped."""
+    meta = read_timeseries_meta(stem_or_path)
+    names = [c["name"] for c in meta["columns"]]
+    data_path = Path(stem_or_path).with_suffix(".f64")
+    raw = np.fromfile(data_path, dtype="<f8") if data_path.exists() else np.zeros(0)
+    n = raw.size // len(names)
+    df = pd.DataFrame(raw[: n * len(names)].reshape(n, len(names)), columns=names)
+    df.attrs["meta"] = meta
+    return df
