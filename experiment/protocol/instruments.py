@@ -1,0 +1,170 @@
+"""Questionnaire instruments are data (``questionnaires/*.yaml``); this module loads, validates and scores them.
+
+Value convention: an answer is stored on the item's own orientation (1 = the item's ``left`` pole as written in
+the file), whatever side the display showed it on; reversal (``x -> min + max - x``) happens only in scoring.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from experiment.errors import UserError
+
+QUESTIONNAIRE_DIR = Path(__file__).resolve().parents[2] / "questionnaires"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Scale(_Strict):
+    min: float
+    max: float
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Scale:
+        if not self.min < self.max:
+            raise ValueError("scale.min must be < scale.max")
+        return self
+
+
+class Item(_Strict):
+    id: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
+    left: str
+    right: str
+    reverse: bool = False
+
+
+class Option(_Strict):
+    value: int
+    label: str
+
+
+class Randomize(_Strict):
+    item_order: bool = False
+    pole_side: bool = False
+
+
+class Score(_Strict):
+    method: Literal["mean"] = "mean"
+    items: list[str]
+    missing: Literal["any"] = "any"
+
+
+class Instrument(_Strict):
+    """One questionnaire: semantic differentials, a continuum line, or ordered categories."""
+
+    id: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
+    version: int
+    title: str
+    instructions: str = ""
+    type: Literal["semantic_differential", "continuum", "categorical"]
+    scale: Scale | None = None
+    options: list[Option] = []
+    randomize: Randomize = Randomize()
+    required: bool = True
+    items: list[Item]
+    scores: dict[str, Score] = {}
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Instrument:
+        if self.type == "categorical":
+            if len(self.options) < 2:
+                raise ValueError("a categorical instrument needs at least 2 options")
+        elif self.scale is None:
+            raise ValueError(f"a {self.type} instrument needs a scale")
+        ids = [i.id for i in self.items]
+        if len(set(ids)) != len(ids):
+            raise ValueError("item ids must be unique")
+        for name, sc in self.scores.items():
+            unknown = set(sc.items) - set(ids)
+            if unknown:
+                raise ValueError(f"score {name} names unknown items {sorted(unknown)}")
+        return self
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """Smallest and largest valid value."""
+        if self.type == "categorical":
+            vals = [o.value for o in self.options]
+            return float(min(vals)), float(max(vals))
+        assert self.scale is not None
+        return self.scale.min, self.scale.max
+
+    def valid(self, value: float) -> bool:
+        """True when ``value`` is an allowed answer (on the item's own orientation)."""
+        lo, hi = self.bounds
+        if self.type == "categorical":
+            return value in {o.value for o in self.options}
+        if self.type == "semantic_differential":
+            return float(value).is_integer() and lo <= value <= hi
+        return lo <= value <= hi
+
+    def reversed_value(self, item_id: str, value: float) -> float:
+        """The value after the item's reverse keying (``min + max - x`` for reverse items)."""
+        item = next(i for i in self.items if i.id == item_id)
+        lo, hi = self.bounds
+        return lo + hi - value if item.reverse else value
+
+    def score(self, name: str, answers: dict[str, float | None]) -> float:
+        """Score ``name`` from ``{item_id: value or None/NaN}``; NaN when any of its items is missing."""
+        sc = self.scores[name]
+        vals = []
+        for item_id in sc.items:
+            v = answers.get(item_id)
+            if v is None or (isinstance(v, float) and np.isnan(v)):
+                return float("nan")
+            vals.append(self.reversed_value(item_id, float(v)))
+        return float(np.mean(vals))
+
+
+def _line_of(text: str, path_parts: tuple) -> int | None:
+    """Best-effort line number of a YAML field path (the first key of the path that we can find)."""
+    node = yaml.compose(text)
+    line = None
+    for part in path_parts:
+        if node is None:
+            break
+        if isinstance(node, yaml.MappingNode):
+            nxt = None
+            for k, v in node.value:
+                if k.value == str(part):
+                    nxt, line = v, k.start_mark.line + 1
+            node = nxt
+        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int) and part < len(node.value):
+            node = node.value[part]
+            line = node.start_mark.line + 1
+        else:
+            break
+    return line
+
+
+def load_instrument(name_or_path: str | Path) -> Instrument:
+    """Load an instrument by id (from ``questionnaires/``) or by path; errors name file, line and field."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        if not str(name_or_path).isidentifier():
+            raise UserError(f"{name_or_path}: not an instrument id")
+        path = QUESTIONNAIRE_DIR / f"{name_or_path}.yaml"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read instrument ({exc.strerror})") from exc
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise UserError(f"{path}:{mark.line + 1 if mark else '?'}: invalid YAML") from exc
+    try:
+        return Instrument.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = tuple(err["loc"])
+        field = ".".join(str(p) for p in loc) or "(top level)"
+        line = _line_of(text, loc)
+        raise UserError(f"{path}:{line if line else 1}: {field}: {err['msg']}") from exc
