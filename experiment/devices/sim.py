@@ -1,0 +1,132 @@
+"""The simulated device (the default backend): the physical handle, its F/T sensor, and a simulated human.
+
+Physics per axis: the handle (carriage + grasp) is the plant of :mod:`experiment.control.plant` with the
+device's own mass and viscous friction and no spring (``K = 0``), discretised exactly (ZOH) at the device period:
+``m dv/dt + d v = u_motor + f_h``. The controller chain renders the paper's virtual mass-spring-damper on top of
+it (admittance + high-gain position loop, Fig. 2).
+
+Sensor model: position with encoder noise ``pos_noise_m`` (m, std), velocity from the state with
+``vel_noise_mps``, interaction force = the human's force on the handle plus ``force_noise_N`` (N, std), as a
+grasp-mounted F/T sensor (JR3 in the paper) measures it. Deterministic under ``seed``.
+
+Timing: ``read()`` samples the state at the current device time and asks the human for its force there;
+``command()`` holds the motor force for one period and advances the physics by one period. In real time the
+loop calls them once per tick; in virtual time the same calls run as fast as the machine allows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from experiment.control.plant import AxisParams, AxisPlant
+from experiment.devices.base import Device, DeviceSpec, Human, Sample, Status
+
+HANDLE = AxisParams(M=2.0, D=5.0, K=0.0)
+
+
+class HandleSim:
+    """The two-axis handle physics plus sensor noise and the human; shared by the sim device and the CAN
+    firmware emulator so both behave the same."""
+
+    def __init__(
+        self,
+        human: Human | None = None,
+        params: tuple[AxisParams, AxisParams] = (HANDLE, HANDLE),
+        dt: float = 0.001,
+        max_force_N: float = 300.0,
+        force_noise_N: float = 0.05,
+        pos_noise_m: float = 1e-6,
+        vel_noise_mps: float = 1e-4,
+        seed: int = 0,
+    ) -> None:
+        self.dt = dt
+        self.max_force_N = max_force_N
+        self.rng = np.random.default_rng(seed)
+        self.axes = tuple(AxisPlant(p, dt, "zoh") for p in params)
+        self.human = human
+        self.noise = (pos_noise_m, vel_noise_mps, force_noise_N)
+        self.t = 0.0
+        self.seq = 0
+        self.f_h = np.zeros(2)  # true human force at the current sample (N)
+        self.u = np.zeros(2)  # motor force applied over the last period (N)
+        self._p = np.zeros(2)
+        self._v = np.zeros(2)
+        self._noise = np.zeros(3 * 2)
+
+    def sample(self, out: Sample) -> None:
+        """Fill ``out`` with the noisy measurement at the current time (the human force is evaluated here)."""
+        for i, ax in enumerate(self.axes):
+            self._p[i] = ax.p
+            self._v[i] = ax.v
+        if self.human is not None:
+            self.human.force(self.t, self._p, self._v, self.f_h)
+        self.rng.standard_normal(out=self._noise)
+        sp, sv, sf = self.noise
+        n = self._noise
+        for i in range(2):
+            out.p[i] = self._p[i] + sp * n[i]
+            out.v[i] = self._v[i] + sv * n[2 + i]
+            out.f[i] = self.f_h[i] + sf * n[4 + i]
+        out.t = self.t
+        out.seq = self.seq
+
+    def advance(self, fx: float, fy: float) -> None:
+        """Apply motor force (saturated at the hardware maximum) plus the human force for one period."""
+        m = self.max_force_N
+        self.u[0] = min(max(fx, -m), m)
+        self.u[1] = min(max(fy, -m), m)
+        for i, ax in enumerate(self.axes):
+            ax.step(self.u[i], self.f_h[i])
+        self.t += self.dt
+        self.seq += 1
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """True position (m) and velocity (m/s), without noise (for tests and recording the ground truth)."""
+        return np.array([a.p for a in self.axes]), np.array([a.v for a in self.axes])
+
+
+class SimDevice(Device):
+    """Simulated 2-DOF device; forces are applied only while enabled and without a fault."""
+
+    def __init__(self, human: Human | None = None, seed: int = 0, spec: DeviceSpec | None = None, **physics) -> None:
+        self.spec = spec or DeviceSpec(name="sim")
+        self.sim = HandleSim(
+            human=human, dt=self.spec.period_s, max_force_N=self.spec.max_force_N, seed=seed, **physics
+        )
+        self._sample = Sample()
+        self.enabled = False
+        self.opened = False
+
+    @property
+    def human(self) -> Human | None:
+        return self.sim.human
+
+    @human.setter
+    def human(self, human: Human | None) -> None:
+        self.sim.human = human
+
+    def open(self) -> None:
+        self.opened = True
+
+    def enable(self) -> None:
+        if not self.opened:
+            raise RuntimeError("open() the device before enable()")
+        self.enabled = True
+
+    def disable(self) -> None:
+        self.enabled = False
+
+    def close(self) -> None:
+        self.enabled = False
+        self.opened = False
+
+    def read(self) -> Sample:
+        self.sim.sample(self._sample)
+        self._sample.status = int(Status.ENABLED) if self.enabled else 0
+        return self._sample
+
+    def command(self, fx: float, fy: float) -> None:
+        if self.enabled:
+            self.sim.advance(fx, fy)
+        else:
+            self.sim.advance(0.0, 0.0)
