@@ -1,0 +1,421 @@
+"""Generalized predictive control (paper Sec. III, Eq. 1-3, Table I) for one axis, solved online as a QP.
+
+Model. The MPC model is the axis mass-spring-damper of :mod:`experiment.control.plant` sampled at the MPC period
+``dt`` (Euler as the paper's Eq. 4, or ZOH). It is used in incremental (delta-u) form, state
+``xi_k = (p_k, v_k, u_{k-1})`` and input ``du_k = u_k - u_{k-1}``, which removes steady-state errors. The human
+force ``f_h`` is an unknown input, estimated each solve and held constant over the horizon (as the paper assumes).
+
+Prediction (Eq. 2) over ``j = 1..N``, with ``du_{k+i} = 0`` for ``i >= Nc``::
+
+    p_hat = Fp @ xi + hp * f_h + Phi_p @ dU        (and the same for v_hat with Fv, hv, Phi_v)
+
+Cost (Eq. 3), with an optional weight ``q`` on the position error (the paper's q = 1; m^-2)::
+
+    J = q * sum_{j=Nm..N} (r_{k+j} - p_hat_{k+j})^2 + lambda^2 * sum_{j=1..Nc} du_{k+j-1}^2
+
+Constraints, all in physical units: ``du_min <= du <= du_max`` and ``u_min <= u <= u_max`` (hard, N);
+``y_min <= p_hat <= y_max`` (m), ``v_min <= v_hat <= v_max`` (m/s, Table I lists it although Eq. 3 omits it;
+switchable) and ``|a_hat| <= a_max`` (m/s^2, optional, from Experiment 1) are *soft*: each group has one
+non-negative slack ``s`` (in the constraint's unit) with an exact L1 penalty ``rho * s`` in the cost, so the QP is
+always feasible; a solve with ``s > 0`` is reported as a constraint violation. This goes beyond the paper, which
+leaves infeasibility open.
+
+The QP is condensed over the Nc future du's plus the slacks (Nc + 3 variables), built once: each solve only
+updates the linear cost and the bounds. Constraint rows are normalised to unit norm (at dt = 1 ms their scales
+differ by ~1e8). Solutions are clipped to the hard input bounds afterwards (OSQP returns solutions that break
+bounds by about its tolerance) and the clip is counted. Backends: ``daqp`` (dense dual active set, warm started,
+the default: fastest in ``phri bench controller``), ``osqp`` (sparse ADMM, warm started) and ``closed_form``
+(unconstrained gain, the speed floor; clips u only).
+
+Fallback: a solver error, non-convergence or an over-budget solve yields the safe command ``du`` that decays u
+toward zero within the du limits, and the reason in ``AxisGPC.event``; ``solve`` never raises. After any failed
+solve the warm-start state is reset.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse as sp
+
+from experiment.control.plant import AxisParams, Discretisation, discretise
+
+Backend = Literal["daqp", "osqp", "closed_form"]
+
+# solve status codes (recorded in the trace's `solver` column)
+NOT_SOLVED, SOLVED, SOLVED_CLIPPED, FALLBACK = 0, 1, 2, -1
+
+
+@dataclass(frozen=True)
+class GPCParams:
+    """Controller parameters (Table I defaults). Horizons in MPC steps; ``dt`` is the MPC period (s)."""
+
+    dt: float = 0.1
+    N: int = 30
+    Nc: int = 20
+    Nm: int = 2
+    lam: float = 0.3
+    q: float = 1.0
+    du_min: float = -2.0
+    du_max: float = 2.0
+    u_min: float = -10.0
+    u_max: float = 10.0
+    y_min: float = -6.0
+    y_max: float = 6.0
+    v_min: float = -0.5
+    v_max: float = 0.5
+    a_max: float | None = None
+    constrain_y: bool = True
+    constrain_v: bool = True
+    rho: float = 1e4  # L1 penalty per unit of slack (per m, m/s or m/s^2 of violation)
+    model: AxisParams = field(default_factory=AxisParams)
+    discretisation: Discretisation = "euler"
+    backend: Backend = "daqp"
+    budget_us: float = 800.0  # a solve slower than this is discarded for the fallback
+    osqp: dict[str, Any] = field(default_factory=lambda: dict(OSQP_SETTINGS))
+
+    def __post_init__(self) -> None:
+        errs = []
+        if not self.dt > 0:
+            errs.append("dt must be > 0 s")
+        if self.N < 1 or self.Nc < 1:
+            errs.append("N and Nc must be >= 1")
+        if self.Nc > self.N:
+            errs.append(f"Nc ({self.Nc}) must be <= N ({self.N})")
+        if not 1 <= self.Nm <= self.N:
+            errs.append(f"Nm ({self.Nm}) must be in 1..N")
+        if self.lam < 0 or self.q <= 0:
+            errs.append("lam must be >= 0 and q > 0")
+        for lo, hi in (("du_min", "du_max"), ("u_min", "u_max"), ("y_min", "y_max"), ("v_min", "v_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                errs.append(f"{lo} must be < {hi}")
+        if self.du_min > 0 or self.du_max < 0 or self.u_min > 0 or self.u_max < 0:
+            errs.append("the du and u bounds must contain 0 (the safe command)")
+        if self.a_max is not None and not self.a_max > 0:
+            errs.append("a_max must be > 0")
+        if self.rho <= 0:
+            errs.append("rho must be > 0")
+        if self.backend not in ("daqp", "osqp", "closed_form"):
+            errs.append(f"unknown backend {self.backend!r}")
+        if errs:
+            raise ValueError("; ".join(errs))
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> GPCParams:
+        """Build from a protocol mapping. Horizons may be given in seconds: ``N_s``, ``Nc_s``, ``Nm_s``."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        dt = float(d.get("dt", cls.dt))
+        for key in ("N", "Nc", "Nm"):
+            if f"{key}_s" in d:
+                if key in d:
+                    raise ValueError(f"give {key} or {key}_s, not both")
+                d[key] = max(1, round(float(d.pop(f"{key}_s")) / dt))
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown controller parameter(s): {', '.join(sorted(unknown))}")
+        if isinstance(d.get("model"), dict):
+            d["model"] = AxisParams(**d["model"])
+        if "osqp" in d:
+            d["osqp"] = {**OSQP_SETTINGS, **d["osqp"]}
+        return cls(**d)
+
+    def describe(self) -> dict[str, Any]:
+        """Parameters plus horizons in both steps and seconds (Table I's N = 30 is 3 s at 0.1 s, 30 ms at 1 ms)."""
+        out = asdict(self)
+        out.update(N_s=self.N * self.dt, Nc_s=self.Nc * self.dt, Nm_s=self.Nm * self.dt)
+        return out
+
+
+# Chosen with `phri bench controller --sweep` (see docs/controller.md): tight enough that the clip acts rarely,
+# loose enough for p99 at the 1 kHz rate; polish off (it doubles the time for no gain after clipping).
+OSQP_SETTINGS: dict[str, Any] = {
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
+    "max_iter": 400,
+    "polish": False,
+    "adaptive_rho": True,
+    "check_termination": 10,
+    "verbose": False,
+    "warm_starting": True,
+}
+
+
+def prediction_matrices(params: GPCParams) -> dict[str, np.ndarray]:
+    """Condensed prediction of p and v over j = 1..N (Eq. 2) for the incremental model.
+
+    Returns ``Fp, Fv`` (N x 3, acting on ``xi = (p, v, u_prev)``), ``hp, hv`` (N, acting on f_h) and
+    ``Phi_p, Phi_v`` (N x Nc, acting on dU). Built column by column from the model recursion.
+    """
+    A, B = discretise(params.model, params.dt, params.discretisation)
+    N, Nc = params.N, params.Nc
+    b = B[:, 0]
+    Fp, Fv = np.zeros((N, 3)), np.zeros((N, 3))
+    hp, hv = np.zeros(N), np.zeros(N)
+    Phi_p, Phi_v = np.zeros((N, Nc)), np.zeros((N, Nc))
+
+    def rollout(x0: np.ndarray, u_prev: float, f_h: float, dU: np.ndarray) -> np.ndarray:
+        x, u, out = x0.copy(), u_prev, np.zeros((N, 2))
+        for j in range(N):
+            if j < Nc:
+                u += dU[j]
+            x = A @ x + b * (u + f_h)
+            out[j] = x
+        return out
+
+    zero = np.zeros(Nc)
+    for c, (x0, u0) in enumerate(((np.array([1.0, 0.0]), 0.0), (np.array([0.0, 1.0]), 0.0), (np.zeros(2), 1.0))):
+        r = rollout(x0, u0, 0.0, zero)
+        Fp[:, c], Fv[:, c] = r[:, 0], r[:, 1]
+    r = rollout(np.zeros(2), 0.0, 1.0, zero)
+    hp[:], hv[:] = r[:, 0], r[:, 1]
+    for i in range(Nc):
+        e = np.zeros(Nc)
+        e[i] = 1.0
+        r = rollout(np.zeros(2), 0.0, 0.0, e)
+        Phi_p[:, i], Phi_v[:, i] = r[:, 0], r[:, 1]
+    return {"Fp": Fp, "Fv": Fv, "hp": hp, "hv": hv, "Phi_p": Phi_p, "Phi_v": Phi_v}
+
+
+class AxisGPC:
+    """The GPC QP of one axis, built once; ``solve`` updates vectors only and returns the first du."""
+
+    def __init__(self, params: GPCParams) -> None:
+        self.params = params
+        P = params
+        m = prediction_matrices(P)
+        self.m = m
+        N, Nc = P.N, P.Nc
+        w = np.zeros(N)
+        w[P.Nm - 1 :] = 1.0  # j = Nm..N
+        Phi_p = m["Phi_p"]
+        # cost 0.5 z'Hz + f'z over z = (dU, s_y, s_v, s_a)
+        Hu = 2.0 * (P.q * Phi_p.T @ (w[:, None] * Phi_p) + P.lam**2 * np.eye(Nc))
+        self.n = Nc + 3
+        H = np.zeros((self.n, self.n))
+        H[:Nc, :Nc] = Hu
+        # slack scaling s = sigma * z_s: sigma = 10 max|Phi| / rho makes the slack columns commensurate with the
+        # dU columns and their linear cost O(max|Phi|); measured: OSQP needs ~10x fewer iterations than sigma = 1
+        sig_y = max(np.abs(Phi_p).max(), 1e-12) * 10.0 / P.rho
+        sig_v = max(np.abs(m["Phi_v"]).max(), 1e-12) * 10.0 / P.rho
+        Phi_a = np.diff(np.vstack([np.zeros((1, Nc)), m["Phi_v"]]), axis=0) / P.dt  # a_j = (v_j - v_{j-1})/dt
+        sig_a = max(np.abs(Phi_a).max(), 1e-12) * 10.0 / P.rho
+        self.sigma = np.array([sig_y, sig_v, sig_a])
+        eps_s = float(np.trace(Hu)) / Nc  # a quadratic on the slacks too: keeps H positive definite, helps ADMM
+        for k in range(3):
+            H[Nc + k, Nc + k] = eps_s
+        self.H = H
+        self.G = -2.0 * P.q * (Phi_p.T * w)  # f_u = G @ (r - p_free)
+        self.f = np.zeros(self.n)
+        self.f[Nc:] = P.rho * self.sigma
+        # constraint rows (general, beyond the simple bounds on z)
+        rows, self._groups = [], []
+        L = np.tril(np.ones((Nc, Nc)))
+        rows.append(np.hstack([L, np.zeros((Nc, 3))]))  # u rows (hard)
+        self._groups.append(("u", Nc))
+        if P.constrain_y:
+            sy = np.zeros((N, 3))
+            sy[:, 0] = sig_y
+            rows += [np.hstack([Phi_p, -sy]), np.hstack([Phi_p, sy])]
+            self._groups += [("y_up", N), ("y_lo", N)]
+        if P.constrain_v:
+            sv = np.zeros((N, 3))
+            sv[:, 1] = sig_v
+            rows += [np.hstack([m["Phi_v"], -sv]), np.hstack([m["Phi_v"], sv])]
+            self._groups += [("v_up", N), ("v_lo", N)]
+        if P.a_max is not None:
+            sa = np.zeros((N, 3))
+            sa[:, 2] = sig_a
+            rows += [np.hstack([Phi_a, -sa]), np.hstack([Phi_a, sa])]
+            self._groups += [("a_up", N), ("a_lo", N)]
+        A = np.vstack(rows)
+        self.row_scale = 1.0 / np.maximum(np.linalg.norm(A, axis=1), 1e-300)
+        self.A = A * self.row_scale[:, None]
+        self.n_rows = A.shape[0]
+        # bounds: simple bounds on z first (daqp convention), then the general rows
+        self.lb = np.full(self.n + self.n_rows, -np.inf)
+        self.ub = np.full(self.n + self.n_rows, np.inf)
+        self.lb[:Nc], self.ub[:Nc] = P.du_min, P.du_max
+        self.lb[Nc : self.n], self.ub[Nc : self.n] = 0.0, np.inf
+        self._ramp = np.arange(1, Nc + 1, dtype=float)
+        self._xi = np.zeros(3)
+        self._r = np.zeros(N)
+        self._pfree = np.zeros(N)
+        self._vfree = np.zeros(N)
+        self._afree = np.zeros(N)
+        self.du = 0.0
+        self.slack = 0.0
+        self.iterations = 0
+        self.event = ""
+        self.clip_count = 0
+        self.max_bound_violation = 0.0  # largest amount by which a raw solution broke a hard input bound (N)
+        self.solve_us = 0.0
+        self.z = np.zeros(self.n)
+        self._setup_backend()
+
+    # ----------------------------------------------------------------------------------------------------
+    def _setup_backend(self) -> None:
+        P = self.params
+        if P.backend == "daqp":
+            import daqp
+
+            self._daqp = daqp.Model()
+            self._sense = np.zeros(self.n + self.n_rows, dtype=np.int32)
+            self._daqp_setup = False
+        elif P.backend == "osqp":
+            import osqp
+
+            Aall = sp.vstack([sp.eye(self.n, format="csc"), sp.csc_matrix(self.A)], format="csc")
+            self._osqp = osqp.OSQP()
+            self._osqp.setup(
+                P=sp.triu(sp.csc_matrix(self.H), format="csc"),
+                q=self.f,
+                A=Aall,
+                l=self._finite(self.lb),
+                u=self._finite(self.ub),
+                **{**OSQP_SETTINGS, **P.osqp},
+            )
+        else:
+            Nc = P.Nc
+            self._K = np.linalg.solve(self.H[:Nc, :Nc], np.eye(Nc))[0]  # first row of H^-1
+
+    @staticmethod
+    def _finite(b: np.ndarray) -> np.ndarray:
+        return np.clip(b, -1e30, 1e30)
+
+    def reset(self) -> None:
+        """Forget warm-start state (after a failed solve, an e-stop reset or a condition change)."""
+        self.z[:] = 0.0
+        if self.params.backend == "daqp":
+            self._daqp = __import__("daqp").Model()
+            self._daqp_setup = False
+        elif self.params.backend == "osqp":
+            self._osqp.warm_start(x=np.zeros(self.n), y=np.zeros(self.n + self.n_rows))
+
+    def set_limits(self, **limits: float | None) -> None:
+        """Change bounds at run time (e.g. a condition's force limit): keys u_max (sets u_min = -u_max unless
+        given), u_min, y_min, y_max, v_max (sets v_min = -v_max), v_min, a_max. Structural changes (turning a
+        constraint group on or off) need a new AxisGPC."""
+        upd = {k: v for k, v in limits.items() if v is not None}
+        if "u_max" in upd and "u_min" not in upd:
+            upd["u_min"] = -upd["u_max"]
+        if "v_max" in upd and "v_min" not in upd:
+            upd["v_min"] = -upd["v_max"]
+        if "a_max" in upd and self.params.a_max is None:
+            raise ValueError("a_max was not enabled at construction")
+        self.params = replace(self.params, **upd)
+
+    # ----------------------------------------------------------------------------------------------------
+    def _update_vectors(self, p: float, v: float, u_prev: float, f_h: float, r: np.ndarray) -> None:
+        P, m, Nc = self.params, self.m, self.params.Nc
+        xi = self._xi
+        xi[0], xi[1], xi[2] = p, v, u_prev
+        np.dot(m["Fp"], xi, out=self._pfree)
+        self._pfree += m["hp"] * f_h
+        np.subtract(r, self._pfree, out=self._r)
+        np.dot(self.G, self._r, out=self.f[:Nc])
+        lb, ub, o = self.lb, self.ub, self.n
+        # u rows: u_min <= u_prev + cumsum(dU) <= u_max, relaxed to what the du limits can reach when u_prev is
+        # outside the box (e.g. right after a tighter force limit), so the hard rows are always feasible
+        ub[o : o + Nc] = np.maximum(P.u_max - u_prev, self._ramp * P.du_min)
+        lb[o : o + Nc] = np.minimum(P.u_min - u_prev, self._ramp * P.du_max)
+        o += Nc
+        if P.constrain_v or P.a_max is not None:
+            np.dot(m["Fv"], xi, out=self._vfree)
+            self._vfree += m["hv"] * f_h
+        for name, n in self._groups[1:]:
+            if name == "y_up":
+                ub[o : o + n] = P.y_max - self._pfree
+            elif name == "y_lo":
+                lb[o : o + n] = P.y_min - self._pfree
+            elif name == "v_up":
+                ub[o : o + n] = P.v_max - self._vfree
+            elif name == "v_lo":
+                lb[o : o + n] = P.v_min - self._vfree
+            else:  # a_j free response: (v_j - v_{j-1}) / dt with v_0 = v
+                afree = self._afree
+                afree[0] = self._vfree[0] - v
+                np.subtract(self._vfree[1:], self._vfree[:-1], out=afree[1:])
+                afree /= P.dt
+                if name == "a_up":
+                    ub[o : o + n] = P.a_max - afree
+                else:
+                    lb[o : o + n] = -P.a_max - afree
+            o += n
+        rs = self.row_scale
+        ub[self.n :] *= rs
+        lb[self.n :] *= rs
+
+    def solve(self, p: float, v: float, u_prev: float, f_h: float, r: np.ndarray) -> int:
+        """One GPC solve from the measured state; ``r`` is the reference over j = 1..N (m).
+
+        Sets ``self.du`` (the first increment, already clipped to the hard bounds), ``self.slack`` (largest
+        violation of a soft constraint group in its own unit), ``self.event`` and returns a status code.
+        """
+        P = self.params
+        t0 = time.perf_counter_ns()
+        self.event = ""
+        try:
+            self._update_vectors(p, v, u_prev, f_h, r)
+            ok, z, iters = self._solve_backend()
+        except Exception as exc:  # a solver that raises must never take the tick down
+            ok, z, iters = False, None, 0
+            self.event = f"solver exception: {type(exc).__name__}: {exc}"
+        self.solve_us = (time.perf_counter_ns() - t0) / 1e3
+        self.iterations = iters
+        if ok and self.solve_us > P.budget_us:
+            ok = False
+            self.event = f"solve over budget: {self.solve_us:.0f} us > {P.budget_us:.0f} us"
+        if not ok:
+            if not self.event:
+                self.event = "solver did not converge"
+            self.reset()
+            self.du = self.safe_du(u_prev)
+            self.slack = 0.0
+            return FALLBACK
+        assert z is not None
+        self.z[:] = z
+        du = float(z[0])
+        self.slack = float(np.max(np.maximum(z[P.Nc :], 0.0) * self.sigma)) if P.backend != "closed_form" else 0.0
+        lo = max(P.du_min, P.u_min - u_prev)
+        hi = min(P.du_max, P.u_max - u_prev)
+        if lo > hi:  # u_prev outside the box: move toward it at the du limit
+            lo = hi = P.du_min if u_prev > P.u_max else P.du_max
+        clipped = min(max(du, lo), hi)
+        viol = max(lo - du, du - hi, 0.0)
+        self.max_bound_violation = max(self.max_bound_violation, viol)
+        self.du = clipped
+        if clipped != du:
+            self.clip_count += 1
+            return SOLVED_CLIPPED
+        return SOLVED
+
+    def safe_du(self, u_prev: float) -> float:
+        """The fallback increment: decay u toward zero force within the du limits."""
+        P = self.params
+        return min(max(-u_prev, P.du_min), P.du_max)
+
+    def _solve_backend(self) -> tuple[bool, np.ndarray | None, int]:
+        P = self.params
+        if P.backend == "daqp":
+            d = self._daqp
+            if not self._daqp_setup:
+                d.setup(self.H, self.f, self.A, self._finite(self.ub), self._finite(self.lb), self._sense)
+                self._daqp_setup = True
+            else:
+                d.update(f=self.f, bupper=self._finite(self.ub), blower=self._finite(self.lb))
+            x, _fval, exitflag, info = d.solve()
+            return exitflag == 1, x, int(info["iterations"])
+        if P.backend == "osqp":
+            s = self._osqp
+            s.update(q=self.f, l=self._finite(self.lb), u=self._finite(self.ub))
+            res = s.solve()
+            ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
+            return ok, res.x, int(res.info.iter)
+        Nc = P.Nc
+        z = np.zeros(self.n)
+        z[0] = -float(self._K @ self.f[:Nc])
+        return True, z, 0
