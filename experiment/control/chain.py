@@ -1,0 +1,236 @@
+"""The control chain of one tick (paper Fig. 2), wired in a fixed order like do-mpc wires its objects:
+
+    estimate human force -> MPC (GPC, every ``mpc_every`` ticks) -> admittance -> position loop
+
+The independent force limiter is *not* here: it lives in the safety supervisor (experiment.rt.supervisor), outside
+the optimiser, and acts on ``out.u_c``.
+
+Multi-rate: the loop runs at ``dt`` (1 ms); the MPC at its own period ``mpc.dt`` (an integer multiple of ``dt``),
+holding u_safe in between, while admittance and position loop run every tick. At dt = 1 ms, Table I's N = 30
+spans only 30 ms and the controller barely acts; the experiment protocols use ``mpc.dt = 0.01 s`` (N = 30 ->
+0.3 s), chosen in docs/controller.md from the closed-loop study there.
+
+With ``admittance.enabled = false`` the chain is the paper's Sec. IV setting: u_c = u_safe drives the plant directly
+(used by ``phri simulate``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from experiment.control.admittance import Admittance
+from experiment.control.estimator import EstimatorMode, HumanForceEstimator
+from experiment.control.gpc import FALLBACK, NOT_SOLVED, SOLVED, AxisGPC, GPCParams
+from experiment.control.plant import AxisParams
+from experiment.control.position import PositionGains, PositionLoop
+
+# The experiments' MPC: Table I model and weights at a 10 ms MPC period, q chosen so that centimetre errors
+# matter against lambda^2 du^2 (see docs/controller.md); limits are set per condition.
+EXPERIMENT_MPC: dict[str, Any] = {
+    "dt": 0.01,
+    "N": 30,
+    "Nc": 20,
+    "Nm": 2,
+    "lam": 0.3,
+    "q": 1.0e4,
+    "du_min": -2.0,
+    "du_max": 2.0,
+    "u_min": -12.5,
+    "u_max": 12.5,
+    "y_min": -0.1,
+    "y_max": 0.1,
+    "v_min": -0.6,
+    "v_max": 0.6,
+}
+
+
+@dataclass(frozen=True)
+class ChainConfig:
+    """Parameters of the whole chain. ``mpc_axes`` are per-axis overrides of ``mpc`` (two decoupled axes)."""
+
+    mpc: GPCParams = field(default_factory=lambda: GPCParams.from_dict(EXPERIMENT_MPC))
+    mpc_axes: tuple[dict[str, Any], dict[str, Any]] = ({}, {})
+    mpc_enabled: bool = True
+    estimator: EstimatorMode = "direct"
+    admittance_enabled: bool = True
+    admittance: tuple[AxisParams, AxisParams] = (AxisParams(), AxisParams())
+    position: PositionGains = PositionGains()
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> ChainConfig:
+        """From a protocol mapping: ``{mpc: {...}, mpc_axes: [{...}, {...}], mpc_enabled, estimator,
+        admittance: {enabled, M, D, K} or {enabled, x: {M, D, K}, y: {...}}, position: {kp, kd, ...}}``."""
+        d = dict(d or {})
+        allowed = {"mpc", "mpc_axes", "mpc_enabled", "estimator", "admittance", "position"}
+        unknown = set(d) - allowed
+        if unknown:
+            raise ValueError(f"unknown controller key(s): {', '.join(sorted(unknown))}")
+        kw: dict[str, Any] = {}
+        kw["mpc"] = GPCParams.from_dict({**EXPERIMENT_MPC, **(d.get("mpc") or {})})
+        if "mpc_axes" in d:
+            axes = d["mpc_axes"]
+            if not (isinstance(axes, list | tuple) and len(axes) == 2):
+                raise ValueError("mpc_axes must be a list of two mappings (x, y)")
+            kw["mpc_axes"] = (dict(axes[0] or {}), dict(axes[1] or {}))
+        for key in ("mpc_enabled", "estimator"):
+            if key in d:
+                kw[key] = d[key]
+        adm = dict(d.get("admittance") or {})
+        if "enabled" in adm:
+            kw["admittance_enabled"] = bool(adm.pop("enabled"))
+        if adm:
+            if "x" in adm or "y" in adm:
+                kw["admittance"] = (AxisParams(**adm.get("x", {})), AxisParams(**adm.get("y", {})))
+            else:
+                kw["admittance"] = (AxisParams(**adm), AxisParams(**adm))
+        if "position" in d:
+            kw["position"] = PositionGains(**d["position"])
+        return cls(**kw)
+
+    def axis_params(self, i: int) -> GPCParams:
+        over = dict(self.mpc_axes[i])
+        if not over:
+            return self.mpc
+        if isinstance(over.get("model"), dict):
+            over["model"] = AxisParams(**over["model"])
+        return replace(self.mpc, **over)
+
+
+class ChainOut:
+    """Outputs of the last tick (arrays (2,) are reused)."""
+
+    __slots__ = ("fh", "u_safe", "p_d", "u_c", "solver", "slack", "solve_us", "event")
+
+    def __init__(self) -> None:
+        self.fh = np.zeros(2)  # estimated human force (N)
+        self.u_safe = np.zeros(2)  # MPC output, or the override (N)
+        self.p_d = np.zeros(2)  # desired position (m)
+        self.u_c = np.zeros(2)  # position-loop output, before the limiter (N)
+        self.solver = NOT_SOLVED
+        self.slack = 0.0
+        self.solve_us = 0.0
+        self.event = ""
+
+
+class ControlChain:
+    """One tick of the chain; ``step`` never raises (an exception becomes a zero command and an event)."""
+
+    def __init__(self, cfg: ChainConfig | None = None, dt: float = 0.001) -> None:
+        self.cfg = cfg or ChainConfig()
+        self.dt = dt
+        ratio = self.cfg.mpc.dt / dt
+        self.mpc_every = round(ratio)
+        if self.mpc_every < 1 or abs(ratio - self.mpc_every) > 1e-9:
+            raise ValueError(f"MPC period {self.cfg.mpc.dt} s must be an integer multiple of the loop period {dt} s")
+        self.gpc = [AxisGPC(self.cfg.axis_params(i)) for i in range(2)]
+        for g in self.gpc[1:]:
+            if g.params.dt != self.cfg.mpc.dt:
+                raise ValueError("both axes must use the same MPC period")
+        self.estimator = HumanForceEstimator(self.cfg.estimator)
+        self.admittance = Admittance(self.cfg.admittance, dt)
+        self.position = PositionLoop(self.cfg.position)
+        self.out = ChainOut()
+        self.tick = 0
+        self._r = [np.zeros(g.params.N) for g in self.gpc]
+        self._f = np.zeros(2)
+        self.solves = 0
+        self.fallbacks = 0
+
+    @property
+    def horizon(self) -> int:
+        return self.gpc[0].params.N
+
+    def reset(self, p: np.ndarray | None = None) -> None:
+        """Clear every state (previous u, warm start, estimator, admittance) so nothing jumps on restart."""
+        for g in self.gpc:
+            g.reset()
+        self.estimator.reset()
+        self.admittance.reset(p)
+        o = self.out
+        o.fh[:] = o.u_safe[:] = o.u_c[:] = 0.0
+        o.p_d[:] = self.admittance.p_d
+        o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
+        self.tick = 0
+
+    def set_limits(
+        self,
+        force_N: float | None = None,
+        velocity_mps: float | None = None,
+        acceleration_mps2: float | None = None,
+        position_m: float | None = None,
+    ) -> None:
+        """Per-condition MPC limits (symmetric): |u| <= force_N, |v| <= velocity_mps, |a| <= acceleration_mps2
+        (needs ``a_max`` enabled in the config), |y| <= position_m."""
+        for g in self.gpc:
+            g.set_limits(
+                u_max=force_N,
+                v_max=velocity_mps,
+                a_max=acceleration_mps2,
+                y_max=position_m,
+                y_min=None if position_m is None else -position_m,
+            )
+
+    def step(
+        self,
+        p: np.ndarray,
+        v: np.ndarray,
+        f_meas: np.ndarray,
+        r: np.ndarray,
+        u_override: np.ndarray | None = None,
+        r_preview: np.ndarray | None = None,
+    ) -> ChainOut:
+        """One tick. ``p, v, f_meas, r`` (2,) in m, m/s, N, m; ``r_preview`` optional (2, N) reference over the
+        horizon at the MPC period (default: ``r`` held); ``u_override`` replaces u_safe (Experiment 1 pulses)."""
+        o = self.out
+        try:
+            self._step(p, v, f_meas, r, u_override, r_preview)
+        except Exception as exc:  # never raise out of the tick: zero command, the supervisor faults on it
+            o.u_c[:] = 0.0
+            o.solver = FALLBACK
+            o.event = f"controller exception: {type(exc).__name__}: {exc}"
+        self.tick += 1
+        return o
+
+    def _step(self, p, v, f_meas, r, u_override, r_preview) -> None:
+        o, cfg = self.out, self.cfg
+        o.event = ""
+        o.solver = NOT_SOLVED
+        o.solve_us = 0.0
+        fh = self.estimator.update(f_meas, o.u_safe)
+        o.fh[:] = fh
+        if u_override is not None:
+            o.u_safe[:] = u_override
+            self.estimator.take_mean()
+        elif cfg.mpc_enabled and self.tick % self.mpc_every == 0:
+            fh_mean = self.estimator.take_mean()
+            worst, slack, us = SOLVED, 0.0, 0.0
+            for i, g in enumerate(self.gpc):
+                ri = self._r[i]
+                if r_preview is not None:
+                    ri[:] = r_preview[i, : g.params.N]
+                else:
+                    ri[:] = r[i]
+                st = g.solve(float(p[i]), float(v[i]), float(o.u_safe[i]), float(fh_mean[i]), ri)
+                o.u_safe[i] += g.du
+                if st == FALLBACK:
+                    worst = FALLBACK
+                    o.event = f"axis {'xy'[i]}: {g.event}"
+                elif worst != FALLBACK:
+                    worst = max(worst, st)
+                slack = max(slack, g.slack)
+                us += g.solve_us
+            o.solver, o.slack, o.solve_us = worst, slack, us
+            self.solves += 1
+            self.fallbacks += worst == FALLBACK
+        if cfg.admittance_enabled:
+            adm = self.admittance
+            np.add(o.u_safe, fh, out=self._f)
+            adm.step(self._f)
+            o.p_d[:] = adm.p_d
+            o.u_c[:] = self.position.step(adm.p_d, adm.v_d, adm.a_d, p, v, fh)
+        else:
+            o.p_d[:] = p
+            o.u_c[:] = o.u_safe
