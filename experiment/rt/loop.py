@@ -1,0 +1,432 @@
+"""The 1 kHz loop: one tick (:class:`LoopCore`) and the runner that paces it in real or virtual time.
+
+One tick, in this fixed order (every intermediate signal goes to the trace, see
+:data:`experiment.rt.recorder.TRACE_COLUMNS`):
+
+1. **read device** -> sample (position m, velocity m/s, measured force N, status); supervisor checks timing
+   (deadline overrun policy) and the sample (device flags, lost/stale frames, stuck sensor, velocity, workspace);
+2. **task** (optional) -> reference ``r`` (m) and, in Exp 1, the disturbance force that replaces ``u_safe``;
+3. **controller chain** ``chain.step(p, v, f, r, u_override)``: estimate human force -> MPC -> admittance ->
+   position loop; the supervisor counts fallbacks, an exception is a fault;
+4. **independent limiter**: ``u_c`` clipped to ``min(device max, protocol envelope)``, or zero while a fault is
+   latched (so the tick that sees a fault already sends zero force);
+5. **write device** ``command(cmdx, cmdy)``;
+6. **record** one row into the preallocated recorder block;
+7. **publish** the latest state into shared memory (seqlock, never waits for a reader).
+
+On the first tick of a fault the device is disabled, the recorder's partial block is flushed to the writer and
+the cause is kept in ``events``. Nothing is allocated per tick in the loop itself (no lists, dicts or tuples;
+verified by ``tests/test_rt_loop.py`` with ``gc.get_count``).
+
+:func:`run` paces a core with a :class:`~experiment.rt.clock.RealClock` (absolute deadlines, late ticks skipped
+without bursts) or a :class:`~experiment.rt.clock.VirtualClock` (no sleeping, deterministic).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from experiment.devices.base import Device, Sample
+from experiment.rt.recorder import COL, N_COLS, Recorder
+from experiment.rt.shared_state import INDEX, SharedState
+from experiment.rt.supervisor import Fault, Supervisor
+
+_C = COL
+
+
+class Task(Protocol):
+    """What the loop needs from a task (Exp 1 pulses, Exp 2 targets)."""
+
+    done: bool
+
+    def reset(self, t0: float) -> None: ...
+
+    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool: ...
+
+    def drain_events(self) -> list[tuple[float, float, str, dict]]: ...
+
+    def publish(self, a: np.ndarray, index: dict[str, int]) -> None: ...
+
+
+class TimingStats:
+    """Per-condition timing: lateness (s), solve time (us) and busy time per tick (us), as fixed histograms.
+
+    Percentiles come from 1 us bins (solve, busy) and 10 us bins (lateness), so adding a tick allocates nothing.
+    Skipped deadlines (stalls) count as late ticks in the fractions: ``frac_late_*`` is over deadlines.
+    """
+
+    N_US = 20000  # solve / busy histogram: 0..20 ms in 1 us bins
+    N_LATE = 20000  # lateness histogram: 0..200 ms in 10 us bins
+
+    def __init__(self, period_s: float = 0.001) -> None:
+        self.period_s = period_s
+        self.solve_h = np.zeros(self.N_US, dtype=np.int64)
+        self.busy_h = np.zeros(self.N_US, dtype=np.int64)
+        self.late_h = np.zeros(self.N_LATE, dtype=np.int64)
+        self.reset()
+
+    def reset(self) -> None:
+        self.solve_h[:] = 0
+        self.busy_h[:] = 0
+        self.late_h[:] = 0
+        self.ticks = 0
+        self.solves = 0
+        self.late_0p5 = 0
+        self.late_1 = 0
+        self.overruns = 0
+        self.late_max = 0.0
+        self.solve_max = 0.0
+        self.busy_max = 0.0
+        self.skipped = 0
+        self.cpu0 = time.thread_time_ns()
+        self.wall0 = time.perf_counter_ns()
+
+    def add(self, late_s: float, solve_us: float, busy_us: float) -> None:
+        self.ticks += 1
+        if late_s > 0.5e-3:
+            self.late_0p5 += 1
+            if late_s > 1e-3:
+                self.late_1 += 1
+                if late_s > 2 * self.period_s:
+                    self.overruns += 1
+        if late_s > self.late_max:
+            self.late_max = late_s
+        i = int(late_s * 1e5)
+        self.late_h[i if i < self.N_LATE else self.N_LATE - 1] += 1
+        if solve_us > 0.0:
+            self.solves += 1
+            i = int(solve_us)
+            self.solve_h[i if i < self.N_US else self.N_US - 1] += 1
+            if solve_us > self.solve_max:
+                self.solve_max = solve_us
+        i = int(busy_us)
+        self.busy_h[i if i < self.N_US else self.N_US - 1] += 1
+        if busy_us > self.busy_max:
+            self.busy_max = busy_us
+
+    @staticmethod
+    def _pct(h: np.ndarray, q: float, scale: float) -> float:
+        n = int(h.sum())
+        if n == 0:
+            return 0.0
+        k = int(np.searchsorted(np.cumsum(h), math.ceil(q * n)))
+        return (k + 1) * scale  # upper edge of the bin: never under-reports
+
+    def summary(self) -> dict[str, float | int]:
+        """The per-condition timing statistics stored with the session (times in s / us as named)."""
+        deadlines = self.ticks + self.skipped
+        wall_s = (time.perf_counter_ns() - self.wall0) * 1e-9
+        cpu_s = (time.thread_time_ns() - self.cpu0) * 1e-9
+        frac = (lambda n: (n + self.skipped) / deadlines) if deadlines else (lambda n: 0.0)
+        return {
+            "period_s": self.period_s,
+            "ticks": self.ticks,
+            "skipped": self.skipped,
+            "frac_late_0p5ms": frac(self.late_0p5),
+            "frac_late_1ms": frac(self.late_1),
+            "overruns": self.overruns,
+            "late_p50_ms": self._pct(self.late_h, 0.5, 1e-2),
+            "late_p99_ms": self._pct(self.late_h, 0.99, 1e-2),
+            "late_max_ms": self.late_max * 1e3,
+            "solves": self.solves,
+            "solve_p50_us": self._pct(self.solve_h, 0.5, 1.0),
+            "solve_p99_us": self._pct(self.solve_h, 0.99, 1.0),
+            "solve_max_us": self.solve_max,
+            "busy_p50_us": self._pct(self.busy_h, 0.5, 1.0),
+            "busy_p99_us": self._pct(self.busy_h, 0.99, 1.0),
+            "busy_max_us": self.busy_max,
+            "cpu_per_tick_us": cpu_s / self.ticks * 1e6 if self.ticks else 0.0,
+            "wall_s": wall_s,
+        }
+
+
+class LoopCore:
+    """One tick of the loop over a device, a controller chain and the supervisor (see the module docstring).
+
+    ``chain`` is any object with ``reset()``, ``set_limits(...)``, ``step(p, v, f, r, u_override)`` and ``out``
+    (``fh, u_safe, p_d, u_c`` arrays (2,), ``solver``, ``slack``, ``solve_us``, ``event``), i.e.
+    :class:`experiment.control.chain.ControlChain`. ``state`` is an optional :class:`SharedState` to publish to.
+    """
+
+    def __init__(
+        self,
+        device: Device,
+        chain: Any,
+        supervisor: Supervisor | None = None,
+        state: SharedState | None = None,
+        period_s: float | None = None,
+    ) -> None:
+        self.device = device
+        self.chain = chain
+        self.sup = supervisor or Supervisor(device.spec)
+        self.state = state
+        self.period_s = float(period_s or device.spec.period_s)
+        self.stats = TimingStats(self.period_s)
+        self.task: Task | None = None
+        self.recorder: Recorder | None = None
+        self.condition = -1
+        self.running = False
+        self.r = np.zeros(2)  # reference (m)
+        self.u_ovr = np.zeros(2)  # task's override force (N)
+        self.cmd = np.zeros(2)  # command sent (N)
+        self._zero_row = np.zeros(N_COLS)
+        self._row = np.zeros(N_COLS)
+        self.events: list[tuple[float, int, str]] = []  # (t, fault code, cause), drained by the owner
+        self.on_fault: Callable[[int, str, float], None] | None = None
+        self._fault_seen = False
+        self._sample: Sample | None = None
+        self.t = 0.0
+        self.tick_index = 0
+
+    # -- condition lifecycle ---------------------------------------------------------------------------------
+    def start_condition(
+        self,
+        task: Task | None = None,
+        recorder: Recorder | None = None,
+        condition: int = -1,
+        limits: dict | None = None,
+        envelope_N: float | None = None,
+    ) -> None:
+        """Arm for a condition: controller reset and limits set, task reset, device enabled, stats cleared."""
+        if self.sup.latched:
+            raise RuntimeError(f"fault latched ({Fault(self.sup.fault).name}: {self.sup.cause}); reset() first")
+        self.task = task
+        self.recorder = recorder
+        self.condition = condition
+        self.sup.set_envelope(envelope_N if envelope_N is not None else self.sup.cfg.force_envelope_N)
+        self.chain.set_limits(**(limits or {}))
+        self.chain.reset(None if self._sample is None else self._sample.p)
+        self.sup.reset()
+        self.r[:] = 0.0
+        self.u_ovr[:] = 0.0
+        if task is not None:
+            task.reset(0.0)
+        self.stats.reset()
+        self.sup.clips = 0
+        self._fault_seen = False
+        self.device.enable()
+        self.running = True
+
+    def end_condition(self, skipped: int = 0) -> dict:
+        """Zero force, disable the device, close (fsync) the recorder; returns the timing statistics."""
+        self._safe_stop()
+        self.running = False
+        self.stats.skipped = skipped
+        summary = self.stats.summary()
+        summary["clips"] = self.sup.clips
+        summary["fault"] = self.sup.fault
+        summary["fault_cause"] = self.sup.cause
+        if self.recorder is not None:
+            summary["rows"] = self.recorder.rows
+            summary["overflow_blocks"] = self.recorder.overflow_blocks
+            rec, self.recorder = self.recorder, None
+            rec.close()
+        self.task = None
+        self.condition = -1
+        return summary
+
+    def _safe_stop(self) -> None:
+        for fn in (lambda: self.device.command(0.0, 0.0), self.device.disable):
+            try:
+                fn()
+            except Exception as exc:  # noqa: BLE001 - stopping must continue whatever the device does
+                self.events.append((self.t, int(Fault.BUS_ERROR), f"while stopping: {exc!r}"))
+
+    def estop(self, cause: str = "e-stop") -> None:
+        """Latch the e-stop; the next tick (or the current one, if in progress) sends zero force."""
+        self.sup.estop(self.t, cause)
+
+    def reset(self) -> None:
+        """Leave a latched fault: supervisor, controller (previous u, warm start, admittance) and device reset,
+        then the device is re-enabled if a condition is running."""
+        self.sup.reset()
+        self.chain.reset(None if self._sample is None else self._sample.p)
+        self.device.reset()
+        self._fault_seen = False
+        if self.running:
+            self.device.enable()
+
+    def drain_events(self) -> list[tuple[float, int, str]]:
+        ev, self.events = self.events, []
+        return ev
+
+    # -- the tick --------------------------------------------------------------------------------------------
+    def tick(self, t: float, tick: int, late: float = 0.0) -> int:
+        """Run one tick at nominal time ``t`` (s since condition start) with lateness ``late`` (s).
+
+        Returns the latched fault code (0 = none). Never raises for device, task or controller failures.
+        """
+        t_start = time.perf_counter_ns()
+        sup = self.sup
+        self.t = t
+        self.tick_index = tick
+        dev = self.device
+        try:
+            s = dev.read()
+            self._sample = s
+        except Exception as exc:  # noqa: BLE001
+            sup.trip(Fault.BUS_ERROR, f"device read failed: {exc!r}", t)
+            s = self._sample
+        sup.check_timing(late, t)
+        if s is not None:
+            sup.check_sample(s, t)
+        task = self.task
+        use_ovr = False
+        if task is not None and s is not None:
+            try:
+                use_ovr = bool(task.step(t, s.p, s.v, self.r, self.u_ovr))
+            except Exception as exc:  # noqa: BLE001
+                sup.trip(Fault.TASK_EXCEPTION, f"task raised {exc!r}", t)
+        chain = self.chain
+        out = chain.out
+        if s is not None:
+            try:
+                chain.step(s.p, s.v, s.f, self.r, self.u_ovr if use_ovr else None)
+                sup.check_controller(out.solver, out.event, t)
+            except Exception as exc:  # noqa: BLE001
+                sup.trip(Fault.CONTROLLER_EXCEPTION, f"controller raised {exc!r}", t)
+        cmd = self.cmd
+        clip = sup.limit(out.u_c, cmd, t)
+        try:
+            dev.command(cmd[0], cmd[1])
+        except Exception as exc:  # noqa: BLE001
+            sup.trip(Fault.BUS_ERROR, f"device command failed: {exc!r}", t)
+        if sup.fault and not self._fault_seen:
+            self._handle_fault()
+        # record
+        rec = self.recorder
+        if rec is not None:
+            row = rec.row
+            row[0] = t
+            row[1] = tick
+            row[2] = late
+            if s is not None:
+                row[3] = s.p[0]
+                row[4] = s.p[1]
+                row[5] = s.v[0]
+                row[6] = s.v[1]
+                row[7] = s.f[0]
+                row[8] = s.f[1]
+                row[26] = s.status
+            row[9] = out.fh[0]
+            row[10] = out.fh[1]
+            row[11] = self.r[0]
+            row[12] = self.r[1]
+            row[13] = out.u_safe[0]
+            row[14] = out.u_safe[1]
+            row[15] = out.p_d[0]
+            row[16] = out.p_d[1]
+            row[17] = out.u_c[0]
+            row[18] = out.u_c[1]
+            row[19] = cmd[0]
+            row[20] = cmd[1]
+            row[21] = out.solver
+            row[22] = out.slack
+            row[23] = out.solve_us
+            row[24] = 1.0 if clip else 0.0
+            row[25] = sup.fault
+            rec.commit()
+        # publish
+        st = self.state
+        if st is not None:
+            a = st.begin()
+            a[1] = t
+            a[2] = tick
+            if s is not None:
+                a[3] = s.p[0]
+                a[4] = s.p[1]
+                a[5] = s.v[0]
+                a[6] = s.v[1]
+                a[7] = s.f[0]
+                a[8] = s.f[1]
+                a[11] = s.status
+            a[9] = cmd[0]
+            a[10] = cmd[1]
+            a[12] = sup.fault
+            a[13] = 1.0 if sup.fault == Fault.ESTOP else 0.0
+            a[14] = 1.0 if self.running else 0.0
+            a[15] = self.condition
+            a[21] = self.stats.late_0p5
+            a[22] = time.monotonic()
+            if task is not None:
+                task.publish(a, INDEX)
+            st.end()
+        self.stats.add(late, out.solve_us if out.solver else 0.0, (time.perf_counter_ns() - t_start) * 1e-3)
+        return sup.fault
+
+    def _handle_fault(self) -> None:
+        """First tick of a latched fault: device disabled, data flushed, event kept (force already zero)."""
+        self._fault_seen = True
+        sup = self.sup
+        try:
+            self.device.disable()
+        except Exception as exc:  # noqa: BLE001
+            self.events.append((self.t, int(Fault.BUS_ERROR), f"disable failed: {exc!r}"))
+        if self.recorder is not None:
+            self.recorder.flush()
+        self.events.extend(sup.drain_events())
+        if self.on_fault is not None:
+            self.on_fault(sup.fault, sup.cause, self.t)
+
+
+# the trace/shared-state indices used literally in LoopCore.tick (kept literal for speed); checked at import
+assert [_C[n] for n in ("t", "tick", "late", "px", "py", "vx", "vy", "fx", "fy", "fhx", "fhy", "rx", "ry")] == list(
+    range(13)
+)
+assert [_C[n] for n in ("usx", "usy", "pdx", "pdy", "ucx", "ucy", "cmdx", "cmdy", "solver", "slack")] == list(
+    range(13, 23)
+)
+assert (_C["solve_us"], _C["clip"], _C["fault"], _C["status"]) == (23, 24, 25, 26)
+assert [INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy", "ux", "uy", "status")] == list(range(1, 12))
+assert [INDEX[n] for n in ("fault", "estop", "running", "condition")] == [12, 13, 14, 15]
+assert (INDEX["late"], INDEX["heartbeat"]) == (21, 22)
+
+
+def run(
+    core: LoopCore,
+    clock: Any,
+    max_ticks: int | None = None,
+    duration_s: float | None = None,
+    poll: Callable[[], bool] | None = None,
+    poll_every: int = 1,
+    stop_on_fault: bool = False,
+) -> str:
+    """Pace ``core`` with ``clock`` until a stop; returns the reason: ``"done"`` (task finished), ``"ticks"``,
+    ``"duration"``, ``"poll"`` (``poll()`` returned True), or ``"fault"`` (only with ``stop_on_fault``).
+
+    ``poll`` is called every ``poll_every`` ticks between ticks (the RT process reads its command pipe there).
+    ``clock.skipped`` is copied into the core's statistics.
+    """
+    clock.start()
+    n = 0
+    end_tick = None
+    if duration_s is not None:
+        end_tick = int(round(duration_s / clock.period_s))
+    reason = ""
+    while True:
+        late = clock.wait()
+        if end_tick is not None and clock.tick >= end_tick:
+            reason = "duration"
+            break
+        fault = core.tick(clock.t, clock.tick, late)
+        n += 1
+        core.stats.skipped = clock.skipped
+        task = core.task
+        if task is not None and task.done:
+            reason = "done"
+            break
+        if fault and stop_on_fault:
+            reason = "fault"
+            break
+        if max_ticks is not None and n >= max_ticks:
+            reason = "ticks"
+            break
+        if poll is not None and n % poll_every == 0 and poll():
+            reason = "poll"
+            break
+    return reason

@@ -1,0 +1,244 @@
+"""The safety supervisor: independent of the optimiser, it has the last word on every force command.
+
+* **Force envelope** (:meth:`Supervisor.limit`): every command is clipped per axis to
+  ``min(device maximum, protocol envelope)`` after the controller, whatever the controller returned; a non-finite
+  command is a fault. Clips are counted.
+* **Monitors** (:meth:`Supervisor.check_sample`, :meth:`check_controller`, :meth:`check_timing`): velocity and
+  workspace limits, device fault flags, stale sensor (``STALE`` flag or a sample counter that does not advance)
+  counted as *consecutive* lost status frames (libfranka's rule: tolerate a few in a row, fault on
+  ``max_lost_frames``), stuck sensor (force and position bit-identical for ``stuck_ticks`` ticks: a live sensor
+  always shows noise), controller fallback for ``max_fallbacks`` consecutive ticks or any controller exception,
+  and the deadline overrun policy: a tick that starts more than ``overrun_s`` late is an overrun; overruns fill a
+  leaky bucket that drains one every ``overrun_decay_s``; more than ``max_overruns`` in the bucket, or a single
+  stall longer than ``max_stall_s``, is a fault.
+* **Latch**: the first fault (or ``estop()``) latches; while latched, :meth:`limit` returns zero force, so the
+  command of the tick in which the fault was seen is already zero. Only :meth:`reset` clears it, and the caller
+  must reset the controller with it (``LoopCore.reset()`` does both) so that nothing jumps.
+
+Fault codes are :class:`Fault` (stored in the trace column ``fault`` and the shared state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import IntEnum
+
+import numpy as np
+
+from experiment.devices.base import DeviceSpec, Sample, Status
+from experiment.errors import UserError
+
+
+class Fault(IntEnum):
+    """Why the supervisor latched (0 = no fault)."""
+
+    NONE = 0
+    ESTOP = 1  # e-stop requested (experimenter, protocol process)
+    VELOCITY = 2  # |v| above the velocity limit
+    WORKSPACE = 3  # position outside the workspace (+ margin)
+    STALE_SENSOR = 4  # too many consecutive lost/stale status frames
+    STUCK_SENSOR = 5  # sensor values frozen
+    DEVICE_FAULT = 6  # the device reports FAULT or WATCHDOG
+    BUS_ERROR = 7  # the device reports BUS_ERROR, or reading/commanding it raised
+    CONTROLLER_FALLBACK = 8  # the controller fell back for too many consecutive ticks
+    CONTROLLER_EXCEPTION = 9  # the controller raised
+    NONFINITE = 10  # NaN/inf in a sample or a command
+    OVERRUN = 11  # deadline overrun policy
+    SIGNAL = 12  # SIGINT / SIGTERM to the real-time process
+    PARENT_LOST = 13  # the protocol process died (pipe EOF or parent pid gone)
+    LOOP_EXCEPTION = 14  # any other exception in the loop
+    TASK_EXCEPTION = 15  # the task raised
+
+
+_DEVICE_FAULT_FLAGS = int(Status.FAULT | Status.WATCHDOG)
+
+
+@dataclass
+class SupervisorConfig:
+    """Limits and tolerances; SI units. ``None`` for a limit means "the device's own"."""
+
+    force_envelope_N: float | None = None  # protocol envelope per axis (N); clipped to the device maximum
+    velocity_limit_mps: float = 1.5  # per axis (m/s)
+    workspace_margin_m: float = 0.01  # beyond the device workspace half-range (m)
+    max_lost_frames: int = 20  # consecutive stale/lost status frames tolerated
+    stuck_ticks: int | None = 200  # identical force+position readings in a row = stuck sensor (None: off)
+    max_fallbacks: int = 50  # consecutive controller fallback ticks tolerated
+    overrun_s: float = 0.002  # a tick starting later than this is an overrun (s)
+    max_overruns: int = 25  # overruns tolerated in the leaky bucket
+    overrun_decay_s: float = 0.5  # one overrun drains from the bucket every this many seconds
+    max_stall_s: float = 0.1  # a single stall longer than this faults at once (s)
+
+    @classmethod
+    def from_dict(cls, d: dict | None, where: str = "supervisor") -> SupervisorConfig:
+        """Build from a mapping; unknown keys and bad values raise UserError naming ``where``."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        for k in d:
+            if k not in known:
+                raise UserError(f"{where}.{k}: unknown supervisor setting (known: {', '.join(sorted(known))})")
+        cfg = cls(**d)
+        for f in fields(cls):
+            v = getattr(cfg, f.name)
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise UserError(f"{where}.{f.name}: must be a positive number, got {v!r}")
+        return cfg
+
+
+class Supervisor:
+    """Independent limiter and monitors for one device; see the module docstring."""
+
+    def __init__(self, spec: DeviceSpec, config: SupervisorConfig | None = None) -> None:
+        self.spec = spec
+        self.cfg = config or SupervisorConfig()
+        self.fault = int(Fault.NONE)
+        self.cause = ""
+        self.fault_t = 0.0
+        self.events: list[tuple[float, int, str]] = []  # (t, code, cause) of every trip, drained by the loop
+        self.clips = 0
+        self.set_envelope(self.cfg.force_envelope_N)
+        self._reset_monitors()
+
+    # -- configuration ---------------------------------------------------------------------------------------
+    def set_envelope(self, force_N: float | None) -> None:
+        """Protocol force envelope per axis (N); the effective limit is ``min(device max, force_N)``."""
+        dev = float(self.spec.max_force_N)
+        self.limit_N = dev if force_N is None else min(dev, float(force_N))
+        if not self.limit_N >= 0:
+            raise ValueError(f"force envelope must be >= 0 N, got {force_N}")
+
+    def _reset_monitors(self) -> None:
+        self._last_seq = None
+        self._lost = 0
+        self._stuck = 0
+        self._last_vals = np.full(4, np.nan)
+        self._fallbacks = 0
+        self._bucket = 0.0
+        self._bucket_t = None
+
+    # -- latch -----------------------------------------------------------------------------------------------
+    @property
+    def latched(self) -> bool:
+        return self.fault != Fault.NONE
+
+    def trip(self, code: Fault | int, cause: str, t: float = 0.0) -> None:
+        """Latch ``code`` (the first fault wins; later ones are still logged as events)."""
+        self.events.append((float(t), int(code), cause))
+        if self.fault == Fault.NONE:
+            self.fault = int(code)
+            self.cause = cause
+            self.fault_t = float(t)
+
+    def estop(self, t: float = 0.0, cause: str = "e-stop") -> None:
+        self.trip(Fault.ESTOP, cause, t)
+
+    def reset(self) -> None:
+        """Clear the latch and the monitors' histories (the caller resets the controller)."""
+        self.fault = int(Fault.NONE)
+        self.cause = ""
+        self._reset_monitors()
+
+    def drain_events(self) -> list[tuple[float, int, str]]:
+        ev, self.events = self.events, []
+        return ev
+
+    # -- limiter ---------------------------------------------------------------------------------------------
+    def limit(self, u: np.ndarray, out: np.ndarray, t: float = 0.0) -> bool:
+        """Write the command to send into ``out`` (N): ``u`` clipped to the envelope, or zero while latched.
+
+        Returns True when the command was changed (counted in ``clips``).
+        """
+        if self.fault != Fault.NONE:
+            out[0] = 0.0
+            out[1] = 0.0
+            return False
+        lim = self.limit_N
+        clipped = False
+        for i in range(2):
+            x = float(u[i])
+            if not math.isfinite(x):
+                self.trip(Fault.NONFINITE, f"non-finite command u[{i}]={x}", t)
+                out[0] = 0.0
+                out[1] = 0.0
+                return False
+            if x > lim:
+                x = lim
+                clipped = True
+            elif x < -lim:
+                x = -lim
+                clipped = True
+            out[i] = x
+        if clipped:
+            self.clips += 1
+        return clipped
+
+    # -- monitors --------------------------------------------------------------------------------------------
+    def check_sample(self, s: Sample, t: float = 0.0) -> int:
+        """Check one device sample; returns the latched fault code (0 if none)."""
+        st = int(s.status)
+        if st & _DEVICE_FAULT_FLAGS:
+            what = "watchdog" if st & int(Status.WATCHDOG) else "fault"
+            self.trip(Fault.DEVICE_FAULT, f"device reports {what} (status={st})", t)
+        elif st & int(Status.BUS_ERROR):
+            self.trip(Fault.BUS_ERROR, f"device reports a bus error (status={st})", t)
+        # lost / stale frames: consecutive count, reset by any fresh frame
+        if st & int(Status.STALE) or (self._last_seq is not None and s.seq == self._last_seq):
+            self._lost += 1
+            if self._lost >= self.cfg.max_lost_frames:
+                self.trip(Fault.STALE_SENSOR, f"{self._lost} consecutive lost status frames", t)
+        else:
+            self._lost = 0
+        self._last_seq = s.seq
+        p, v, f = s.p, s.v, s.f
+        p0, p1, v0, v1, f0, f1 = float(p[0]), float(p[1]), float(v[0]), float(v[1]), float(f[0]), float(f[1])
+        if not (math.isfinite(p0 + p1 + v0 + v1 + f0 + f1)):
+            self.trip(Fault.NONFINITE, "non-finite sample", t)
+            return self.fault
+        # stuck sensor: every channel bit-identical to the previous fresh frame
+        if self._lost == 0 and self.cfg.stuck_ticks is not None:
+            lv = self._last_vals
+            if lv[0] == f0 and lv[1] == f1 and lv[2] == p0 and lv[3] == p1:
+                self._stuck += 1
+                if self._stuck >= self.cfg.stuck_ticks:
+                    self.trip(Fault.STUCK_SENSOR, f"sensor values unchanged for {self._stuck} ticks", t)
+            else:
+                self._stuck = 0
+            lv[0], lv[1], lv[2], lv[3] = f0, f1, p0, p1
+        vl = self.cfg.velocity_limit_mps
+        if abs(v0) > vl or abs(v1) > vl:
+            self.trip(Fault.VELOCITY, f"velocity ({v0:.3f}, {v1:.3f}) m/s beyond {vl} m/s", t)
+        wx = self.spec.workspace_m[0] + self.cfg.workspace_margin_m
+        wy = self.spec.workspace_m[1] + self.cfg.workspace_margin_m
+        if abs(p0) > wx or abs(p1) > wy:
+            self.trip(Fault.WORKSPACE, f"position ({p0:.4f}, {p1:.4f}) m outside the workspace", t)
+        return self.fault
+
+    def check_controller(self, solver: int, event: str = "", t: float = 0.0) -> int:
+        """Count consecutive controller fallbacks (``solver == -1``); too many latch a fault."""
+        if solver == -1:
+            if event.startswith("controller exception"):  # the chain caught its own exception
+                self.trip(Fault.CONTROLLER_EXCEPTION, event, t)
+            self._fallbacks += 1
+            if self._fallbacks >= self.cfg.max_fallbacks:
+                self.trip(Fault.CONTROLLER_FALLBACK, f"{self._fallbacks} consecutive controller fallbacks ({event})", t)
+        else:
+            self._fallbacks = 0
+        return self.fault
+
+    def check_timing(self, late_s: float, t: float = 0.0) -> int:
+        """Apply the deadline overrun policy to this tick's lateness (s)."""
+        cfg = self.cfg
+        if self._bucket_t is None:
+            self._bucket_t = t
+        elif self._bucket > 0.0:
+            self._bucket = max(0.0, self._bucket - (t - self._bucket_t) / cfg.overrun_decay_s)
+        self._bucket_t = t
+        if late_s > cfg.overrun_s:
+            self._bucket += 1.0
+            if late_s > cfg.max_stall_s:
+                self.trip(Fault.OVERRUN, f"stall of {late_s * 1e3:.1f} ms (limit {cfg.max_stall_s * 1e3:.0f} ms)", t)
+            elif self._bucket > cfg.max_overruns:
+                self.trip(Fault.OVERRUN, f"more than {cfg.max_overruns} deadline overruns", t)
+        return self.fault
