@@ -1,0 +1,203 @@
+"""``phri simulate SCENARIO.yaml --out DIR``: closed-loop simulations of the paper's Sec. IV (Fig. 5-7).
+
+One axis: the plant (Eq. 4, Table I) driven by u = u_safe of the GPC (the chain with the admittance off, as in
+the paper's simulations) plus a scripted human force; the measured force is the mutual force u + f_h and the
+estimator subtracts the last u (Sec. III). The reference is previewed over the horizon.
+
+Scenario file (YAML)::
+
+    name: fig5
+    description: "..."
+    duration_s: 10.0
+    plant: {M: 40, D: 30, K: 10}        # the simulated axis (defaults: Table I)
+    discretisation: euler               # or zoh (plant and MPC model)
+    noise_std: 0.0                      # measurement noise on p (m)
+    controller: {dt: 0.1, N: 30, ...}   # GPCParams; the MPC model defaults to the plant
+    reference: {type: step, at_s: 0.0, from: 0.0, to: 5.0}
+    human: [{start_s: 0.0, duration_s: 3.0, force_N: 1.0}]
+
+Writes ``DIR/<name>.csv`` (t, r, p, v, u, du, f_h, slack, status), ``DIR/<name>.json`` (metrics) and
+``DIR/<name>.png`` (plot in the style of the paper's figures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from experiment.control.chain import ChainConfig, ControlChain
+from experiment.control.gpc import FALLBACK, GPCParams
+from experiment.control.plant import AxisParams, AxisPlant
+from experiment.errors import UserError
+
+SCENARIO_KEYS = {
+    "name", "description", "duration_s", "plant", "discretisation", "noise_std", "controller", "reference",
+    "human", "claim", "seed",
+}  # fmt: skip
+
+
+def load_scenario(path: Path) -> dict[str, Any]:
+    try:
+        d = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read scenario ({exc.strerror})") from exc
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from exc
+    if not isinstance(d, dict):
+        raise UserError(f"{path}:1: a scenario must be a mapping")
+    unknown = set(d) - SCENARIO_KEYS
+    if unknown:
+        raise UserError(f"{path}: {sorted(unknown)[0]}: unknown scenario key")
+    for key in ("name", "duration_s", "reference"):
+        if key not in d:
+            raise UserError(f"{path}: {key}: required")
+    if not str(d["name"]).replace("_", "").replace("-", "").isalnum():
+        raise UserError(f"{path}: name: must be letters, digits, '-' or '_'")
+    return d
+
+
+def reference_at(ref: dict[str, Any], t: np.ndarray) -> np.ndarray:
+    """The reference trajectory (m) at times ``t`` (s)."""
+    kind = ref.get("type", "step")
+    if kind == "step":
+        return np.where(t >= float(ref.get("at_s", 0.0)), float(ref["to"]), float(ref.get("from", 0.0)))
+    if kind == "constant":
+        return np.full_like(t, float(ref["value"]))
+    raise ValueError(f"unknown reference type {kind!r}")
+
+
+def human_at(human: list[dict[str, Any]], t: float) -> float:
+    """Scripted human force (N): a sum of rectangular pushes."""
+    f = 0.0
+    for push in human:
+        if push["start_s"] <= t < push["start_s"] + push["duration_s"] - 1e-12:
+            f += float(push["force_N"])
+    return f
+
+
+def simulate(sc: dict[str, Any]) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Run one scenario; returns the per-tick trace and the metrics."""
+    plant_p = AxisParams(**(sc.get("plant") or {}))
+    disc = sc.get("discretisation", "euler")
+    ctrl = dict(sc.get("controller") or {})
+    ctrl.setdefault("model", {"M": plant_p.M, "D": plant_p.D, "K": plant_p.K})
+    ctrl.setdefault("discretisation", disc)
+    gp = GPCParams.from_dict(ctrl)
+    dt = gp.dt
+    cfg = ChainConfig(mpc=gp, estimator="mutual", admittance_enabled=False)
+    chain = ControlChain(cfg, dt=dt)
+    plant = AxisPlant(plant_p, dt, disc, float(sc.get("noise_std", 0.0)), np.random.default_rng(sc.get("seed", 0)))
+    n = int(round(float(sc["duration_s"]) / dt))
+    t = np.arange(n) * dt
+    N = gp.N
+    r_all = reference_at(sc["reference"], np.arange(n + N + 1) * dt)
+    human = sc.get("human") or []
+    cols = {k: np.zeros(n) for k in ("t", "r", "p", "v", "u", "du", "f_h", "slack", "status")}
+    preview = np.zeros((2, N))
+    zeros = np.zeros(2)
+    u_applied = 0.0
+    for k in range(n):
+        fh = human_at(human, t[k])
+        y = plant.measure()
+        f_meas = np.array([u_applied + fh, 0.0])  # mutual force of the previous period
+        preview[0] = r_all[k + 1 : k + 1 + N]
+        out = chain.step(np.array([y, 0.0]), np.array([plant.v, 0.0]), f_meas, zeros, r_preview=preview)
+        u = float(out.u_safe[0])
+        cols["t"][k], cols["r"][k], cols["p"][k], cols["v"][k] = t[k], r_all[k], plant.p, plant.v
+        cols["u"][k], cols["du"][k], cols["f_h"][k] = u, u - u_applied, fh
+        cols["slack"][k], cols["status"][k] = out.slack, out.solver
+        plant.step(u, fh)
+        u_applied = u
+    df = pd.DataFrame(cols)
+    return df, metrics(df, chain.gpc[0].params, sc)
+
+
+def metrics(df: pd.DataFrame, gp: GPCParams, sc: dict[str, Any]) -> dict[str, Any]:
+    u, p, t = df["u"].to_numpy(), df["p"].to_numpy(), df["t"].to_numpy()
+    tol = 1e-9
+    at_bound = (u >= gp.u_max - tol) | (u <= gp.u_min + tol)
+    final = float(p[-1])
+    ref = sc["reference"]
+    step_at = float(ref.get("at_s", 0.0))
+    span = max(abs(float(ref.get("to", 0.0)) - float(ref.get("from", 0.0))), 1e-9)
+    outside = np.nonzero(np.abs(p - final) > 0.02 * span)[0]
+    settle = float(t[outside[-1]] + (t[1] - t[0]) - step_at) if outside.size else 0.0
+    return {
+        "name": sc["name"],
+        "peak_abs_u": float(np.max(np.abs(u))),
+        "steps_u_at_bound": int(at_bound.sum()),
+        "min_p": float(p.min()),
+        "max_p": float(p.max()),
+        "final_p": final,
+        "settling_time_s": settle,
+        "max_input_bound_violation": float(max(np.max(u - gp.u_max), np.max(gp.u_min - u), 0.0)),
+        "max_du_bound_violation": float(max(np.max(df["du"] - gp.du_max), np.max(gp.du_min - df["du"]), 0.0)),
+        "max_slack": float(df["slack"].max()),
+        "steps_with_violation": int((df["slack"] > 1e-9).sum()),
+        "fallbacks": int((df["status"] == FALLBACK).sum()),
+        "controller": {k: v for k, v in gp.describe().items() if k not in ("osqp", "model")},
+    }
+
+
+def plot(df: pd.DataFrame, m: dict[str, Any], sc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gp = m["controller"]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.5, 5.0), sharex=True)
+    ax1.plot(df["t"], df["r"], "k--", lw=1, label="reference r")
+    ax1.plot(df["t"], df["p"], "b", lw=1.5, label="position p")
+    for b in (gp["y_min"], gp["y_max"]):
+        ax1.axhline(b, color="r", ls=":", lw=1)
+    ax1.set_ylabel("position [m]")
+    ax1.legend(loc="best", fontsize=8)
+    ax1.set_title(sc.get("description", sc["name"]), fontsize=9)
+    ax2.step(df["t"], df["u"], "g", where="post", lw=1.5, label="u (MPC)")
+    ax2.step(df["t"], df["f_h"], "m", where="post", lw=1, label="human f_h")
+    for b in (gp["u_min"], gp["u_max"]):
+        ax2.axhline(b, color="r", ls=":", lw=1)
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("force [N]")
+    ax2.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_file(path: Path, out: Path) -> dict[str, Any]:
+    sc = load_scenario(path)
+    try:
+        df, m = simulate(sc)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise UserError(f"{path}: {exc}") from exc
+    out.mkdir(parents=True, exist_ok=True)
+    name = sc["name"]
+    df.to_csv(out / f"{name}.csv", index=False)
+    (out / f"{name}.json").write_text(json.dumps(m, indent=2) + "\n", encoding="utf-8")
+    plot(df, m, sc, out / f"{name}.png")
+    return m
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenarios", nargs="+", type=Path, help="scenario YAML files (protocols/simulations/*.yaml)")
+    p.add_argument("--out", type=Path, default=Path("out/simulations"), help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    for path in args.scenarios:
+        m = run_file(path, args.out)
+        print(
+            f"{m['name']:<10} peak|u| {m['peak_abs_u']:6.2f} N  at bound {m['steps_u_at_bound']:3d} steps  "
+            f"p in [{m['min_p']:6.3f}, {m['max_p']:6.3f}] m  final {m['final_p']:6.3f} m  "
+            f"settle {m['settling_time_s']:5.1f} s  max slack {m['max_slack']:.3g}  -> {args.out / m['name']}.*"
+        )
+    return 0
