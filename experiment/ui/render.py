@@ -21,12 +21,14 @@ angle ``2*pi*k/n`` from +x, counter-clockwise, at ``radius_m`` from the centre.
 from __future__ import annotations
 
 import math
+import os
 from typing import TYPE_CHECKING, Any
 
-import pygame
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+import pygame  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field, ValidationError  # noqa: E402
 
-from experiment.errors import UserError
+from experiment.errors import UserError  # noqa: E402
 
 if TYPE_CHECKING:
     from experiment.ui.questionnaire import Form
