@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from experiment.errors import UserError
+from experiment.protocol.yamlpos import format_loc, line_of
 
 QUESTIONNAIRE_DIR = Path(__file__).resolve().parents[2] / "questionnaires"
 
@@ -123,27 +124,6 @@ class Instrument(_Strict):
         return float(np.mean(vals))
 
 
-def _line_of(text: str, path_parts: tuple) -> int | None:
-    """Best-effort line number of a YAML field path (the first key of the path that we can find)."""
-    node = yaml.compose(text)
-    line = None
-    for part in path_parts:
-        if node is None:
-            break
-        if isinstance(node, yaml.MappingNode):
-            nxt = None
-            for k, v in node.value:
-                if k.value == str(part):
-                    nxt, line = v, k.start_mark.line + 1
-            node = nxt
-        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int) and part < len(node.value):
-            node = node.value[part]
-            line = node.start_mark.line + 1
-        else:
-            break
-    return line
-
-
 def load_instrument(name_or_path: str | Path) -> Instrument:
     """Load an instrument by id (from ``questionnaires/``) or by path; errors name file, line and field."""
     path = Path(name_or_path)
@@ -165,6 +145,6 @@ def load_instrument(name_or_path: str | Path) -> Instrument:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(err["loc"])
-        field = ".".join(str(p) for p in loc) or "(top level)"
-        line = _line_of(text, loc)
+        field = format_loc(loc)
+        line = line_of(text, loc)
         raise UserError(f"{path}:{line if line else 1}: {field}: {err['msg']}") from exc
