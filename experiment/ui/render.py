@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -291,3 +292,61 @@ class Renderer:
         surf.fill(self.c.background)
         if self.cfg.pilot:
             self.pilot_marker(surf)
+
+
+EXAMPLE_STATE: dict[str, float] = {
+    "t": 12.3, "px": 0.035, "py": 0.052, "target": 2.0, "targets_done": 2.0, "n_targets": 8.0,
+    "feedback": 1.0, "feedback_t": 12.0, "running": 1.0,
+}  # fmt: skip
+
+
+def render_examples(out_dir: str | Path, cfg: DisplayConfig | None = None) -> list[Path]:
+    """Render one PNG of every screen into ``out_dir`` (the docs' screenshots); returns the paths written."""
+    from experiment.protocol.instruments import load_instrument
+    from experiment.ui.answers import plan
+    from experiment.ui.questionnaire import Form
+
+    cfg = cfg or DisplayConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r, rp = Renderer(cfg), Renderer(cfg.model_copy(update={"pilot": True}))
+    surf = pygame.Surface(cfg.size)
+    paths: list[Path] = []
+
+    def save(name: str) -> None:
+        paths.append(out / f"{name}.png")
+        pygame.image.save(surf, str(paths[-1]))
+
+    r.game(surf, EXAMPLE_STATE, {0: 1, 1: 2})
+
+    save("game")
+    rp.game(surf, EXAMPLE_STATE, {0: 1, 1: 2})
+    save("game_pilot")
+    r.exp1(surf, {"px": 0.004, "py": -0.003})
+    save("exp1")
+    r.text(
+        surf, "Instructions",
+        "Grasp the handle. Push it towards the highlighted red target, then return to the blue circle.\n\n"
+        "Hit every target once, one after the other.",
+        "The experimenter will start when you are ready.",
+    )  # fmt: skip
+    save("instructions")
+    r.text(surf, "Pause", "Please let go of the handle and rest.", "The experimenter will continue.")
+    save("pause")
+    for iid in ("godspeed_v", "comfort_continuum", "exp1_force_rating"):
+        inst = load_instrument(iid)
+        form = Form(inst, plan(inst, 7), cfg.size, 0.0, cfg.continuum_px)
+        r.questionnaire(surf, form), save(iid)
+    inst = load_instrument("comfort_continuum")
+    form = Form(inst, plan(inst), cfg.size, 0.0, cfg.continuum_px)
+    form.handle(pygame.event.Event(pygame.MOUSEBUTTONDOWN, pos=form.line_point("comfort", 40.0), button=1), 1.0)
+    r.questionnaire(surf, form)
+    save("comfort_continuum_placed")
+    return paths
+
+
+if __name__ == "__main__":
+    import sys
+
+    for p in render_examples(sys.argv[1] if len(sys.argv) > 1 else "docs/screens"):
+        print(p)
