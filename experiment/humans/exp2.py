@@ -1,0 +1,161 @@
+"""Simulated Exp 2 participant: reach the targets of a :class:`~experiment.tasks.exp2.TargetTask` in order.
+
+Equilibrium-point model of the reaching arm (per axis, SI units):
+
+    f = K_r (x_eq(t) - p) - D_r v + e(t) u + noise,    |f| <= strength_N
+
+* ``x_eq`` is the hand's equilibrium point; when the participant *perceives* a new goal (the task's current
+  target, or the centre while none is shown) -- ``reaction_delay_s`` after the task changed it -- ``x_eq``
+  moves from where it is to the goal along a minimum-jerk path of ``movement_time_s``.
+* ``K_r``, ``D_r`` are the arm's stiffness and damping while reaching (``reach_kp_N_per_m``,
+  ``reach_kd_Ns_per_m``).
+* ``e(t) u`` is extra effort when stuck: once the reach is over and the (delayed) handle position is still
+  outside the target, the participant pushes harder along the unit vector ``u`` towards the target, ``e``
+  growing by ``effort_rate_per_s * strength_N`` per second; it is reset by a new goal.
+* The total force is bounded by the participant's strength; motor noise as in :mod:`experiment.humans.arm`.
+
+The human reads the task's ``current_target`` and ``target_xy`` (what the screen shows) on every call; in the
+loop that is the state the task published on the previous tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from experiment.humans.arm import DelayLine, MotorNoise, saturate
+from experiment.humans.population import Participant
+from experiment.tasks.exp2 import TargetTask
+
+
+def min_jerk(s: float) -> float:
+    """Minimum-jerk position profile 0..1 over normalised time ``s`` (clipped to [0, 1])."""
+    if s <= 0.0:
+        return 0.0
+    if s >= 1.0:
+        return 1.0
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+class Exp2Human:
+    """Implements :class:`experiment.devices.base.Human` for the target game."""
+
+    def __init__(
+        self,
+        task: TargetTask,
+        reach_kp_N_per_m: float = 260.0,
+        reach_kd_Ns_per_m: float = 28.0,
+        reaction_delay_s: float = 0.17,
+        movement_time_s: float = 0.55,
+        strength_N: float = 40.0,
+        effort_rate_per_s: float = 0.7,
+        force_noise_N: float = 0.12,
+        dt: float = 0.001,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        for name, val in (
+            ("reach_kp_N_per_m", reach_kp_N_per_m),
+            ("reach_kd_Ns_per_m", reach_kd_Ns_per_m),
+            ("reaction_delay_s", reaction_delay_s),
+            ("strength_N", strength_N),
+            ("effort_rate_per_s", effort_rate_per_s),
+            ("force_noise_N", force_noise_N),
+        ):
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {val}")
+        if not movement_time_s > 0:
+            raise ValueError(f"movement_time_s must be > 0 s, got {movement_time_s}")
+        self.task = task
+        self.kp = float(reach_kp_N_per_m)
+        self.kd = float(reach_kd_Ns_per_m)
+        self.delay_s = float(reaction_delay_s)
+        self.mt = float(movement_time_s)
+        self.strength_N = float(strength_N)
+        self.effort_rate = float(effort_rate_per_s)
+        self.dt = float(dt)
+        rng = rng if rng is not None else np.random.default_rng(0)
+        self.line = DelayLine(self.delay_s, dt)
+        self.noise = MotorNoise(force_noise_N, 0.05, dt, rng)
+        self._n = np.zeros(2)
+        self.x_eq = np.zeros(2)  # current equilibrium point (m)
+        self._from = np.zeros(2)  # start of the current reach (m)
+        self._goal = np.zeros(2)  # goal of the current reach (m)
+        self.reset()
+
+    @classmethod
+    def from_participant(
+        cls, part: Participant, task: TargetTask, dt: float = 0.001, rng: np.random.Generator | None = None
+    ):
+        """The Exp 2 human of a drawn participant, playing ``task``."""
+        return cls(
+            task,
+            reach_kp_N_per_m=part.reach_kp_N_per_m,
+            reach_kd_Ns_per_m=part.reach_kd_Ns_per_m,
+            reaction_delay_s=part.reaction_delay_s,
+            movement_time_s=part.movement_time_s,
+            strength_N=part.strength_N,
+            effort_rate_per_s=part.effort_rate_per_s,
+            force_noise_N=part.force_noise_N,
+            dt=dt,
+            rng=rng,
+        )
+
+    def reset(self) -> None:
+        """Hand at rest in the centre, nothing perceived yet (start of a condition)."""
+        self.line.clear()
+        self.noise.state[:] = 0.0
+        self.x_eq[:] = 0.0
+        self._from[:] = 0.0
+        self._goal[:] = 0.0
+        self._seen = -1  # target index last shown by the task
+        self._seen_t = -math.inf  # when it changed
+        self._acting = -1  # target index the current reach goes to (-1 = centre)
+        self._t_move = -math.inf  # start of the current reach (s)
+        self.effort_N = 0.0
+        self._t_last = -math.inf
+
+    def _start_reach(self, t: float, k: int) -> None:
+        self._acting = k
+        self._t_move = t
+        self._from[0] = self.x_eq[0]
+        self._from[1] = self.x_eq[1]
+        if k >= 0:
+            self._goal[0] = self.task.target_xy[k, 0]
+            self._goal[1] = self.task.target_xy[k, 1]
+        else:
+            self._goal[0] = 0.0
+            self._goal[1] = 0.0
+        self.effort_N = 0.0
+
+    def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+        new_tick = t > self._t_last
+        h = self.dt if self._t_last == -math.inf else max(t - self._t_last, 0.0)
+        self.line.push(t, p, v)
+        shown = self.task.current_target
+        if shown != self._seen:
+            self._seen = shown
+            self._seen_t = t
+        if self._seen != self._acting and t - self._seen_t >= self.delay_s - 1e-9:
+            self._start_reach(t, self._seen)
+        s = min_jerk((t - self._t_move) / self.mt)
+        g, f0 = self._goal, self._from
+        self.x_eq[0] = f0[0] + s * (g[0] - f0[0])
+        self.x_eq[1] = f0[1] + s * (g[1] - f0[1])
+        ux = uy = 0.0
+        if self._acting >= 0 and t - self._t_move >= self.mt:
+            i = self.line.delayed(t, self.delay_s)
+            dx = g[0] - self.line.p[i, 0]
+            dy = g[1] - self.line.p[i, 1]
+            d = math.hypot(dx, dy)
+            if d > self.task.target_radius_m and d > 0.0:
+                ux, uy = dx / d, dy / d
+                if new_tick:
+                    self.effort_N = min(self.effort_N + self.effort_rate * self.strength_N * h, self.strength_N)
+        if new_tick:
+            self.noise.next(self._n)
+            self._t_last = t
+        e = self.effort_N
+        out[0] = self.kp * (self.x_eq[0] - p[0]) - self.kd * v[0] + e * ux + self._n[0]
+        out[1] = self.kp * (self.x_eq[1] - p[1]) - self.kd * v[1] + e * uy + self._n[1]
+        saturate(out, self.strength_N)

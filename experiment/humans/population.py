@@ -1,0 +1,134 @@
+"""Draw a simulated participant's individual parameters from a study seed and a participant id.
+
+Every parameter is drawn from a distribution with a documented plausible range (clipped to it), in SI units.
+The draw is a pure function of ``(seed, participant_id)``: the same pair always gives the same participant,
+and different ids are independent (``numpy.random.SeedSequence`` over the seed and a SHA-256 of the id).
+:func:`participant_rng` derives further independent streams (per condition, per purpose) the same way.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+
+def _id_key(participant_id: str) -> int:
+    return int.from_bytes(hashlib.sha256(participant_id.encode("utf-8")).digest()[:8], "little")
+
+
+def _tag_key(tag: str | int) -> int:
+    if isinstance(tag, int) and tag >= 0:
+        return tag
+    return _id_key(f"tag:{tag}")
+
+
+def participant_rng(seed: int, participant_id: str, *tags: str | int) -> np.random.Generator:
+    """An independent generator for ``participant_id`` under the study ``seed`` and optional ``tags``
+    (e.g. ``participant_rng(1, "P07", "exp2", 3, "human")``); deterministic across runs and machines."""
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed}")
+    entropy = [int(seed), _id_key(participant_id), *(_tag_key(t) for t in tags)]
+    return np.random.default_rng(np.random.SeedSequence(entropy))
+
+
+@dataclass(frozen=True)
+class Participant:
+    """Individual parameters of one simulated participant (units in the names; ranges are the clip bounds)."""
+
+    participant_id: str
+    seed: int
+    # --- arm and motor control (experiment.humans.exp1 / exp2) ---
+    arm_stiffness_N_per_m: float  # passive + co-contraction end-point stiffness, 100..1000
+    arm_damping_Ns_per_m: float  # end-point damping, 5..50
+    reaction_delay_s: float  # delay of voluntary corrections, 0.10..0.25
+    correction_kp_N_per_m: float  # Exp 1 delayed active centring stiffness, 0.1..0.4 x arm stiffness
+    correction_kd_Ns_per_m: float  # Exp 1 delayed active centring damping, 0.1..0.4 x arm damping
+    strength_N: float  # maximum sustained push in this posture, 20..60
+    reach_kp_N_per_m: float  # Exp 2 PD gain toward the target, 150..500
+    reach_kd_Ns_per_m: float  # Exp 2 PD damping, 15..50
+    movement_time_s: float  # Exp 2 duration of a centre-out reach (minimum jerk), 0.35..0.9
+    effort_rate_per_s: float  # Exp 2 growth of the extra push when stuck (fraction of strength per s), 0.3..1.5
+    force_noise_N: float  # motor noise std, 0.05..0.3
+    # --- questionnaire response model (experiment.humans.responses) ---
+    comfort_force_N: float  # peak force rated neither comfortable nor uncomfortable, 8..25
+    comfort_spread_N: float  # force change from neutral to ~ +/-46 comfort, 6..20
+    comfort_bias: float  # personal offset on the comfort line, -40..40
+    expected_force_N: float  # force the participant expects from such a device (surprise is about it), 6..30
+    safety_bias: float  # personal offset on the Godspeed items (scale points), -1..1
+    surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
+    force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
+    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.01..0.06
+    answer_noise: float  # per-answer noise of the Godspeed items (scale points), 0.3..0.9
+    comfort_noise: float  # per-answer noise on the comfort line, 8..30
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _lognormal(rng: np.random.Generator, median: float, sigma: float, lo: float, hi: float) -> float:
+    return float(np.clip(median * np.exp(sigma * rng.standard_normal()), lo, hi))
+
+
+def _normal(rng: np.random.Generator, mean: float, sd: float, lo: float, hi: float) -> float:
+    return float(np.clip(mean + sd * rng.standard_normal(), lo, hi))
+
+
+def draw_participant(seed: int, participant_id: str) -> Participant:
+    """Draw the individual parameters of ``participant_id`` under the study ``seed``.
+
+    The draw order is fixed (changing it changes every participant): arm, motor control, strength, reaching,
+    noise, then the response-model parameters.
+    """
+    rng = participant_rng(seed, participant_id, "participant")
+    k_arm = _lognormal(rng, 400.0, 0.45, 100.0, 1000.0)
+    # damping ratio ~0.3..0.8 of the arm (~1.5 kg effective mass) around its own stiffness
+    d_arm = float(np.clip(2.0 * _normal(rng, 0.5, 0.12, 0.25, 0.85) * np.sqrt(k_arm * 1.5), 5.0, 50.0))
+    delay = _normal(rng, 0.17, 0.03, 0.10, 0.25)
+    # the delayed active loop stays stable only well below the arm's own stiffness: ratio 0.1..0.4
+    ratio = _normal(rng, 0.25, 0.08, 0.1, 0.4)
+    kp_c = ratio * k_arm
+    kd_c = ratio * d_arm
+    strength = _normal(rng, 42.0, 8.0, 20.0, 60.0)
+    kp_r = _lognormal(rng, 260.0, 0.3, 150.0, 500.0)
+    kd_r = _lognormal(rng, 28.0, 0.3, 15.0, 50.0)
+    mt = _lognormal(rng, 0.55, 0.2, 0.35, 0.9)
+    effort = _lognormal(rng, 0.7, 0.35, 0.3, 1.5)
+    noise = _lognormal(rng, 0.12, 0.4, 0.05, 0.3)
+    comfort_f = _lognormal(rng, 14.0, 0.25, 8.0, 25.0)
+    spread = _lognormal(rng, 11.0, 0.25, 6.0, 20.0)
+    c_bias = _normal(rng, 0.0, 15.0, -40.0, 40.0)
+    expected = _lognormal(rng, 14.0, 0.3, 6.0, 30.0)
+    s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
+    q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
+    r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)
+    tol = _lognormal(rng, 0.03, 0.35, 0.01, 0.06)
+    a_noise = _normal(rng, 0.6, 0.12, 0.3, 0.9)
+    c_noise = _normal(rng, 18.0, 5.0, 8.0, 30.0)
+    return Participant(
+        participant_id=participant_id,
+        seed=int(seed),
+        arm_stiffness_N_per_m=k_arm,
+        arm_damping_Ns_per_m=d_arm,
+        reaction_delay_s=delay,
+        correction_kp_N_per_m=kp_c,
+        correction_kd_Ns_per_m=kd_c,
+        strength_N=strength,
+        reach_kp_N_per_m=kp_r,
+        reach_kd_Ns_per_m=kd_r,
+        movement_time_s=mt,
+        effort_rate_per_s=effort,
+        force_noise_N=noise,
+        comfort_force_N=comfort_f,
+        comfort_spread_N=spread,
+        comfort_bias=c_bias,
+        expected_force_N=expected,
+        safety_bias=s_bias,
+        surprise_bias=q_bias,
+        force_rating_bias=r_bias,
+        tolerance_m=tol,
+        answer_noise=a_noise,
+        comfort_noise=c_noise,
+    )
