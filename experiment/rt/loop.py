@@ -430,3 +430,19 @@ def run(
             reason = "poll"
             break
     return reason
+
+
+def run_empty(clock: Any, duration_s: float, poll: Callable[[], bool] | None = None) -> tuple[str, TimingStats]:
+    """The benchmark baseline: the same clock and statistics with an empty tick; returns (reason, stats)."""
+    stats = TimingStats(clock.period_s)
+    end_tick = int(round(duration_s / clock.period_s))
+    clock.start()
+    while True:
+        late = clock.wait()
+        if clock.tick >= end_tick:
+            return "duration", stats
+        t0 = time.perf_counter_ns()
+        stats.skipped = clock.skipped
+        stats.add(late, 0.0, (time.perf_counter_ns() - t0) * 1e-3)
+        if poll is not None and poll():
+            return "poll", stats

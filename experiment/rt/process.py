@@ -1,0 +1,511 @@
+"""The real-time process: owns the device, the controller chain, the supervisor and the recorder.
+
+The protocol process starts it with :class:`RTProcess` (``multiprocessing`` "spawn" context, so nothing of the
+parent's threads or pygame state is inherited) and commands it over a duplex :func:`multiprocessing.Pipe`:
+
+=====================  =====================================================================================
+parent -> RT           meaning
+=====================  =====================================================================================
+``("start", spec)``    run a condition (:class:`ConditionSpec`: id, MPC limits, envelope, task, trace path)
+``("stop",)``          end the running condition gracefully (zero force, disable, fsync, ``done`` message)
+``("estop", cause)``   latch the e-stop: zero force from the next tick on (within one period)
+``("reset",)``         leave a latched fault: supervisor, controller and device reset (re-enabled if running)
+``("ping",)``          liveness check
+``("shutdown",)``      end any condition, close the device and exit
+=====================  =====================================================================================
+
+Every command is answered with ``("ok", cmd, payload)`` or ``("error", cmd, message)``. Unsolicited messages:
+``("ready", info)`` once at start-up (including the :class:`~experiment.rt.realtime.RealtimeReport`),
+``("fault", {...})`` when the supervisor latches, ``("task_events", [...])`` (the task's events, every 0.1 s),
+``("done", summary)`` at the end of a condition (timing statistics, ``reason``), ``("exit", info)`` last.
+
+Fail-closed paths: SIGINT/SIGTERM to the RT process, an exception anywhere, the protocol process dying (pipe EOF
+or the parent pid changing) -> the supervisor latches (``SIGNAL``, ``LOOP_EXCEPTION``, ``PARENT_LOST``), the next
+tick sends zero force and disables the device, the trace is flushed and fsynced, the event is sent if the pipe is
+still there, and the process exits. SIGKILL is covered by the device firmware's watchdog.
+
+The latest state is published in the :class:`~experiment.rt.shared_state.SharedState` block the parent created
+(its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import time
+import traceback
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from experiment.errors import UserError
+from experiment.rt.shared_state import INDEX, SharedState
+
+
+@dataclass
+class ConditionSpec:
+    """One condition for the RT process (picklable). Times in s, forces in N.
+
+    ``task``: None (hold the centre), a mapping ``{"experiment": "exp1"|"exp2", "params": {...}, "seed": int}``
+    (built with :func:`experiment.tasks.base.make_task`), a picklable zero-argument factory, or a task object.
+    ``human``: for the ``sim``/``replay`` backends, a picklable simulated human to attach for this condition.
+    ``trace``: the trace stem (``.../cond-01_a``) or None for no recording; never overwritten.
+    """
+
+    condition: int = -1
+    name: str = ""
+    trace: str | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    limits: dict[str, float | None] = field(default_factory=dict)  # ControlChain.set_limits keywords
+    envelope_N: float | None = None  # supervisor force envelope per axis
+    task: Any = None
+    human: Any = None
+    duration_s: float | None = None  # end the condition after this long (None: when the task is done / stop)
+    virtual: bool = False  # run in virtual time (no sleeping)
+    empty: bool = False  # benchmark baseline: the clock only, no device/chain/recorder work
+
+
+@dataclass
+class RTConfig:
+    """How to build the RT process's objects (picklable)."""
+
+    device: str = "sim"
+    device_kw: dict[str, Any] = field(default_factory=dict)
+    chain: dict[str, Any] = field(default_factory=dict)  # ChainConfig.from_dict mapping
+    supervisor: dict[str, Any] = field(default_factory=dict)  # SupervisorConfig.from_dict mapping
+    period_s: float = 0.001
+    realtime: bool = True  # SCHED_FIFO, pinning, mlockall (with a reported fallback)
+    priority: int = 50
+    cpu: int | None = -1
+    lock_memory: bool = True
+    state_name: str | None = None
+    spin_s: float = 50e-6
+
+
+def build_task(spec: Any) -> Any:
+    """A task object from a :class:`ConditionSpec` ``task`` field (see there)."""
+    if spec is None:
+        return None
+    if isinstance(spec, dict):
+        from experiment.tasks.base import make_task
+
+        return make_task(spec["experiment"], spec.get("params", {}), spec.get("seed"), spec.get("where", ""))
+    if hasattr(spec, "step") and hasattr(spec, "reset"):
+        return spec
+    if callable(spec):
+        return spec()
+    raise UserError(f"condition task: cannot build a task from {type(spec).__name__}")
+
+
+class _RTServer:
+    """The RT process's side: command handling around the loop (runs in the child)."""
+
+    def __init__(self, conn: Any, cfg: RTConfig, parent_pid: int) -> None:
+        self.conn = conn
+        self.cfg = cfg
+        self.parent_pid = parent_pid
+        self.signal_name = ""
+        self.parent_lost = False
+        self.pending_stop = 0  # ticks left before a fail-closed stop (the fault tick must run first)
+        self.stop_requested = False
+        self.shutdown_requested = False
+        self.core: Any = None
+        self.state: SharedState | None = None
+        self.outbox: deque = deque()
+
+    # -- messaging -----------------------------------------------------------------------------------------
+    def send(self, *msg: Any) -> None:
+        if self.parent_lost:
+            return
+        try:
+            self.conn.send(msg)
+        except (OSError, EOFError, BrokenPipeError):
+            self.parent_lost = True
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.signal_name = signal.Signals(signum).name
+
+    def _on_fault(self, code: int, cause: str, t: float) -> None:
+        from experiment.rt.supervisor import Fault
+
+        self.send(
+            "fault", {"t": t, "code": int(code), "name": Fault(code).name, "cause": cause, "condition": self.condition}
+        )
+
+    @property
+    def condition(self) -> int:
+        return -1 if self.core is None else self.core.condition
+
+    # -- start-up ------------------------------------------------------------------------------------------
+    def build(self) -> dict[str, Any]:
+        from experiment.control.chain import ChainConfig, ControlChain
+        from experiment.devices import open_device
+        from experiment.rt.loop import LoopCore
+        from experiment.rt.realtime import apply_realtime
+        from experiment.rt.supervisor import Supervisor, SupervisorConfig
+
+        cfg = self.cfg
+        device = open_device(cfg.device, **cfg.device_kw)
+        chain = ControlChain(ChainConfig.from_dict(cfg.chain), dt=cfg.period_s)
+        sup = Supervisor(device.spec, SupervisorConfig.from_dict(cfg.supervisor))
+        self.state = SharedState(cfg.state_name) if cfg.state_name else None
+        self.core = LoopCore(device, chain, sup, self.state, cfg.period_s)
+        self.core.on_fault = self._on_fault
+        if cfg.realtime:
+            rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
+        else:
+            rep = apply_realtime(None, None, False)
+            rep.failed.append("SCHED_FIFO/pinning/mlockall not requested (realtime=False)")
+        return {"pid": os.getpid(), "device": cfg.device, "realtime": rep.as_dict(), "realtime_note": str(rep)}
+
+    # -- the idle loop -------------------------------------------------------------------------------------
+    def serve(self) -> str:
+        """Handle commands until shutdown; returns the exit reason."""
+        while True:
+            if self.signal_name:
+                return f"signal {self.signal_name}"
+            if self.parent_lost or os.getppid() != self.parent_pid:
+                self.parent_lost = True
+                return "protocol process lost"
+            try:
+                has = self.conn.poll(0.01)
+                msg = self.conn.recv() if has else None
+            except (EOFError, OSError):
+                self.parent_lost = True
+                return "protocol process lost"
+            if msg is not None:
+                self.handle(msg, running=False)
+                if self.shutdown_requested:
+                    return "shutdown"
+            self._heartbeat()
+
+    def _heartbeat(self) -> None:
+        st = self.state
+        if st is None:
+            return
+        a = st.begin()
+        a[INDEX["running"]] = 0.0
+        a[INDEX["condition"]] = -1.0
+        a[INDEX["fault"]] = self.core.sup.fault
+        a[INDEX["estop"]] = 1.0 if self.core.sup.fault == 1 else 0.0
+        a[INDEX["ux"]] = 0.0
+        a[INDEX["uy"]] = 0.0
+        a[INDEX["heartbeat"]] = time.monotonic()
+        st.end()
+
+    def handle(self, msg: Any, running: bool) -> None:
+        cmd = msg[0] if isinstance(msg, tuple) and msg else repr(msg)
+        core = self.core
+        try:
+            if cmd == "ping":
+                self.send("ok", cmd, {"running": running, "fault": core.sup.fault})
+            elif cmd == "estop":
+                cause = msg[1] if len(msg) > 1 else "e-stop"
+                core.estop(str(cause))
+                if not running and not core._fault_seen:  # idle: nothing ticks, report the latch now
+                    core._fault_seen = True
+                    core.events.extend(core.sup.drain_events())
+                    self._on_fault(core.sup.fault, core.sup.cause, core.t)
+                self.send("ok", cmd, {"fault": core.sup.fault})
+            elif cmd == "reset":
+                core.reset()
+                self.send("ok", cmd, {"fault": core.sup.fault})
+            elif cmd == "stop":
+                self.stop_requested = running
+                self.send("ok", cmd, {"running": running})
+            elif cmd == "shutdown":
+                self.shutdown_requested = True
+                self.stop_requested = running
+                self.send("ok", cmd, {})
+            elif cmd == "start":
+                if running:
+                    self.send("error", cmd, "a condition is already running")
+                else:
+                    self.run_condition(msg[1])
+            else:
+                self.send("error", cmd, f"unknown command {cmd!r}")
+        except UserError as exc:
+            self.send("error", cmd, str(exc))
+        except Exception as exc:  # noqa: BLE001 - a bad command must not kill the process
+            self.send("error", cmd, f"{type(exc).__name__}: {exc}")
+
+    # -- one condition -------------------------------------------------------------------------------------
+    def run_condition(self, spec: ConditionSpec) -> None:
+        from experiment.rt.clock import RealClock, VirtualClock
+        from experiment.rt.loop import run, run_empty
+        from experiment.rt.realtime import gc_pause
+        from experiment.rt.recorder import Recorder
+
+        core = self.core
+        cfg = self.cfg
+        clock = VirtualClock(cfg.period_s) if spec.virtual else RealClock(cfg.period_s, spin_s=cfg.spin_s)
+        if spec.empty:
+            self.send("ok", "start", {"condition": spec.condition, "empty": True})
+            with gc_pause():
+                reason, stats = run_empty(clock, spec.duration_s or 1.0, poll=self._poll_empty)
+            self.send("done", {**stats.summary(), "reason": reason, "condition": spec.condition, "empty": True})
+            return
+        task = build_task(spec.task)
+        if spec.human is not None and hasattr(core.device, "human"):
+            core.device.human = spec.human
+        meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
+        recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
+        try:
+            core.start_condition(task, recorder, spec.condition, spec.limits, spec.envelope_N)
+        except Exception:
+            if recorder is not None:
+                recorder.close()
+            raise
+        self.stop_requested = False
+        self.pending_stop = 0
+        self.send("ok", "start", {"condition": spec.condition, "trace": spec.trace})
+        self._ticks = 0
+        reason = "exception"
+        try:
+            with gc_pause():
+                reason = run(core, clock, duration_s=spec.duration_s, poll=self._poll)
+        except BaseException as exc:  # an exception in the loop itself: fail closed, then report
+            from experiment.rt.supervisor import Fault
+
+            core.sup.trip(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}", core.t)
+            core._safe_stop()
+            if not core._fault_seen:
+                core._handle_fault()
+            self.send("loop_exception", traceback.format_exc())
+            reason = "exception"
+        finally:
+            self._flush_task_events()
+            summary = core.end_condition(clock.skipped)
+            summary["reason"] = reason
+            summary["condition"] = spec.condition
+            summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+            self.send("done", summary)
+
+    def _flush_task_events(self) -> None:
+        task = self.core.task
+        if task is not None and hasattr(task, "drain_events"):
+            ev = task.drain_events()
+            if ev:
+                self.send("task_events", {"condition": self.core.condition, "events": ev})
+
+    def _fail_closed(self, code: int, cause: str) -> None:
+        """Latch a fault and stop after the next tick (which sends zero force, disables and flushes)."""
+        if self.pending_stop == 0:
+            self.core.sup.trip(code, cause, self.core.t)
+            self.pending_stop = 1
+
+    def _poll(self) -> bool:
+        """Between ticks: signals, parent liveness, commands, task events. True ends the condition."""
+        from experiment.rt.supervisor import Fault
+
+        if self.pending_stop:  # the fault tick has run (zero force sent, device disabled, data flushed)
+            return True
+        if self.signal_name:
+            self._fail_closed(Fault.SIGNAL, f"received {self.signal_name}")
+            return False
+        self._ticks += 1
+        if self._ticks % 100 == 0:
+            if os.getppid() != self.parent_pid:
+                self.parent_lost = True
+            self._flush_task_events()
+        try:
+            if not self.parent_lost and self.conn.poll():
+                self.handle(self.conn.recv(), running=True)
+        except (EOFError, OSError):
+            self.parent_lost = True
+        if self.parent_lost:
+            self._fail_closed(Fault.PARENT_LOST, "protocol process lost (pipe closed or parent gone)")
+            return False
+        return self.stop_requested
+
+    def _poll_empty(self) -> bool:
+        if self.signal_name:
+            return True
+        try:
+            if self.conn.poll():
+                self.handle(self.conn.recv(), running=True)
+        except (EOFError, OSError):
+            self.parent_lost = True
+            return True
+        return self.stop_requested
+
+    def shutdown(self) -> None:
+        core = self.core
+        if core is None:
+            return
+        core._safe_stop()
+        try:
+            core.device.close()
+        except Exception as exc:  # noqa: BLE001
+            self.send("error", "shutdown", f"device close failed: {exc!r}")
+        if self.state is not None:
+            self.state.close()
+
+
+def rt_main(conn: Any, cfg: RTConfig, parent_pid: int) -> None:
+    """Entry point of the RT process."""
+    srv = _RTServer(conn, cfg, parent_pid)
+    signal.signal(signal.SIGINT, srv._on_signal)
+    signal.signal(signal.SIGTERM, srv._on_signal)
+    reason = "exception"
+    try:
+        info = srv.build()
+        srv.send("ready", info)
+        reason = srv.serve()
+        if srv.signal_name or srv.parent_lost:
+            reason = f"signal {srv.signal_name}" if srv.signal_name else "protocol process lost"
+    except BaseException as exc:  # noqa: BLE001 - report, then fail closed below
+        srv.send("crash", f"{type(exc).__name__}: {exc}", traceback.format_exc())
+        reason = f"exception {type(exc).__name__}"
+    finally:
+        srv.shutdown()
+        srv.send("exit", {"reason": reason})
+        try:
+            conn.close()
+        except OSError:
+            pass
+
+
+class RTError(RuntimeError):
+    """The RT process refused a command, crashed or did not answer."""
+
+
+class RTProcess:
+    """Parent-side handle of the RT process; creates the shared state block and the pipe.
+
+    Typical use (the protocol process)::
+
+        with RTProcess(RTConfig(device="can", device_kw={...})) as rt:
+            rt.start_condition(ConditionSpec(condition=0, trace=".../cond-01_a", limits={"force_N": 12.5}, ...))
+            summary = rt.wait_done(timeout=600)
+    """
+
+    def __init__(self, config: RTConfig | None = None, context: str = "spawn") -> None:
+        self.cfg = config or RTConfig()
+        self.ctx = mp.get_context(context)
+        self.state: SharedState | None = None
+        self.proc: Any = None
+        self.conn: Any = None
+        self.inbox: deque = deque()  # unsolicited messages (fault, task_events, done, exit, ...)
+        self.info: dict[str, Any] = {}
+
+    def start(self, timeout: float = 60.0) -> dict[str, Any]:
+        """Spawn the process and wait for its ``ready`` message (returns its info)."""
+        self.state = SharedState(create=True)
+        cfg = RTConfig(**{**asdict(self.cfg), "state_name": self.state.name})
+        parent_conn, child_conn = self.ctx.Pipe(duplex=True)
+        self.proc = self.ctx.Process(target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True)
+        self.proc.start()
+        child_conn.close()  # so that the child's death is EOF here, and ours is EOF there
+        self.conn = parent_conn
+        msg = self._recv(timeout)
+        if msg[0] != "ready":
+            raise RTError(f"RT process failed to start: {msg[1:]}")
+        self.info = msg[1]
+        return self.info
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
+
+    def _recv(self, timeout: float) -> tuple:
+        if not self.conn.poll(timeout):
+            raise RTError(f"RT process did not answer within {timeout} s")
+        try:
+            return self.conn.recv()
+        except EOFError as exc:
+            raise RTError("RT process ended (pipe closed)") from exc
+
+    def request(self, *msg: Any, timeout: float = 10.0) -> Any:
+        """Send a command and wait for its ``ok``/``error`` reply (other messages go to ``inbox``)."""
+        self.conn.send(msg)
+        deadline = time.monotonic() + timeout
+        while True:
+            reply = self._recv(max(0.0, deadline - time.monotonic()))
+            if reply[0] in ("ok", "error") and reply[1] == msg[0]:
+                if reply[0] == "error":
+                    raise RTError(f"{msg[0]}: {reply[2]}")
+                return reply[2]
+            self.inbox.append(reply)
+            if reply[0] in ("crash", "exit"):
+                raise RTError(f"RT process ended while waiting for {msg[0]!r}: {reply[1:]}")
+
+    def start_condition(self, spec: ConditionSpec, timeout: float = 30.0) -> Any:
+        return self.request("start", spec, timeout=timeout)
+
+    def stop(self, timeout: float = 10.0) -> Any:
+        return self.request("stop", timeout=timeout)
+
+    def estop(self, cause: str = "e-stop", timeout: float = 10.0) -> Any:
+        return self.request("estop", cause, timeout=timeout)
+
+    def reset(self, timeout: float = 10.0) -> Any:
+        return self.request("reset", timeout=timeout)
+
+    def ping(self, timeout: float = 10.0) -> Any:
+        return self.request("ping", timeout=timeout)
+
+    def messages(self, timeout: float = 0.0) -> list[tuple]:
+        """Collect the unsolicited messages that arrived (waiting up to ``timeout`` s for the first)."""
+        out = list(self.inbox)
+        self.inbox.clear()
+        try:
+            if not out and self.conn.poll(timeout):
+                out.append(self.conn.recv())
+            while self.conn.poll():
+                out.append(self.conn.recv())
+        except EOFError:
+            pass
+        return out
+
+    def wait_for(self, kind: str, timeout: float = 60.0) -> tuple:
+        """Wait for the next message of ``kind`` (e.g. ``"done"``, ``"fault"``); others stay in ``inbox``."""
+        for i, m in enumerate(self.inbox):
+            if m[0] == kind:
+                del self.inbox[i]
+                return m
+        deadline = time.monotonic() + timeout
+        while True:
+            m = self._recv(max(0.0, deadline - time.monotonic()))
+            if m[0] == kind:
+                return m
+            self.inbox.append(m)
+            if m[0] == "exit" and kind != "exit":
+                raise RTError(f"RT process exited while waiting for {kind!r}: {m[1]}")
+
+    def wait_done(self, timeout: float = 600.0) -> dict[str, Any]:
+        """The ``done`` summary of the running condition."""
+        return self.wait_for("done", timeout)[1]
+
+    def shutdown(self, timeout: float = 10.0) -> None:
+        """Ask the process to end (it stops any condition first); kill it if it does not."""
+        if self.proc is None:
+            return
+        try:
+            if self.proc.is_alive():
+                self.request("shutdown", timeout=timeout)
+        except (RTError, OSError, EOFError, BrokenPipeError):
+            pass
+        self.proc.join(timeout)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(timeout)
+        try:
+            while self.conn.poll():
+                self.inbox.append(self.conn.recv())
+        except (EOFError, OSError):
+            pass
+        self.conn.close()
+        if self.state is not None:
+            self.state.close()
+            self.state = None
+        self.proc = None
+
+    def __enter__(self) -> RTProcess:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()

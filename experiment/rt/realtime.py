@@ -1,0 +1,122 @@
+"""Make the current process fit for a 1 kHz loop, as far as the system permits, and say what could not be done.
+
+Steps (each optional, each reported):
+
+* ``SCHED_FIFO`` at ``priority`` (needs root or CAP_SYS_NICE / an rtprio rlimit). The kernel's RT throttling
+  (``/proc/sys/kernel/sched_rt_runtime_us``) still leaves 5 % of each second to other tasks, so a runaway loop
+  cannot freeze the machine;
+* CPU pinning with ``sched_setaffinity`` (default: the last CPU, away from CPU 0 where most interrupts land);
+* ``mlockall(MCL_CURRENT | MCL_FUTURE)`` so page faults cannot stall a tick;
+* single-threaded BLAS/OpenMP via ``threadpoolctl`` (and the ``*_NUM_THREADS`` variables for libraries loaded
+  later) so a numpy call inside the tick never wakes a thread pool;
+* ``gc.collect(); gc.freeze()`` so the start-up objects are never scanned again; :func:`gc_pause` additionally
+  disables the collector for the duration of a condition (the loop allocates no containers per tick).
+
+:func:`apply_realtime` never raises for a permission problem: the returned :class:`RealtimeReport` lists what was
+applied and what failed, and ``str(report)`` is the one-line note printed by the RT process and the benchmark.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import gc
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
+_keep: list[Any] = []  # keeps the threadpoolctl limiter alive for the life of the process
+
+
+@dataclass
+class RealtimeReport:
+    """What :func:`apply_realtime` did (``applied``) and could not do (``failed``, with the reason)."""
+
+    applied: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def __str__(self) -> str:
+        s = "real-time: " + (", ".join(self.applied) if self.applied else "nothing applied")
+        if self.failed:
+            s += "; NOT applied: " + "; ".join(self.failed)
+        return s
+
+    def as_dict(self) -> dict[str, list[str]]:
+        return {"applied": list(self.applied), "failed": list(self.failed)}
+
+
+def apply_realtime(
+    priority: int | None = 50,
+    cpu: int | None = -1,
+    lock_memory: bool = True,
+    blas_threads: int | None = 1,
+    freeze_gc: bool = True,
+) -> RealtimeReport:
+    """Apply the steps above to the calling process. ``priority=None``, ``cpu=None`` etc. skip a step;
+    ``cpu=-1`` means the last CPU this process may run on."""
+    rep = RealtimeReport()
+    if blas_threads is not None:
+        for k in _BLAS_ENV:
+            os.environ[k] = str(blas_threads)
+        try:
+            from threadpoolctl import threadpool_limits
+
+            _keep.append(threadpool_limits(limits=blas_threads))
+            rep.applied.append(f"BLAS threads={blas_threads}")
+        except ImportError:
+            rep.failed.append("threadpoolctl not installed (only the *_NUM_THREADS variables were set)")
+    if cpu is not None:
+        try:
+            allowed = sorted(os.sched_getaffinity(0))
+            target = allowed[-1] if cpu == -1 else cpu
+            os.sched_setaffinity(0, {target})
+            rep.applied.append(f"pinned to CPU {target}")
+        except (OSError, ValueError, AttributeError) as exc:
+            rep.failed.append(f"CPU pinning ({exc})")
+    if priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            rep.applied.append(f"SCHED_FIFO priority {priority}")
+        except (OSError, AttributeError) as exc:
+            rep.failed.append(f"SCHED_FIFO ({exc}; running SCHED_OTHER)")
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+            rep.applied.append("memory locked")
+        except (OSError, AttributeError) as exc:
+            rep.failed.append(f"mlockall ({exc})")
+    if freeze_gc:
+        gc.collect()
+        gc.freeze()
+        rep.applied.append("gc frozen")
+    return rep
+
+
+def drop_realtime() -> None:
+    """Return the calling process to SCHED_OTHER (used after a benchmark or before heavy non-RT work)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+@contextlib.contextmanager
+def gc_pause() -> Iterator[None]:
+    """Disable the cyclic collector for the block (a condition), then collect and re-freeze between conditions."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+        gc.collect()
+        gc.freeze()
