@@ -1,0 +1,257 @@
+"""The CAN message set of the handle (``phri.dbc``): a strict codec with CRC-8, and the bus-load arithmetic.
+
+Every frame of ``phri.dbc`` is classic CAN (11-bit id, at most 8 data bytes) and ends with a ``Crc`` byte:
+CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) over the two id bytes (little-endian) followed by the
+preceding data bytes. :class:`FrameCodec` encodes with cantools' strict range checks (an out-of-range or
+non-finite value raises :class:`FrameRangeError` before anything reaches a bus) and decodes with the checks the
+DBC implies (length, checksum, every signal inside its [min, max]); a bad frame raises :class:`FrameError`.
+
+``python -m experiment.devices.can_config`` prints the frame table and the bus load at the device rate
+(the numbers in ``docs/can-bus.md`` come from :func:`bus_load_table`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import cantools
+from cantools.database.can import Database, Message
+
+DBC_PATH = Path(__file__).with_name("phri.dbc")
+
+# Frame ids (must match phri.dbc; checked by the tests).
+ID_FAULT = 0x010
+ID_REQUEST = 0x020
+ID_FORCE_CMD = 0x040
+ID_POSITION = 0x100
+ID_VELOCITY = 0x101
+ID_FORCE = 0x102
+ID_HEARTBEAT = 0x701
+
+STATUS_IDS = (ID_POSITION, ID_VELOCITY, ID_FORCE)  # the frames of one period's sample
+
+# Device states (signal ``State``) and host requests (signal ``Request``).
+STATE_INACTIVE, STATE_ACTIVE, STATE_ERROR = 0, 1, 2
+REQ_NOP, REQ_ENABLE, REQ_DISABLE, REQ_RESET = 0, 1, 2, 3
+
+SEQ_BITS = 12  # width of the Seq signal in the status frames
+SEQ_MOD = 1 << SEQ_BITS
+
+
+class FrameError(ValueError):
+    """A received frame failed its length, checksum or range check (or has an unknown id)."""
+
+
+class FrameRangeError(FrameError):
+    """A value to encode, or a decoded value, lies outside its signal's [min, max] (or is not finite)."""
+
+
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc8(frame_id: int, data: bytes | bytearray | memoryview) -> int:
+    """CRC-8/SAE-J1850 over ``frame_id`` (2 bytes, little-endian) then ``data``."""
+    crc = 0xFF
+    for b in (frame_id & 0xFF, (frame_id >> 8) & 0xFF):
+        crc = _CRC_TABLE[crc ^ b]
+    for b in data:
+        crc = _CRC_TABLE[crc ^ b]
+    return crc ^ 0xFF
+
+
+@lru_cache(maxsize=4)
+def load_dbc(path: str | Path = DBC_PATH) -> Database:
+    """Load (once) and return the cantools database; ``strict`` rejects overlapping signals."""
+    return cantools.database.load_file(str(path), strict=True)
+
+
+@dataclass(frozen=True)
+class _Limits:
+    name: str
+    lo: float
+    hi: float
+    tol: float  # half a quantisation step (the decoded value of the limit may round past it)
+
+
+class FrameCodec:
+    """Encode/decode the frames of ``phri.dbc`` with CRC and strict ranges; one instance per bus user."""
+
+    def __init__(self, path: str | Path = DBC_PATH) -> None:
+        self.db = load_dbc(path)
+        self.by_id: dict[int, Message] = {m.frame_id: m for m in self.db.messages}
+        self._limits: dict[int, tuple[_Limits, ...]] = {}
+        for m in self.db.messages:
+            if m.signals[-1].name != "Crc" or m.signals[-1].start != 8 * (m.length - 1):
+                raise ValueError(f"{path}: {m.name}: the last byte must be the Crc signal")
+            self._limits[m.frame_id] = tuple(
+                _Limits(s.name, float(s.minimum), float(s.maximum), abs(s.scale) / 2) for s in m.signals[:-1]
+            )
+
+    def message(self, frame_id: int) -> Message:
+        return self.by_id[frame_id]
+
+    def encode(self, frame_id: int, values: dict[str, float]) -> bytes:
+        """Frame payload for ``values`` (physical units; ``Crc`` is filled in). Raises FrameRangeError."""
+        msg = self.by_id[frame_id]
+        for lim in self._limits[frame_id]:
+            v = values[lim.name]
+            if not math.isfinite(v):
+                raise FrameRangeError(f"{msg.name}.{lim.name}: value {v!r} is not finite")
+            if v < lim.lo or v > lim.hi:
+                raise FrameRangeError(f"{msg.name}.{lim.name}: {v!r} outside [{lim.lo:g}, {lim.hi:g}]")
+        values["Crc"] = 0
+        try:
+            data = bytearray(msg.encode(values, scaling=True, padding=False, strict=True))
+        except cantools.database.EncodeError as exc:
+            raise FrameRangeError(f"{msg.name}: {exc}") from exc
+        data[-1] = crc8(frame_id, memoryview(data)[:-1])
+        return bytes(data)
+
+    def encode_raw(self, frame_id: int, raw: dict[str, int]) -> bytes:
+        """Frame payload from raw integers *without* range checks (fault injection only); CRC is valid."""
+        msg = self.by_id[frame_id]
+        raw["Crc"] = 0
+        data = bytearray(msg.encode(raw, scaling=False, padding=False, strict=False))
+        data[-1] = crc8(frame_id, memoryview(data)[:-1])
+        return bytes(data)
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> dict[str, float]:
+        """Physical values of a received frame; raises FrameError (length, CRC, range) or KeyError (unknown id)."""
+        msg = self.by_id[frame_id]
+        if len(data) != msg.length:
+            raise FrameError(f"{msg.name}: {len(data)} data bytes, expected {msg.length}")
+        if crc8(frame_id, memoryview(data)[:-1]) != data[-1]:
+            raise FrameError(f"{msg.name}: checksum mismatch")
+        values = msg.decode(bytes(data), decode_choices=False, scaling=True)
+        for lim in self._limits[frame_id]:
+            v = values[lim.name]
+            if v < lim.lo - lim.tol or v > lim.hi + lim.tol:
+                raise FrameRangeError(f"{msg.name}.{lim.name}: {v!r} outside [{lim.lo:g}, {lim.hi:g}]")
+        return values
+
+    def resolution(self, frame_id: int, signal: str) -> float:
+        """Quantisation step of a signal in its unit (m, m/s, N)."""
+        return abs(self.by_id[frame_id].get_signal_by_name(signal).scale)
+
+
+def frame_bits_worst(dlc: int, extended: bool = False) -> int:
+    """Bits on the wire of one classic CAN data frame with ``dlc`` bytes, worst-case bit stuffing, incl. IFS.
+
+    Stuffed part: SOF, arbitration, control, data, CRC-15 (34 + 8 dlc bits for an 11-bit id, 54 + 8 dlc for
+    29-bit); worst case one stuff bit per 4 after the first: floor((n - 1) / 4). Unstuffed tail: CRC delimiter,
+    ACK slot + delimiter, 7-bit EOF, 3-bit intermission = 13 bits.
+    """
+    if not 0 <= dlc <= 8:
+        raise ValueError(f"classic CAN carries 0..8 data bytes, got {dlc}")
+    n = (54 if extended else 34) + 8 * dlc
+    return n + (n - 1) // 4 + 13
+
+
+def frame_bits_nominal(dlc: int, extended: bool = False) -> int:
+    """Bits of one classic CAN data frame with no stuff bits (the best case), incl. the 3-bit intermission."""
+    return (54 if extended else 34) + 8 * dlc + 13
+
+
+@dataclass(frozen=True)
+class FrameLoad:
+    """One row of the bus-load table."""
+
+    name: str
+    frame_id: int
+    dlc: int
+    rate_hz: float
+    bits_nominal: int
+    bits_worst: int
+    load_nominal: float  # fraction of the bit rate
+    load_worst: float
+
+
+def bus_load_table(period_s: float = 0.001, bitrate: int = 1_000_000, path: str | Path = DBC_PATH) -> list[FrameLoad]:
+    """Bus load per cyclic frame of the DBC at the device period ``period_s`` (s) and ``bitrate`` (bit/s).
+
+    A frame with ``GenMsgCycleTime`` = 1 ms is sent once per device period; longer cycle times scale with it
+    (the heartbeat: every 10 periods). Event frames (fault/state, request) are not counted: they are rare.
+    """
+    rows = []
+    for m in load_dbc(path).messages:
+        if not m.cycle_time:
+            continue
+        rate = 1.0 / (period_s * m.cycle_time)
+        nom, worst = frame_bits_nominal(m.length), frame_bits_worst(m.length)
+        rows.append(
+            FrameLoad(m.name, m.frame_id, m.length, rate, nom, worst, nom * rate / bitrate, worst * rate / bitrate)
+        )
+    return rows
+
+
+def format_bus_load(period_s: float = 0.001, bitrate: int = 1_000_000) -> str:
+    """The bus-load table as Markdown (as quoted in docs/can-bus.md)."""
+    rows = bus_load_table(period_s, bitrate)
+    out = [
+        f"Bus load at {1 / period_s:g} Hz device rate, {bitrate / 1e6:g} Mbit/s, 11-bit ids:",
+        "",
+        "| frame | id | DLC | rate (Hz) | bits (no stuffing) | bits (worst-case stuffing) | load | load worst |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        out.append(
+            f"| {r.name} | 0x{r.frame_id:03X} | {r.dlc} | {r.rate_hz:g} | {r.bits_nominal} | {r.bits_worst} "
+            f"| {100 * r.load_nominal:.1f} % | {100 * r.load_worst:.1f} % |"
+        )
+    tot_n = sum(r.load_nominal for r in rows)
+    tot_w = sum(r.load_worst for r in rows)
+    bits_per_period = sum(r.bits_worst * r.rate_hz * period_s for r in rows)
+    out.append(f"| **total** | | | | | | **{100 * tot_n:.1f} %** | **{100 * tot_w:.1f} %** |")
+    out.append("")
+    out.append(
+        f"Worst case {bits_per_period:.1f} bits = {bits_per_period / bitrate * 1e6:.1f} us of bus time per "
+        f"{period_s * 1e3:g} ms period."
+    )
+    return "\n".join(out)
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+def format_frames() -> str:
+    """The frame/signal table of the DBC as Markdown."""
+    out = [
+        "| id | frame | DLC | sender | cycle | signal | bits | scale | range | unit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m in load_dbc().messages:
+        cycle = f"{m.cycle_time} ms" if m.cycle_time else "event"
+        for i, s in enumerate(m.signals):
+            head = (
+                f"| 0x{m.frame_id:03X} | {m.name} | {m.length} | {m.senders[0]} | {cycle} " if i == 0 else "| | | | | "
+            )
+            sign = "signed " if s.is_signed else ""
+            out.append(
+                f"{head}| {s.name} | {s.start}+{s.length} {sign}| {s.scale:g} | {_num(s.minimum)} .. {_num(s.maximum)} "
+                f"| {s.unit or ''} |"
+            )
+    return "\n".join(out)
+
+
+def main() -> None:
+    print(format_frames())
+    print()
+    print(format_bus_load())
+
+
+if __name__ == "__main__":
+    main()

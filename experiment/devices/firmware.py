@@ -1,0 +1,441 @@
+"""The device firmware emulator: the other end of the CAN bus, running the same :class:`HandleSim` as the sim device.
+
+It owns its own ``can.Bus`` on the same channel as the host (python-can's ``virtual`` interface joins buses only
+inside one process, so it runs as a thread there). Each period it applies the latest force command, advances the
+physics by one period, samples the sensors and sends the status frames (position, velocity, F/T force with the
+device state); every ``heartbeat_periods`` periods a heartbeat with the full sample counter.
+
+State machine: ``INACTIVE`` (motors off) -ENABLE-> ``ACTIVE`` (commanded forces applied) -DISABLE-> ``INACTIVE``;
+the watchdog (no *fresh* command frame -- valid checksum and range, rolling counter changed -- for
+``watchdog_periods`` periods while ``ACTIVE``) moves to ``ERROR``: forces off, a fault frame with ``FaultWatchdog``,
+latched until a RESET request (which goes to ``INACTIVE``; ENABLE is needed again). Every request is answered with
+a fault/state frame.
+
+Clocking:
+
+- ``mode="realtime"``: a thread steps at the device period against absolute deadlines (``t0 + k * period``; a
+  late thread catches up the missed periods, a stall of more than ``max_catchup`` periods is skipped and counted).
+  A command is applied in the period in which it arrived, by its bus timestamp, so a stalled emulator thread does
+  not trip its own watchdog.
+- ``mode="lockstep"``: every received force-command frame steps exactly one period (deterministic; for
+  virtual-time runs and tests). A rejected command frame still steps (with the previous force held) and counts
+  as a missed period for the watchdog. Because there is no device clock, a wall-clock guard
+  ``lockstep_timeout_s`` also trips the watchdog when no command arrives at all while ``ACTIVE``.
+  Each request is also answered with the current period's status frames (re-sent, not re-sampled), so the host
+  can read the first sample before its first command.
+
+Fault injection (:class:`FaultInjector`, ``emulator.faults``) for the tests and the fault matrix: drop status
+frames (single, burst, permanent), corrupt checksums, out-of-range values with a valid checksum, a stuck sensor,
+heartbeat off, bus-off (neither answers nor listens), and host-side bus errors through :class:`FaultyBus`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from typing import Literal
+
+import can
+import numpy as np
+
+from experiment.devices import can_config as cc
+from experiment.devices.base import Human, Sample
+from experiment.devices.sim import HandleSim
+
+Mode = Literal["realtime", "lockstep"]
+Stuck = Literal["force", "position", "all"]
+
+
+class FaultInjector:
+    """Switches flipped by tests (any thread) and consumed by the emulator thread; ``clear()`` restores normal."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.clear()
+
+    def clear(self) -> None:
+        with self._lock:
+            self.drop_periods = 0  # status frames of the next n periods are not sent; -1 = permanently
+            self.corrupt_periods = 0  # next n periods: the position frame's checksum byte is flipped
+            self.range_periods = 0  # next n periods: the position frame carries raw Px beyond the DBC range
+            self.stuck: Stuck | None = None  # sensor repeats the value frozen when this was set
+            self.heartbeat = True  # False: no heartbeat frames
+            self.bus_off = False  # True: the device neither sends nor processes received frames
+            self.host_send_error = False  # FaultyBus.send raises can.CanOperationError
+            self.host_recv_error = False  # FaultyBus.recv raises can.CanOperationError
+
+    def drop(self, n: int = 1) -> None:
+        """Drop the status frames of the next ``n`` periods (``n=-1``: permanently, until ``clear()``)."""
+        with self._lock:
+            self.drop_periods = n
+
+    def corrupt(self, n: int = 1) -> None:
+        """Send the next ``n`` periods' position frame with a wrong checksum."""
+        with self._lock:
+            self.corrupt_periods = n
+
+    def out_of_range(self, n: int = 1) -> None:
+        """Send the next ``n`` periods' position frame with Px beyond the DBC range (checksum valid)."""
+        with self._lock:
+            self.range_periods = n
+
+    def _take(self, name: str) -> bool:
+        """Consume one period of a counted fault; True if it applies to this period."""
+        with self._lock:
+            n = getattr(self, name)
+            if n == 0:
+                return False
+            if n > 0:
+                setattr(self, name, n - 1)
+            return True
+
+
+class FaultyBus(can.BusABC):
+    """A real bus wrapped so that ``faults.host_send_error`` / ``host_recv_error`` make send/recv raise
+    ``can.CanOperationError`` (what an adapter reports on bus-off or a lost USB link). Give it to
+    ``CanDevice(bus=...)``."""
+
+    def __init__(self, bus: can.BusABC, faults: FaultInjector) -> None:
+        self.inner = bus
+        self.faults = faults
+        super().__init__(channel=getattr(bus, "channel_info", "faulty"))
+        self.channel_info = f"faulty({bus.channel_info})"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.faults.host_send_error:
+            raise can.CanOperationError("injected bus error on send (bus-off)")
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.faults.host_recv_error:
+            raise can.CanOperationError("injected bus error on receive")
+        return self.inner.recv(timeout), True
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+class FirmwareEmulator:
+    """The device end of the bus; ``start()`` runs it in a thread, ``stop()`` ends it (also a context manager).
+
+    ``sim`` is the handle physics (default: a :class:`HandleSim` with ``human`` and ``seed``);
+    ``period_s`` (s) the device period; ``watchdog_periods`` the number of periods without a fresh command
+    after which forces go off; ``bus_kwargs`` go to ``can.Bus`` (default the ``virtual`` interface).
+    """
+
+    def __init__(
+        self,
+        channel: str,
+        interface: str = "virtual",
+        *,
+        mode: Mode = "lockstep",
+        sim: HandleSim | None = None,
+        human: Human | None = None,
+        seed: int = 0,
+        period_s: float = 0.001,
+        max_force_N: float = 300.0,
+        watchdog_periods: int = 50,
+        heartbeat_periods: int = 10,
+        lockstep_timeout_s: float = 1.0,
+        max_catchup: int = 50,
+        **bus_kwargs: object,
+    ) -> None:
+        if mode not in ("realtime", "lockstep"):
+            raise ValueError(f"mode must be 'realtime' or 'lockstep', got {mode!r}")
+        if watchdog_periods < 1 or heartbeat_periods < 1:
+            raise ValueError("watchdog_periods and heartbeat_periods must be >= 1")
+        self.mode: Mode = mode
+        self.period_s = period_s
+        self.sim = sim or HandleSim(human=human, dt=period_s, max_force_N=max_force_N, seed=seed)
+        self.watchdog_periods = watchdog_periods
+        self.heartbeat_periods = heartbeat_periods
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.max_catchup = max_catchup
+        self.faults = FaultInjector()
+        self.codec = cc.FrameCodec()
+        self._bus_args = {"interface": interface, "channel": channel, **bus_kwargs}
+        self.bus: can.BusABC | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()  # guards the state machine between the thread and the accessors
+        # device state
+        self.state = cc.STATE_INACTIVE
+        self.watchdog_tripped = False
+        self.cmd_rejected = False  # info bit: a command frame was rejected since the last state frame
+        self.saturated = False  # info bit: a measured value was clamped to its frame range
+        self.cmd = np.zeros(2)  # last fresh commanded force (N)
+        self.applied = np.zeros(2)  # motor force applied over the last period (N)
+        self.missed = 0  # periods without a fresh command while ACTIVE
+        self._last_counter: int | None = None
+        self._req_counter = 0  # counter of the last request answered (echoed in the fault/state frame)
+        self._last_cmd_wall = time.monotonic()
+        self._sample = Sample()
+        self._frozen = Sample()
+        self._frozen_for: Stuck | None = None
+        # statistics
+        self.periods = 0
+        self.commands_rx = 0
+        self.commands_rejected = 0
+        self.frames_tx = 0
+        self.send_errors = 0
+        self.overruns = 0  # realtime: stalls longer than max_catchup periods (skipped)
+        self.late_periods = 0  # realtime: periods stepped after their deadline + one period
+
+    # ---------------------------------------------------------------- lifecycle
+    def start(self) -> FirmwareEmulator:
+        """Open the bus, sample period 0, and start the thread."""
+        if self._thread is not None:
+            raise RuntimeError("emulator already started")
+        self.bus = can.Bus(**self._bus_args)
+        self.sim.sample(self._sample)
+        self._stop.clear()
+        target = self._run_realtime if self.mode == "realtime" else self._run_lockstep
+        self._thread = threading.Thread(target=target, name=f"firmware-{self._bus_args['channel']}", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the bus (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+
+    def __enter__(self) -> FirmwareEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def seq(self) -> int:
+        """Device sample counter of the current period."""
+        return self.sim.seq
+
+    # ---------------------------------------------------------------- threads
+    def _run_lockstep(self) -> None:
+        bus = self.bus
+        assert bus is not None
+        while not self._stop.is_set():
+            try:
+                msg = bus.recv(timeout=0.02)
+            except can.CanError:
+                continue
+            with self._lock:
+                if msg is not None and not self.faults.bus_off:
+                    if msg.arbitration_id == cc.ID_FORCE_CMD:
+                        fresh = self._on_command(msg)
+                        self._step(fresh)
+                    else:
+                        self._on_frame(msg)
+                if self.state == cc.STATE_ACTIVE and time.monotonic() - self._last_cmd_wall > self.lockstep_timeout_s:
+                    self._trip()
+
+    def _run_realtime(self) -> None:
+        bus = self.bus
+        assert bus is not None
+        dt = self.period_s
+        pending: deque[can.Message] = deque()
+        t0 = time.perf_counter()
+        wall_offset = time.time() - t0  # python-can timestamps are time.time()
+        k = 0
+        while not self._stop.is_set():
+            k += 1
+            deadline = t0 + k * dt
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                late = int(-delay / dt)
+                if late > self.max_catchup:
+                    self.overruns += 1
+                    k += late  # skip the stalled periods (the device clock keeps running)
+                    deadline = t0 + k * dt
+                elif late >= 1:
+                    self.late_periods += 1
+            while True:
+                try:
+                    msg = bus.recv(timeout=0.0)
+                except can.CanError:
+                    break
+                if msg is None:
+                    break
+                pending.append(msg)
+            cutoff = deadline + wall_offset
+            with self._lock:
+                fresh = False
+                while pending and pending[0].timestamp <= cutoff:
+                    msg = pending.popleft()
+                    if self.faults.bus_off:
+                        continue
+                    if msg.arbitration_id == cc.ID_FORCE_CMD:
+                        fresh = self._on_command(msg) or fresh
+                    else:
+                        self._on_frame(msg)
+                self._step(fresh)
+
+    # ---------------------------------------------------------------- protocol
+    def _on_command(self, msg: can.Message) -> bool:
+        """Decode a force command; True if it is fresh (valid, counter changed) and was taken."""
+        self.commands_rx += 1
+        try:
+            v = self.codec.decode(cc.ID_FORCE_CMD, msg.data)
+        except cc.FrameError:
+            self.commands_rejected += 1
+            self.cmd_rejected = True
+            return False
+        counter = int(v["Counter"])
+        if counter == self._last_counter:
+            return False
+        self._last_counter = counter
+        self.cmd[0], self.cmd[1] = v["Fx"], v["Fy"]
+        self._last_cmd_wall = time.monotonic()
+        return True
+
+    def _on_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id != cc.ID_REQUEST:
+            return
+        try:
+            r = self.codec.decode(cc.ID_REQUEST, msg.data)
+        except cc.FrameError:
+            self.cmd_rejected = True
+            self._send_state()
+            return
+        req = int(r["Request"])
+        self._req_counter = int(r["Counter"])
+        if req == cc.REQ_ENABLE and self.state == cc.STATE_INACTIVE:
+            self.state = cc.STATE_ACTIVE
+            self.missed = 0
+            self.cmd[:] = 0.0
+            self._last_cmd_wall = time.monotonic()
+        elif req == cc.REQ_DISABLE and self.state == cc.STATE_ACTIVE:
+            self.state = cc.STATE_INACTIVE
+            self.cmd[:] = 0.0
+        elif req == cc.REQ_RESET and self.state == cc.STATE_ERROR:
+            self.state = cc.STATE_INACTIVE
+            self.watchdog_tripped = False
+            self.cmd[:] = 0.0
+            self.missed = 0
+        self._send_state()
+        if self.mode == "lockstep":
+            self._send_status()
+
+    def _trip(self) -> None:
+        self.state = cc.STATE_ERROR
+        self.watchdog_tripped = True
+        self.cmd[:] = 0.0
+        self._send_state()
+
+    def _step(self, fresh: bool) -> None:
+        """One device period: watchdog, apply force, advance the physics, sample, send."""
+        if self.state == cc.STATE_ACTIVE:
+            self.missed = 0 if fresh else self.missed + 1
+            if self.missed >= self.watchdog_periods:
+                self._trip()
+        if self.state == cc.STATE_ACTIVE:
+            self.applied[:] = self.cmd
+        else:
+            self.applied[:] = 0.0
+        self.sim.advance(float(self.applied[0]), float(self.applied[1]))
+        self.sim.sample(self._sample)
+        self.periods += 1
+        if not self.faults.bus_off:
+            self._send_status()
+            if self.faults.heartbeat and self.sim.seq % self.heartbeat_periods == 0:
+                self._send_heartbeat()
+
+    # ---------------------------------------------------------------- frames
+    def _send(self, frame_id: int, data: bytes) -> None:
+        bus = self.bus
+        if bus is None:
+            return
+        try:
+            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            self.frames_tx += 1
+        except can.CanError:
+            self.send_errors += 1
+
+    def _clamp(self, x: float, lo: float, hi: float) -> float:
+        if x < lo:
+            self.saturated = True
+            return lo
+        if x > hi:
+            self.saturated = True
+            return hi
+        return x
+
+    def _measured(self) -> Sample:
+        """This period's sample, with the stuck-sensor fault applied."""
+        s = self._sample
+        stuck = self.faults.stuck
+        if stuck is None:
+            self._frozen_for = None
+            return s
+        if self._frozen_for != stuck:  # freeze now
+            self._frozen_for = stuck
+            self._frozen.p[:], self._frozen.v[:], self._frozen.f[:] = s.p, s.v, s.f
+        out = self._frozen
+        out.t, out.seq = s.t, s.seq
+        if stuck == "force":
+            out.p[:], out.v[:] = s.p, s.v
+        elif stuck == "position":
+            out.f[:] = s.f
+        return out
+
+    def _send_status(self) -> None:
+        f = self.faults
+        if f._take("drop_periods"):
+            return
+        s = self._measured()
+        seq = s.seq % cc.SEQ_MOD
+        c = self._clamp
+        if f._take("range_periods"):
+            pos = self.codec.encode_raw(cc.ID_POSITION, {"Px": (1 << 21) - 1, "Py": 0, "Seq": seq})
+        else:
+            pos = self.codec.encode(
+                cc.ID_POSITION, {"Px": c(s.p[0], -0.2, 0.2), "Py": c(s.p[1], -0.2, 0.2), "Seq": seq}
+            )
+        if f._take("corrupt_periods"):
+            pos = pos[:-1] + bytes([pos[-1] ^ 0x5A])
+        vel = self.codec.encode(cc.ID_VELOCITY, {"Vx": c(s.v[0], -4.0, 4.0), "Vy": c(s.v[1], -4.0, 4.0), "Seq": seq})
+        frc = self.codec.encode(
+            cc.ID_FORCE,
+            {
+                "Fx": c(s.f[0], -300.0, 300.0),
+                "Fy": c(s.f[1], -300.0, 300.0),
+                "Seq": seq,
+                "State": self.state,
+                "Watchdog": int(self.watchdog_tripped),
+            },
+        )
+        self._send(cc.ID_POSITION, pos)
+        self._send(cc.ID_VELOCITY, vel)
+        self._send(cc.ID_FORCE, frc)
+
+    def _flags(self) -> dict[str, float]:
+        return {
+            "State": self.state,
+            "FaultWatchdog": int(self.watchdog_tripped),
+            "FaultCmdRejected": int(self.cmd_rejected),
+            "FaultSaturated": int(self.saturated),
+        }
+
+    def _send_state(self) -> None:
+        if self.faults.bus_off:
+            return
+        v = self._flags()
+        v["Seq"] = self.sim.seq % cc.SEQ_MOD
+        v["ReqCounter"] = self._req_counter
+        self._send(cc.ID_FAULT, self.codec.encode(cc.ID_FAULT, v))
+        self.cmd_rejected = False
+
+    def _send_heartbeat(self) -> None:
+        v = self._flags()
+        v["Uptime"] = self.sim.seq & 0xFFFFFFFF
+        self._send(cc.ID_HEARTBEAT, self.codec.encode(cc.ID_HEARTBEAT, v))
+        self.saturated = False
