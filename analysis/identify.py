@@ -1,0 +1,394 @@
+"""Experiment 1 identification (paper Sec. V.B): per-condition kinematics, ratings and the identified limits.
+
+Per participant x condition, from the 1 kHz trace (``docs/data-layout.md``):
+
+* ``disturbance_m``: position disturbance, the time average of the distance ``|p - c|`` (m) of the handle from
+  the workspace centre ``c = (0, 0)`` over the whole condition (the paper: 144.2, 4275, 6595 um);
+* ``force_x_N``, ``force_y_N``: peak measured interaction force per axis, ``max(|F_max|, |F_min|)`` (N);
+* ``velocity_x_mps``, ``velocity_y_mps``: peak ``|v|`` per axis of the recorded velocity (m/s);
+* ``acceleration_x_mps2``, ``acceleration_y_mps2``: peak ``|a|`` per axis (m/s^2), where ``a`` is the central
+  difference of the recorded velocity after a zero-phase 2nd-order Butterworth low-pass (``ACC_CUTOFF_HZ``
+  = 10 Hz, ``scipy.signal.filtfilt``): differentiating raw 1 kHz velocity would amplify sensor noise by
+  ``1/dt``;
+* ``rating``: the ``exp1_force_rating`` answer (1 weak, 2 normal, 3 high, 4 too high).
+
+The rule (configurable, :data:`DEFAULT_RULE`): a condition is *comfortable* when at least ``min_fraction`` of
+the participants who rated it gave a rating <= ``max_rating``; the identified limits are the ``statistic`` (mean,
+median or max over participants) of the per-participant peaks of the highest comfortable condition (by peak
+force), on ``axis`` (``x``, ``y`` or ``max`` = the larger of the two axes per participant).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+from scipy import signal
+
+from analysis.load import Study, load_sessions
+from experiment import __version__
+from experiment.errors import UserError
+from experiment.storage.timeseries import read_timeseries
+
+FORMAT = "phri-constraints/1"
+ACC_CUTOFF_HZ = 10.0
+ACC_FILTER_ORDER = 2
+CENTER_M = (0.0, 0.0)
+DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "mean", "axis": "max"}
+STATISTICS = ("mean", "median", "max")
+AXES = ("x", "y", "max")
+METRICS = ("force", "velocity", "acceleration")
+UNITS = {"force": "N", "velocity": "mps", "acceleration": "mps2"}
+LIMIT_KEYS = {"force": "force_N", "velocity": "velocity_mps", "acceleration": "acceleration_mps2"}
+
+
+# ----------------------------------------------------------------------------------------------------- the rule
+def validate_rule(rule: dict, source: str = "--rule") -> dict:
+    """Complete ``rule`` with defaults and check it; UserError names ``source`` and the key."""
+    if not isinstance(rule, dict):
+        raise UserError(f"{source}: expected a mapping of rule keys")
+    unknown = sorted(set(rule) - set(DEFAULT_RULE))
+    if unknown:
+        raise UserError(f"{source}: {unknown[0]}: unknown rule key (known: {', '.join(DEFAULT_RULE)})")
+    out = {**DEFAULT_RULE, **rule}
+    try:
+        out["max_rating"] = int(out["max_rating"])
+        out["min_fraction"] = float(out["min_fraction"])
+    except (TypeError, ValueError):
+        raise UserError(f"{source}: max_rating / min_fraction: must be numbers") from None
+    if not 1 <= out["max_rating"] <= 4:
+        raise UserError(f"{source}: max_rating: must be 1..4 (1 weak, 2 normal, 3 high, 4 too high)")
+    if not 0.0 < out["min_fraction"] <= 1.0:
+        raise UserError(f"{source}: min_fraction: must be in (0, 1]")
+    if out["statistic"] not in STATISTICS:
+        raise UserError(f"{source}: statistic: must be one of {', '.join(STATISTICS)}")
+    if out["axis"] not in AXES:
+        raise UserError(f"{source}: axis: must be one of {', '.join(AXES)}")
+    return out
+
+
+def parse_rule(text: str | None) -> dict:
+    """``--rule``: None (defaults), a YAML file path, or ``key=value,key=value`` (e.g. ``axis=x,min_fraction=0.6``)."""
+    if text is None:
+        return dict(DEFAULT_RULE)
+    path = Path(text)
+    if path.suffix in (".yaml", ".yml", ".json"):
+        try:
+            raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read rule file ({exc.strerror})") from None
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from None
+        return validate_rule(raw, str(path))
+    rule: dict[str, Any] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = part.partition("=")
+        if not sep:
+            raise UserError(f"--rule: {part!r}: expected key=value")
+        rule[key.strip()] = value.strip()
+    return validate_rule(rule)
+
+
+# ------------------------------------------------------------------------------------------------- trace metrics
+def acceleration(t: np.ndarray, v: np.ndarray, cutoff_hz: float = ACC_CUTOFF_HZ) -> np.ndarray:
+    """Acceleration (m/s^2) from velocity samples (m/s) at times ``t`` (s): zero-phase Butterworth low-pass of
+    order :data:`ACC_FILTER_ORDER` at ``cutoff_hz``, then central differences."""
+    if len(t) < 2:
+        return np.zeros_like(v)
+    dt = float(np.median(np.diff(t)))
+    fs = 1.0 / dt
+    b, a = signal.butter(ACC_FILTER_ORDER, cutoff_hz / (fs / 2.0))
+    padlen = 3 * max(len(a), len(b))
+    vf = signal.filtfilt(b, a, v) if len(v) > padlen else v
+    return np.gradient(vf, t)
+
+
+def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -> dict[str, float]:
+    """Disturbance (m), per-axis peak force (N), velocity (m/s), acceleration (m/s^2) of one condition's trace."""
+    if len(trace) < 2:
+        raise ValueError("trace has fewer than 2 samples")
+    t = trace["t"].to_numpy()
+    out = {"duration_s": float(t[-1] - t[0]), "samples": len(trace)}
+    dist = np.hypot(trace["px"].to_numpy() - center[0], trace["py"].to_numpy() - center[1])
+    out["disturbance_m"] = float(dist.mean())
+    for ax in ("x", "y"):
+        f = trace[f"f{ax}"].to_numpy()
+        v = trace[f"v{ax}"].to_numpy()
+        out[f"force_{ax}_N"] = float(max(abs(f.max()), abs(f.min())))
+        out[f"velocity_{ax}_mps"] = float(np.abs(v).max())
+        out[f"acceleration_{ax}_mps2"] = float(np.abs(acceleration(t, v)).max())
+    return out
+
+
+def find_trace(session_dir: Path, condition: str) -> Path | None:
+    """The ``cond-NN_<condition>`` stem of a session folder (None when not recorded)."""
+    hits = sorted(Path(session_dir).glob(f"cond-[0-9]*_{condition}.json"))
+    if len(hits) > 1:
+        raise UserError(f"{session_dir}: condition {condition}: {len(hits)} traces ({hits[0].name}, ...)")
+    return hits[0].with_suffix("") if hits else None
+
+
+def exp1_metrics(study: Study) -> pd.DataFrame:
+    """One row per participant x condition: :func:`trace_metrics` plus ``rating`` and ``has_trace``."""
+    ratings = study.ratings.set_index(["participant", "condition"])
+    rows = []
+    for s in study.sessions:
+        for c in study.condition_ids:
+            row: dict[str, Any] = {"participant": s["participant"], "condition": c}
+            key = (s["participant"], c)
+            row["rating"] = float(ratings.loc[key, "force"]) if key in ratings.index else math.nan
+            stem = find_trace(Path(s["path"]), c)
+            row["has_trace"] = stem is not None
+            if stem is not None:
+                try:
+                    row.update(trace_metrics(read_timeseries(stem)))
+                except (KeyError, ValueError) as exc:
+                    raise UserError(f"{stem.with_suffix('.f64')}: unusable trace ({exc})") from None
+            rows.append(row)
+    df = pd.DataFrame(rows)
+    df["condition"] = pd.Categorical(df["condition"], categories=study.condition_ids, ordered=True)
+    return df
+
+
+def _axis_value(df: pd.DataFrame, metric: str, axis: str) -> pd.Series:
+    u = UNITS[metric]
+    if axis == "max":
+        return np.maximum(df[f"{metric}_x_{u}"], df[f"{metric}_y_{u}"])
+    return df[f"{metric}_{axis}_{u}"]
+
+
+def rating_distribution(metrics: pd.DataFrame, study: Study) -> pd.DataFrame:
+    """Counts and fractions of each rating option per condition (``condition, value, label, count, fraction``)."""
+    inst = study.instruments["exp1_force_rating"]
+    rows = []
+    for c in study.condition_ids:
+        r = metrics.loc[metrics["condition"] == c, "rating"].dropna()
+        for opt in inst.options:
+            k = int((r == opt.value).sum())
+            rows.append(
+                {
+                    "condition": c,
+                    "value": opt.value,
+                    "label": opt.label,
+                    "count": k,
+                    "fraction": k / len(r) if len(r) else math.nan,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFrame:
+    """Per-condition summary the rule chooses from: the rule's statistic of the per-participant peaks, the mean
+    disturbance, the rating counts and whether the condition counts as comfortable."""
+    inst = study.instruments["exp1_force_rating"]
+    agg = {"mean": np.mean, "median": np.median, "max": np.max}[rule["statistic"]]
+    rows = []
+    for cond in study.conditions:
+        c = str(cond["id"])
+        d = metrics[(metrics["condition"] == c)]
+        traced = d[d["has_trace"]]
+        rated = d["rating"].dropna()
+        row: dict[str, Any] = {
+            "condition": c,
+            "peak_N": float(cond["peak_N"]) if "peak_N" in cond else None,
+            "n_traces": len(traced),
+            "n_ratings": len(rated),
+        }
+        for m in METRICS:
+            vals = _axis_value(traced, m, rule["axis"]).to_numpy() if len(traced) else np.zeros(0)
+            row[LIMIT_KEYS[m]] = float(agg(vals)) if len(vals) else math.nan
+        row["disturbance_m"] = float(traced["disturbance_m"].mean()) if len(traced) else math.nan
+        row["ratings"] = {o.label: int((rated == o.value).sum()) for o in inst.options}
+        frac = float((rated <= rule["max_rating"]).mean()) if len(rated) else math.nan
+        row["fraction_comfortable"] = frac
+        row["comfortable"] = bool(len(rated) and frac >= rule["min_fraction"] and len(traced))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def choose_limits(summary: pd.DataFrame, rule: dict, source: str = "") -> dict[str, Any]:
+    """The limits of the highest comfortable condition (by ``peak_N``, else protocol order)."""
+    ok = summary[summary["comfortable"]]
+    if ok.empty:
+        fr = ", ".join(f"{r.condition}: {r.fraction_comfortable:.2f}" for r in summary.itertuples())
+        raise UserError(
+            f"{source}: no condition meets the rule (>= {rule['min_fraction']:g} of ratings <= {rule['max_rating']});"
+            f" fractions {fr}"
+        )
+    chosen = ok.sort_values("peak_N", kind="stable").iloc[-1] if ok["peak_N"].notna().all() else ok.iloc[-1]
+    limits = {LIMIT_KEYS[m]: float(chosen[LIMIT_KEYS[m]]) for m in METRICS}
+    bad = [k for k, v in limits.items() if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise UserError(f"{source}: condition {chosen['condition']}: {', '.join(bad)} not positive/finite")
+    return {"condition": str(chosen["condition"]), **limits}
+
+
+# ------------------------------------------------------------------------------------------------ Fig. 8 data
+def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
+    """Measured force averaged over participants on a common time grid (step ``dt_s``, s; up to the shortest
+    trace of the condition): columns ``condition, t, n, fx_mean, fx_sd, fy_mean, fy_sd`` (N; SD over
+    participants, ddof 1)."""
+    frames = []
+    for c in study.condition_ids:
+        traces = []
+        for s in study.sessions:
+            stem = find_trace(Path(s["path"]), c)
+            if stem is not None:
+                tr = read_timeseries(stem)
+                if len(tr) >= 2:
+                    traces.append(tr)
+        if not traces:
+            continue
+        t_end = min(float(tr["t"].iloc[-1]) for tr in traces)
+        grid = np.arange(0.0, t_end + 1e-12, dt_s)
+        out = {"condition": c, "t": grid, "n": len(traces)}
+        for ax in ("x", "y"):
+            stack = np.vstack([np.interp(grid, tr["t"].to_numpy(), tr[f"f{ax}"].to_numpy()) for tr in traces])
+            out[f"f{ax}_mean"] = stack.mean(axis=0)
+            out[f"f{ax}_sd"] = stack.std(axis=0, ddof=1) if len(traces) > 1 else np.zeros_like(grid)
+        frames.append(pd.DataFrame(out))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+# ----------------------------------------------------------------------------------------------- whole pipeline
+def identify(data: str | Path, rule: dict | None = None, include_pilot: bool = False) -> dict[str, Any]:
+    """Read the Exp 1 sessions of ``data`` and apply ``rule``; returns ``{"study", "metrics", "distribution",
+    "summary", "limits", "rule"}``."""
+    rule = validate_rule(rule or {})
+    study = load_sessions(data, experiment="exp1", include_pilot=include_pilot)
+    for c in study.conditions:
+        if "peak_N" not in c:
+            raise UserError(f"{study.sessions[0]['path']}/session.json: conditions[{c['id']}].peak_N: missing")
+    metrics = exp1_metrics(study)
+    summary = per_condition(metrics, study, rule)
+    limits = choose_limits(summary, rule, str(data))
+    return {
+        "study": study,
+        "metrics": metrics,
+        "distribution": rating_distribution(metrics, study),
+        "summary": summary,
+        "limits": limits,
+        "rule": rule,
+    }
+
+
+def _plain(v: Any) -> Any:
+    """YAML-safe plain Python values (no numpy scalars, NaN -> None)."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def constraints_document(result: dict[str, Any]) -> dict[str, Any]:
+    """The ``phri-constraints/1`` mapping for an :func:`identify` result."""
+    study: Study = result["study"]
+    lim = result["limits"]
+    summary = result["summary"].to_dict("records")
+    return _plain(
+        {
+            "format": FORMAT,
+            "force_N": lim["force_N"],
+            "velocity_mps": lim["velocity_mps"],
+            "acceleration_mps2": lim["acceleration_mps2"],
+            "rule": {**result["rule"], "chosen_condition": lim["condition"]},
+            "per_condition": summary,
+            "provenance": {
+                "sessions": [
+                    {
+                        "participant": s["participant"],
+                        "path": s["path"],
+                        "status": s["status"],
+                        "protocol_sha256": s["protocol_sha256"],
+                        "software_version": s["software_version"],
+                    }
+                    for s in study.sessions
+                ],
+                "software_version": __version__,
+                "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                "pilot": bool(study.pilot),
+                "data": study.source,
+                "acceleration_filter": f"butterworth order {ACC_FILTER_ORDER}, {ACC_CUTOFF_HZ:g} Hz, zero-phase",
+            },
+        }
+    )
+
+
+def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:
+    """Write the constraint file; never replaces an existing file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = "# phri identify: Experiment 1 limits (force N, velocity m/s, acceleration m/s^2)\n" + yaml.safe_dump(
+        doc, sort_keys=False, default_flow_style=None, width=120
+    )
+    try:
+        with open(path, "x", encoding="utf-8") as fh:
+            fh.write(text)
+    except FileExistsError:
+        raise UserError(f"{path}: already exists; refusing to overwrite (choose another --out)") from None
+    return path
+
+
+def load_constraints(path: str | Path) -> dict[str, Any]:
+    """Read and validate a ``phri-constraints/1`` file; UserError names the file and the field."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from None
+    if not isinstance(doc, dict):
+        raise UserError(f"{path}:1: expected a mapping")
+
+    def line(key: str) -> int:
+        for i, ln in enumerate(text.splitlines(), 1):
+            if ln.startswith(f"{key}:"):
+                return i
+        return 1
+
+    if doc.get("format") != FORMAT:
+        raise UserError(f"{path}:{line('format')}: format: expected {FORMAT}, got {doc.get('format')!r}")
+    required = ("force_N", "velocity_mps", "acceleration_mps2", "rule", "per_condition", "provenance")
+    for key in required:
+        if key not in doc:
+            raise UserError(f"{path}:1: {key}: missing")
+    unknown = sorted(set(doc) - {"format", *required})
+    if unknown:
+        raise UserError(f"{path}:{line(unknown[0])}: {unknown[0]}: unknown key")
+    for key in ("force_N", "velocity_mps", "acceleration_mps2"):
+        v = doc[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+            raise UserError(f"{path}:{line(key)}: {key}: must be a positive number, got {v!r}")
+        doc[key] = float(v)
+    if not isinstance(doc["rule"], dict):
+        raise UserError(f"{path}:{line('rule')}: rule: expected a mapping")
+    rule = {k: v for k, v in doc["rule"].items() if k != "chosen_condition"}
+    validate_rule(rule, f"{path}:{line('rule')}: rule")
+    if not isinstance(doc["per_condition"], list):
+        raise UserError(f"{path}:{line('per_condition')}: per_condition: expected a list")
+    prov = doc["provenance"]
+    if not isinstance(prov, dict):
+        raise UserError(f"{path}:{line('provenance')}: provenance: expected a mapping")
+    for key in ("sessions", "software_version", "created", "pilot"):
+        if key not in prov:
+            raise UserError(f"{path}:{line('provenance')}: provenance.{key}: missing")
+    if not isinstance(prov["sessions"], list):
+        raise UserError(f"{path}:{line('provenance')}: provenance.sessions: expected a list")
+    if not isinstance(prov["pilot"], bool):
+        raise UserError(f"{path}:{line('provenance')}: provenance.pilot: expected true/false")
+    return doc
