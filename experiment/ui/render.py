@@ -254,9 +254,9 @@ class Renderer:
         w, h = surf.get_size()
         centre = to_px(cfg, (w, h), 0.0, 0.0)
         r = self._radius_px(cfg.centre_radius_m)
-        pygame.draw.circle(surf, c.centre, centre, r)
         pygame.draw.line(surf, c.muted, (centre[0] - 3 * r, centre[1]), (centre[0] + 3 * r, centre[1]), 1)
         pygame.draw.line(surf, c.muted, (centre[0], centre[1] - 3 * r), (centre[0], centre[1] + 3 * r), 1)
+        pygame.draw.circle(surf, c.centre, centre, r)
         if caption:
             self.blit_text(surf, caption, (w // 2, h - 40), self.font_small, c.muted)
         self._status_line(surf, state)
