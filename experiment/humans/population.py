@@ -53,14 +53,14 @@ class Participant:
     effort_rate_per_s: float  # Exp 2 growth of the extra push when stuck (fraction of strength per s), 0.3..1.5
     force_noise_N: float  # motor noise std, 0.05..0.3
     # --- questionnaire response model (experiment.humans.responses) ---
-    comfort_force_N: float  # peak force rated neither comfortable nor uncomfortable, 8..25
-    comfort_spread_N: float  # force change from neutral to ~ +/-46 comfort, 6..20
+    comfort_force_N: float  # peak force rated neither comfortable nor uncomfortable, 9..28
+    comfort_spread_N: float  # force change from neutral to ~ -46 comfort (logistic scale), 6..18
     comfort_bias: float  # personal offset on the comfort line, -40..40
     expected_force_N: float  # force the participant expects from such a device (surprise is about it), 6..30
     safety_bias: float  # personal offset on the Godspeed items (scale points), -1..1
     surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
     force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
-    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.01..0.06
+    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.015..0.08
     answer_noise: float  # per-answer noise of the Godspeed items (scale points), 0.3..0.9
     comfort_noise: float  # per-answer noise on the comfort line, 8..30
 
@@ -97,14 +97,14 @@ def draw_participant(seed: int, participant_id: str) -> Participant:
     mt = _lognormal(rng, 0.55, 0.2, 0.35, 0.9)
     effort = _lognormal(rng, 0.7, 0.35, 0.3, 1.5)
     noise = _lognormal(rng, 0.12, 0.4, 0.05, 0.3)
-    comfort_f = _lognormal(rng, 14.0, 0.25, 8.0, 25.0)
-    spread = _lognormal(rng, 11.0, 0.25, 6.0, 20.0)
+    comfort_f = _lognormal(rng, 16.0, 0.2, 9.0, 28.0)
+    spread = _lognormal(rng, 10.0, 0.2, 6.0, 18.0)
     c_bias = _normal(rng, 0.0, 15.0, -40.0, 40.0)
     expected = _lognormal(rng, 14.0, 0.3, 6.0, 30.0)
     s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
     q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
     r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)
-    tol = _lognormal(rng, 0.03, 0.35, 0.01, 0.06)
+    tol = _lognormal(rng, 0.04, 0.3, 0.015, 0.08)
     a_noise = _normal(rng, 0.6, 0.12, 0.3, 0.9)
     c_noise = _normal(rng, 18.0, 5.0, 8.0, 30.0)
     return Participant(

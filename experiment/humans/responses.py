@@ -1,0 +1,159 @@
+"""Questionnaire response model of the simulated participants (used by ``phri pilot``).
+
+After each condition the runner condenses what the participant experienced into a small summary
+(:func:`summarize_exp1`, :func:`summarize_exp2`) and asks for the answers (:func:`respond_exp1`,
+:func:`respond_exp2`). Answers are ``{instrument: {item: value or None}}`` on each item's own orientation as
+defined in ``questionnaires/*.yaml`` (e.g. ``quiescent_surprised`` 5 = surprised); ``None`` is a missing answer.
+
+Exp 2 (Godspeed V and comfort), with ``F`` the peak interaction force (N), ``B`` the fraction of targets missed
+(the device felt like a solid body) and participant parameters from
+:class:`~experiment.humans.population.Participant`:
+
+    S         = 1 / (1 + exp(-(F - comfort_force_N) / comfort_spread_N))     felt intensity, 0..1
+    comfort   = 100 (1 - 2 S) - 10 B + comfort_bias + N(0, comfort_noise)      clipped to -100..100, integer
+    relaxed   = 4.69 - 2.2 S           + safety_bias  + N(0, answer_noise)     anxious(1)..relaxed(5)
+    calm      = 3.35 - 0.5 S - 0.6 B   + safety_bias  + N(0, answer_noise)     agitated(1)..calm(5)
+    surprised = 2.5 + 0.6 |ln(F / expected_force_N)| + 0.6 B + surprise_bias + N(0, answer_noise)
+
+each Godspeed item rounded and clipped to 1..5. Surprise is about the mismatch with the force the participant
+expected, so it is lowest near the identified force (as in the paper) and rises for much weaker or stronger
+devices. Calibrated so that peak forces of ~10, 16, 27 N and a blocked ~40 N (what the simulated humans feel
+at limits of 6.25, 12.5, 25 and 250 N) give condition means near the paper's (comfort 27, -1, -56, -80;
+perceived safety 3.46, 3.38, 3.00, lowest at 250 N).
+
+Exp 1 (force rating 1 weak, 2 normal, 3 high, 4 too high): a latent ``L = ln F + force_rating_bias + N(0, 0.2)``
+is cut at ln 4.5, ln 7 and ln 16 N; a peak position disturbance above the participant's ``tolerance_m`` (the
+handle was not controllable) makes the answer 4. With the simulated Exp 1 humans (peak force ~1.1 x the pulse
+peak) about 2/3 of the participants rate the 8 N condition "high", as in the paper.
+
+Missing answers: each Godspeed item is skipped with probability ``missing_item_prob``; the comfort line and the
+force rating are required by their instruments, so their missing probabilities default to 0 (set them to model
+a lost sheet). All draws come from the ``rng`` the caller passes, in a fixed order.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from experiment.humans.population import Participant
+
+Answers = dict[str, dict[str, float | int | None]]
+
+EXP1_CUTS_N = (4.5, 7.0, 16.0)  # weak | normal | high | too high boundaries of the latent peak force (N)
+
+
+@dataclass(frozen=True)
+class ResponseConfig:
+    """Probabilities (0..1) that an answer is missing."""
+
+    missing_item_prob: float = 0.02
+    missing_comfort_prob: float = 0.0
+    missing_force_prob: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("missing_item_prob", "missing_comfort_prob", "missing_force_prob"):
+            val = getattr(self, name)
+            if not 0.0 <= val <= 1.0:
+                raise ValueError(f"{name}: must be in 0..1, got {val}")
+
+
+def _peak_and_rms(p: np.ndarray, f: np.ndarray) -> tuple[float, float, float]:
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    f = np.asarray(f, dtype=float).reshape(-1, 2)
+    if len(p) == 0 or len(f) == 0:
+        raise ValueError("summary of an empty trace")
+    r = np.hypot(p[:, 0], p[:, 1])
+    return float(np.hypot(f[:, 0], f[:, 1]).max()), float(np.sqrt(np.mean(r**2))), float(r.max())
+
+
+def summarize_exp1(p: np.ndarray, f: np.ndarray) -> dict[str, float]:
+    """Summary of an Exp 1 condition from the trace: ``p`` (N, 2) handle position (m), ``f`` (N, 2) measured
+    interaction force (N). Keys: ``peak_force_N`` (max |f|), ``rms_error_m`` (RMS distance from the centre),
+    ``peak_disturbance_m`` (max distance from the centre)."""
+    peak, rms, pmax = _peak_and_rms(p, f)
+    return {"peak_force_N": peak, "rms_error_m": rms, "peak_disturbance_m": pmax}
+
+
+def summarize_exp2(p: np.ndarray, f: np.ndarray, events: Iterable[tuple[float, float, str, Mapping]]) -> dict:
+    """Summary of an Exp 2 condition: trace as in :func:`summarize_exp1` plus the task's events
+    ``(onset_s, duration_s, type, details)``. Keys: ``peak_force_N``, ``rms_error_m``, ``hits``, ``misses``,
+    ``mean_time_to_hit_s`` (NaN without hits)."""
+    peak, rms, _ = _peak_and_rms(p, f)
+    hits = misses = 0
+    tth: list[float] = []
+    for _onset, duration, kind, _details in events:
+        if kind == "hit":
+            hits += 1
+            tth.append(float(duration))
+        elif kind == "miss":
+            misses += 1
+    return {
+        "peak_force_N": peak,
+        "rms_error_m": rms,
+        "hits": hits,
+        "misses": misses,
+        "mean_time_to_hit_s": float(np.mean(tth)) if tth else math.nan,
+    }
+
+
+def _need(summary: Mapping[str, Any], key: str) -> float:
+    if key not in summary:
+        raise KeyError(f"summary: missing {key!r} (have {sorted(summary)})")
+    val = float(summary[key])
+    if math.isnan(val):
+        raise ValueError(f"summary: {key} is NaN")
+    return val
+
+
+def exp2_latents(summary: Mapping[str, Any], part: Participant) -> dict[str, float]:
+    """Noise-free latent answers of :func:`respond_exp2` (before rounding, clipping and missingness)."""
+    F = max(_need(summary, "peak_force_N"), 1e-3)
+    n = _need(summary, "hits") + _need(summary, "misses")
+    B = _need(summary, "misses") / n if n > 0 else 0.0
+    S = 1.0 / (1.0 + math.exp(-(F - part.comfort_force_N) / part.comfort_spread_N))
+    return {
+        "comfort": 100.0 * (1.0 - 2.0 * S) - 10.0 * B + part.comfort_bias,
+        "anxious_relaxed": 4.69 - 2.2 * S + part.safety_bias,
+        "agitated_calm": 3.35 - 0.5 * S - 0.6 * B + part.safety_bias,
+        "quiescent_surprised": 2.5 + 0.6 * abs(math.log(F / part.expected_force_N)) + 0.6 * B + part.surprise_bias,
+    }
+
+
+def _item(latent: float, noise: float, rng: np.random.Generator) -> int:
+    return int(min(5, max(1, round(latent + noise * rng.standard_normal()))))
+
+
+def respond_exp2(
+    summary: Mapping[str, Any], part: Participant, rng: np.random.Generator, config: ResponseConfig | None = None
+) -> Answers:
+    """Godspeed V items (1..5) and the comfort continuum (-100..100) after an Exp 2 condition."""
+    cfg = config or ResponseConfig()
+    lat = exp2_latents(summary, part)
+    godspeed: dict[str, float | int | None] = {}
+    for item in ("anxious_relaxed", "agitated_calm", "quiescent_surprised"):
+        val = _item(lat[item], part.answer_noise, rng)
+        godspeed[item] = None if rng.random() < cfg.missing_item_prob else val
+    c = lat["comfort"] + part.comfort_noise * rng.standard_normal()
+    comfort = int(round(min(100.0, max(-100.0, c))))
+    missing_c = rng.random() < cfg.missing_comfort_prob
+    return {"godspeed_v": godspeed, "comfort_continuum": {"comfort": None if missing_c else comfort}}
+
+
+def respond_exp1(
+    summary: Mapping[str, Any], part: Participant, rng: np.random.Generator, config: ResponseConfig | None = None
+) -> Answers:
+    """The Exp 1 force rating (1 weak, 2 normal, 3 high, 4 too high) after a pulse condition."""
+    cfg = config or ResponseConfig()
+    F = max(_need(summary, "peak_force_N"), 1e-3)
+    dmax = _need(summary, "peak_disturbance_m")
+    latent = math.log(F) + part.force_rating_bias + 0.2 * rng.standard_normal()
+    rating = 1 + sum(latent >= math.log(c) for c in EXP1_CUTS_N)
+    if dmax > part.tolerance_m:
+        rating = 4
+    missing = rng.random() < cfg.missing_force_prob
+    return {"exp1_force_rating": {"force": None if missing else int(rating)}}
