@@ -102,13 +102,22 @@ def _chain_check(controller: dict[str, Any]) -> str | None:
 def load_constraints_file(path: Path) -> tuple[ConstraintsFile, str]:
     """Read and validate a ``phri-constraints/1`` file (JSON or YAML); returns it and its sha256.
 
-    Note: ``analysis.identify.load_constraints`` (written with ``phri identify``) is the writer's own reader;
-    this validator checks the same keys so that ``phri check`` does not depend on the analysis package.
+    ``analysis.identify.load_constraints`` (the reader of the ``phri identify`` writer) is used when it is
+    importable; otherwise the same keys are checked here, so ``phri check`` works without the analysis package.
     """
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from exc
+    sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+    try:
+        from analysis.identify import load_constraints
+    except ImportError:
+        load_constraints = None
+    if load_constraints is not None:
+        doc = load_constraints(path)  # raises UserError naming file, line and field
+        keys = ("format", "force_N", "velocity_mps", "acceleration_mps2", "provenance", "rule", "per_condition")
+        return ConstraintsFile.model_validate({k: doc[k] for k in keys if k in doc}), sha
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -118,7 +127,7 @@ def load_constraints_file(path: Path) -> tuple[ConstraintsFile, str]:
         cons = ConstraintsFile.model_validate(raw)
     except ValidationError as exc:
         raise _as_user_error(path, text, exc) from exc
-    return cons, hashlib.sha256(text.encode("utf-8")).hexdigest()
+    return cons, sha
 
 
 def _as_user_error(path: Path, text: str, exc: ValidationError, strip_tag: bool = False) -> UserError:

@@ -78,6 +78,8 @@ class ConstraintsFile(Constraints):
 
     format: Literal["phri-constraints/1"]
     provenance: dict[str, Any] | str
+    rule: dict[str, Any] | None = None  # how identify derived the limits (analysis.identify)
+    per_condition: list[Any] | None = None
 
 
 # ------------------------------------------------------------------------------------------------ procedure

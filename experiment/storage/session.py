@@ -1,0 +1,619 @@
+"""Study trees and crash-safe sessions, exactly as docs/data-layout.md describes them.
+
+- :class:`StudyTree` is one study folder (``dataset.json``, ``participants.tsv``, ``sub-<id>/``); a pilot tree is
+  marked pilot in every file, and a real tree refuses to be opened as pilot and vice versa.
+- :class:`Session` is one participant x experiment folder. ``Session.create`` refuses when the folder exists;
+  ``Session.resume`` reopens it with the stored order (and draws) and reports the first unfinished condition.
+  ``events.tsv`` and ``ratings.tsv`` rows are appended with one ``write`` each as they happen and fsynced at
+  condition boundaries; ``session.json`` is replaced atomically on every state change.
+- Nothing is ever overwritten or truncated: a corrupt session.json or TSV is a UserError naming the file and
+  line and is left as it is. Every path written is resolved and checked to lie inside the tree.
+
+A condition that was running when the process died is marked ``interrupted`` on resume; it is run again as a
+new *attempt* whose trace is ``cond-02_b-r2`` (the first attempt's trace stays as recorded). Every events and
+ratings row carries its ``attempt``; ``conditions[*].completed_attempt`` in session.json says which one counts.
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import io
+import json
+import os
+import time
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from experiment import __version__
+from experiment.errors import UserError
+from experiment.storage.ids import validate_condition_id, validate_experiment_name, validate_participant_id
+from experiment.storage.timeseries import fsync_dir, write_json_atomic
+
+DATASET_FORMAT = "phri-data/1"
+SESSION_FORMAT = "phri-session/1"
+PARTICIPANT_COLUMNS = ("participant_id", "pilot", "created")
+EVENT_COLUMNS = ("onset_s", "duration_s", "condition_index", "condition", "attempt", "type", "details", "pilot")
+RATING_COLUMNS = (
+    "participant",
+    "experiment",
+    "condition_index",
+    "condition",
+    "attempt",
+    "instrument",
+    "item",
+    "value",
+    "shown",
+    "rt_s",
+    "pilot",
+)
+SESSION_STATUS = ("running", "completed", "aborted", "faulted")
+CONDITION_STATUS = ("pending", "running", "completed", "aborted", "faulted", "interrupted", "skipped")
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise UserError(f"{path}: missing") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read ({exc})") from exc
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}:{exc.lineno}: corrupt JSON ({exc.msg}); left untouched") from exc
+    if not isinstance(obj, dict):
+        raise UserError(f"{path}:1: expected a JSON object; left untouched")
+    return obj
+
+
+def _cell(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, float):
+        return repr(v) if np.isfinite(v) else ""
+    if isinstance(v, dict | list | tuple):
+        return json.dumps(v, separators=(",", ":"), ensure_ascii=True, default=str)
+    s = str(v)
+    if "\t" in s or "\n" in s or "\r" in s:
+        raise ValueError(f"TSV cell must not contain tabs or newlines: {s!r}")
+    return s
+
+
+def read_tsv(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
+    """Rows of a TSV written here; a wrong header, a short/long row or a torn last line is a UserError."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read ({exc.strerror})") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise UserError(f"{path}:{line}: not UTF-8; left untouched") from exc
+    if not text:
+        raise UserError(f"{path}:1: empty file (no header); left untouched")
+    if not text.endswith("\n"):
+        raise UserError(f"{path}:{text.count(chr(10)) + 1}: torn last row (crash during a write?); left untouched")
+    rows = list(csv.reader(io.StringIO(text), delimiter="\t", quoting=csv.QUOTE_NONE))
+    if tuple(rows[0]) != tuple(columns):
+        raise UserError(f"{path}:1: header: expected {' '.join(columns)}; left untouched")
+    out = []
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(columns):
+            raise UserError(f"{path}:{i}: expected {len(columns)} tab-separated fields, got {len(row)}")
+        out.append(dict(zip(columns, row, strict=True)))
+    return out
+
+
+class TsvAppender:
+    """Appends whole rows to a TSV with one ``write(2)`` each (O_APPEND), so a killed process never tears one."""
+
+    def __init__(self, path: Path, columns: Sequence[str], create: bool) -> None:
+        self.path, self.columns = path, tuple(columns)
+        if create:
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+            os.write(self._fd, ("\t".join(self.columns) + "\n").encode())
+            os.fsync(self._fd)
+        else:
+            self.rows = len(read_tsv(path, self.columns))
+            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        self.rows = 0 if create else self.rows
+
+    def append(self, values: Sequence[object]) -> None:
+        if len(values) != len(self.columns):
+            raise ValueError(f"{self.path}: {len(values)} values for {len(self.columns)} columns")
+        line = "\t".join(_cell(v) for v in values) + "\n"
+        os.write(self._fd, line.encode("utf-8"))
+        self.rows += 1
+
+    def sync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = -1
+
+
+class StudyTree:
+    """One study folder. ``pilot`` must match the tree's ``dataset.json``; a new folder is created as asked."""
+
+    def __init__(self, root: Path | str, pilot: bool, create: bool = True) -> None:
+        root = Path(root)
+        self.pilot = bool(pilot)
+        ds = root / "dataset.json"
+        if ds.exists():
+            meta = _read_json(ds)
+            if meta.get("format") != DATASET_FORMAT:
+                raise UserError(f"{ds}: format: expected {DATASET_FORMAT!r}, got {meta.get('format')!r}")
+            if bool(meta.get("pilot")) != self.pilot:
+                kind = "a pilot" if meta.get("pilot") else "a real (non-pilot)"
+                raise UserError(
+                    f"{ds}: pilot: {root} is {kind} study tree; refusing to open it as "
+                    f"{'pilot' if self.pilot else 'real'} (pilot data go to a separate tree)"
+                )
+        elif create:
+            if root.exists() and not root.is_dir():
+                raise UserError(f"{root}: not a directory")
+            root.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()})
+        else:
+            raise UserError(f"{root}: not a study tree (no dataset.json)")
+        self.root = root.resolve()
+        self.participants_path = self.root / "participants.tsv"
+        if not self.participants_path.exists():
+            TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=True).close()
+        else:
+            self.participants()  # validate
+
+    def inside(self, *parts: str) -> Path:
+        """``root / parts`` resolved, refused unless it lies inside the tree (no ``..``, no symlink escape)."""
+        p = self.root.joinpath(*parts).resolve()
+        if not p.is_relative_to(self.root):
+            raise UserError(f"{self.root.joinpath(*parts)}: resolves outside the study tree {self.root}")
+        return p
+
+    def participants(self) -> list[str]:
+        """Participant ids listed in participants.tsv (validated, pilot flag checked)."""
+        rows = read_tsv(self.participants_path, PARTICIPANT_COLUMNS)
+        out = []
+        for i, r in enumerate(rows, start=2):
+            validate_participant_id(r["participant_id"], where=f"{self.participants_path}:{i}: participant_id")
+            if r["pilot"] != ("1" if self.pilot else "0"):
+                raise UserError(
+                    f"{self.participants_path}:{i}: pilot: {r['pilot']!r} in a tree with pilot={self.pilot}"
+                )
+            out.append(r["participant_id"])
+        return out
+
+    def add_participant(self, participant: str) -> None:
+        """List ``participant`` in participants.tsv (once)."""
+        validate_participant_id(participant)
+        if participant in self.participants():
+            return
+        app = TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=False)
+        try:
+            app.append((participant, self.pilot, _now()))
+        finally:
+            app.close()
+
+    def session_dir(self, participant: str, experiment: str) -> Path:
+        """``<tree>/sub-<participant>/<experiment>`` (validated names, inside the tree)."""
+        validate_participant_id(participant)
+        validate_experiment_name(experiment)
+        return self.inside(f"sub-{participant}", experiment)
+
+
+def timing_stats(late_s: np.ndarray, period_s: float = 0.001) -> dict[str, float]:
+    """Per-condition loop timing: tick count, mean/p99/max lateness (s) and overruns (ticks later than a period)."""
+    late = np.asarray(late_s, dtype=float)
+    if late.size == 0:
+        return {"ticks": 0, "late_mean_s": 0.0, "late_p99_s": 0.0, "late_max_s": 0.0, "overruns": 0}
+    return {
+        "ticks": int(late.size),
+        "late_mean_s": float(np.mean(late)),
+        "late_p99_s": float(np.percentile(late, 99)),
+        "late_max_s": float(np.max(late)),
+        "overruns": int(np.count_nonzero(late > period_s)),
+    }
+
+
+def _listed_conditions(protocol_copy: str) -> list[dict[str, Any]]:
+    try:
+        doc = yaml.safe_load(protocol_copy)
+        return [{"id": str(c["id"]), "label": str(c.get("label", ""))} for c in doc["conditions"]]
+    except (yaml.YAMLError, KeyError, TypeError) as exc:
+        raise ValueError("protocol_copy has no conditions list; pass conditions=") from exc
+
+
+class Session:
+    """One participant's session of one experiment; use :meth:`create` or :meth:`resume` (or :meth:`open`)."""
+
+    def __init__(self, tree: StudyTree, directory: Path, meta: dict[str, Any], writable: bool) -> None:
+        self.tree, self.dir, self.meta = tree, directory, meta
+        self.json_path = directory / "session.json"
+        self.writable = writable
+        self._events: TsvAppender | None = None
+        self._ratings: TsvAppender | None = None
+        self._lock_fd = -1
+        self._t0 = time.monotonic()
+        self._offset = 0.0
+
+    # -- construction ------------------------------------------------------------------------------------
+    @classmethod
+    def create(
+        cls,
+        tree: StudyTree,
+        participant: str,
+        experiment: str,
+        protocol_copy: str,
+        protocol_sha256: str,
+        draws: Mapping[str, Any],
+        conditions: Sequence[Mapping[str, Any]] | None = None,
+        extra: Mapping[str, Any] | None = None,
+    ) -> Session:
+        """Start a new session; refuses (UserError) when its folder exists.
+
+        ``protocol_copy`` is the exact protocol text and ``protocol_sha256`` its hash (checked); ``draws`` is
+        ``Draws.to_dict()`` (must hold ``order``); ``conditions`` (listed order, each with an ``id``) default to
+        the protocol's list; ``extra`` is merged into session.json (e.g. constraints provenance, device).
+        """
+        import hashlib
+
+        if hashlib.sha256(protocol_copy.encode("utf-8")).hexdigest() != protocol_sha256:
+            raise ValueError("protocol_sha256 is not the sha256 of protocol_copy")
+        d = tree.session_dir(participant, experiment)
+        listed = [dict(c) for c in (conditions if conditions is not None else _listed_conditions(protocol_copy))]
+        ids = [validate_condition_id(c["id"], where=f"conditions[{i}].id") for i, c in enumerate(listed)]
+        order = [str(c) for c in draws["order"]]
+        if sorted(order) != sorted(ids):
+            raise ValueError(f"draws order {order} is not a permutation of the conditions {ids}")
+        if d.exists():
+            raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)")
+        d.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            d.mkdir()
+        except FileExistsError as exc:
+            raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)") from exc
+        tree.inside(f"sub-{participant}", experiment)  # re-check after creation (symlink race)
+        tree.add_participant(participant)
+        for c in listed:
+            c.update(index=order.index(c["id"]) + 1, status="pending", completed_attempt=None, attempts=[])
+        meta: dict[str, Any] = {
+            "format": SESSION_FORMAT,
+            "pilot": tree.pilot,
+            "participant": participant,
+            "experiment": experiment,
+            "software_version": __version__,
+            "protocol_sha256": protocol_sha256,
+            "protocol": protocol_copy,
+            "seeds": {"protocol_seed": draws.get("protocol_seed")},
+            "draws": dict(draws),
+            "order": order,
+            "conditions": listed,
+            "status": "running",
+            "reason": None,
+            "created": _now(),
+            "started_unix": time.time(),
+            "ended": None,
+            "resumes": [],
+            **dict(extra or {}),
+        }
+        s = cls(tree, d, meta, writable=True)
+        s._lock()
+        s._save()
+        s._events = TsvAppender(d / "events.tsv", EVENT_COLUMNS, create=True)
+        s._ratings = TsvAppender(d / "ratings.tsv", RATING_COLUMNS, create=True)
+        fsync_dir(d)
+        s.event("session_start", duration_s=0.0, details={"order": order})
+        return s
+
+    @classmethod
+    def open(cls, tree: StudyTree, participant: str, experiment: str) -> Session:
+        """Open an existing session read-only (validates session.json and both TSVs)."""
+        d = tree.session_dir(participant, experiment)
+        if not d.is_dir():
+            raise UserError(f"{d}: no such session")
+        meta = _read_json(d / "session.json")
+        cls._validate(d / "session.json", meta, tree, participant, experiment)
+        read_tsv(d / "events.tsv", EVENT_COLUMNS)
+        read_tsv(d / "ratings.tsv", RATING_COLUMNS)
+        return cls(tree, d, meta, writable=False)
+
+    @classmethod
+    def resume(cls, tree: StudyTree, participant: str, experiment: str, protocol_sha256: str | None = None) -> Session:
+        """Reopen a session to continue it: the stored order and draws are kept, a condition left running is
+        marked ``interrupted``; :attr:`next_condition` is the first unfinished one. Refuses a completed session
+        and (when given) a protocol whose hash differs from the stored one."""
+        s = cls.open(tree, participant, experiment)
+        if s.meta["status"] == "completed":
+            raise UserError(f"{s.json_path}: status: session already completed; nothing to resume")
+        if protocol_sha256 is not None and protocol_sha256 != s.meta["protocol_sha256"]:
+            raise UserError(
+                f"{s.json_path}: protocol_sha256: the protocol changed since the session started "
+                f"(stored {s.meta['protocol_sha256'][:12]}, now {protocol_sha256[:12]}); refusing to resume"
+            )
+        s.writable = True
+        s._lock()
+        for c in s.meta["conditions"]:
+            if c["status"] == "running":
+                c["status"] = "interrupted"
+                if c["attempts"]:
+                    c["attempts"][-1].update(status="interrupted", ended=None, reason="process ended during the run")
+        s._offset = time.time() - float(s.meta["started_unix"])
+        s._t0 = time.monotonic()
+        s.meta["resumes"].append({"at": _now(), "onset_s": s._offset, "previous_status": s.meta["status"]})
+        s.meta.update(status="running", reason=None, ended=None)
+        s._save()
+        s._events = TsvAppender(s.dir / "events.tsv", EVENT_COLUMNS, create=False)
+        s._ratings = TsvAppender(s.dir / "ratings.tsv", RATING_COLUMNS, create=False)
+        s.event("session_resume", details={"next_condition": s.next_condition})
+        return s
+
+    @staticmethod
+    def _validate(path: Path, meta: dict[str, Any], tree: StudyTree, participant: str, experiment: str) -> None:
+        for key in ("format", "pilot", "participant", "experiment", "protocol_sha256", "order", "conditions", "status"):
+            if key not in meta:
+                raise UserError(f"{path}: {key}: missing; left untouched")
+        if meta["format"] != SESSION_FORMAT:
+            raise UserError(f"{path}: format: expected {SESSION_FORMAT!r}, got {meta['format']!r}")
+        if bool(meta["pilot"]) != tree.pilot:
+            raise UserError(f"{path}: pilot: session pilot={meta['pilot']} in a tree with pilot={tree.pilot}")
+        if meta["participant"] != participant or meta["experiment"] != experiment:
+            raise UserError(
+                f"{path}: participant/experiment: {meta['participant']}/{meta['experiment']} in this folder"
+            )
+        if meta["status"] not in SESSION_STATUS:
+            raise UserError(f"{path}: status: {meta['status']!r} is not one of {', '.join(SESSION_STATUS)}")
+        conds = meta["conditions"]
+        if not isinstance(conds, list) or not all(isinstance(c, dict) and "id" in c for c in conds):
+            raise UserError(f"{path}: conditions: expected a list of objects with an id")
+        for i, c in enumerate(conds):
+            if c.get("status") not in CONDITION_STATUS or not isinstance(c.get("attempts"), list):
+                raise UserError(f"{path}: conditions[{i}]: bad status {c.get('status')!r} or attempts")
+        if sorted(meta["order"]) != sorted(c["id"] for c in conds):
+            raise UserError(f"{path}: order: {meta['order']} is not a permutation of the conditions")
+
+    # -- state ---------------------------------------------------------------------------------------------
+    @property
+    def participant(self) -> str:
+        return self.meta["participant"]
+
+    @property
+    def experiment(self) -> str:
+        return self.meta["experiment"]
+
+    @property
+    def pilot(self) -> bool:
+        return bool(self.meta["pilot"])
+
+    @property
+    def order(self) -> list[str]:
+        """The stored condition order (condition ids, run order)."""
+        return list(self.meta["order"])
+
+    @property
+    def draws(self) -> dict[str, Any]:
+        return self.meta["draws"]
+
+    @property
+    def status(self) -> str:
+        return self.meta["status"]
+
+    def condition(self, cid: str) -> dict[str, Any]:
+        """The session.json record of condition ``cid``."""
+        for c in self.meta["conditions"]:
+            if c["id"] == cid:
+                return c
+        raise KeyError(cid)
+
+    @property
+    def next_condition(self) -> int | None:
+        """1-based position (in :attr:`order`) of the first condition not completed or skipped; None when done."""
+        for pos, cid in enumerate(self.order, start=1):
+            if self.condition(cid)["status"] not in ("completed", "skipped"):
+                return pos
+        return None
+
+    def clock(self) -> float:
+        """Seconds since the session started (monotonic; continues from wall time after a resume)."""
+        return self._offset + (time.monotonic() - self._t0)
+
+    def trace_stem(self, condition_index: int, condition_id: str, attempt: int = 1) -> Path:
+        """Path stem of a condition's 1 kHz trace: ``cond-01_a`` (``cond-01_a-r2`` for a second attempt)."""
+        validate_condition_id(condition_id)
+        if not (isinstance(condition_index, int) and condition_index >= 1):
+            raise ValueError(f"condition_index must be an int >= 1, got {condition_index!r}")
+        name = f"cond-{condition_index:02d}_{condition_id}" + (f"-r{attempt}" if attempt > 1 else "")
+        p = (self.dir / name).resolve()
+        if not p.is_relative_to(self.tree.root):
+            raise UserError(f"{p}: outside the study tree")
+        return p
+
+    def trace_meta(self, condition_id: str) -> dict[str, Any]:
+        """Metadata to put in the trace's column dictionary (``TimeseriesWriter(meta=...)``)."""
+        c = self.condition(condition_id)
+        return {
+            "pilot": self.pilot,
+            "participant": self.participant,
+            "experiment": self.experiment,
+            "condition": condition_id,
+            "condition_index": c["index"],
+            "attempt": len(c["attempts"]),
+        }
+
+    # -- writing ---------------------------------------------------------------------------------------------
+    def _check_writable(self) -> None:
+        if not self.writable or self._events is None:
+            raise RuntimeError(f"{self.dir}: session is not open for writing")
+
+    def _save(self) -> None:
+        self.meta["updated"] = _now()
+        write_json_atomic(self.json_path, self.meta)
+
+    def _lock(self) -> None:
+        fd = os.open(self.dir / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            os.close(fd)
+            raise UserError(f"{self.dir}: session is open in another process") from exc
+        self._lock_fd = fd
+
+    def start_condition(self, condition_id: str, onset_s: float | None = None) -> Path:
+        """Mark ``condition_id`` running (a new attempt); returns the trace stem to record into."""
+        self._check_writable()
+        c = self.condition(condition_id)
+        if c["status"] in ("completed", "skipped", "running"):
+            raise UserError(f"{self.json_path}: condition {condition_id} is {c['status']}; cannot start it again")
+        attempt = len(c["attempts"]) + 1
+        stem = self.trace_stem(c["index"], condition_id, attempt)
+        if stem.with_suffix(".f64").exists() or stem.with_suffix(".json").exists():
+            raise UserError(f"{stem}: trace exists; refusing to overwrite recorded data")
+        t = self.clock() if onset_s is None else float(onset_s)
+        c["attempts"].append(
+            {"attempt": attempt, "stem": stem.name, "started": _now(), "onset_s": t, "ended": None, "status": "running"}
+        )
+        c["status"] = "running"
+        self._save()
+        self.event("condition_start", onset_s=t, condition_id=condition_id, details={"stem": stem.name})
+        return stem
+
+    def finish_condition(
+        self,
+        condition_id: str,
+        status: str = "completed",
+        timing: Mapping[str, Any] | None = None,
+        reason: str | None = None,
+        summary: Mapping[str, Any] | None = None,
+        onset_s: float | None = None,
+    ) -> None:
+        """End the running attempt with ``status`` (completed | aborted | faulted); fsyncs events and ratings
+        first, then records ``timing`` statistics and ``summary`` (e.g. hits, misses, peak force) atomically."""
+        self._check_writable()
+        if status not in ("completed", "aborted", "faulted"):
+            raise ValueError(f"condition status must be completed, aborted or faulted, got {status!r}")
+        c = self.condition(condition_id)
+        if c["status"] != "running":
+            raise UserError(f"{self.json_path}: condition {condition_id} is {c['status']}, not running")
+        t = self.clock() if onset_s is None else float(onset_s)
+        att = c["attempts"][-1]
+        self.event("condition_end", onset_s=t, condition_id=condition_id, details={"status": status, "reason": reason})
+        assert self._events is not None and self._ratings is not None
+        self._events.sync()
+        self._ratings.sync()
+        att.update(
+            ended=_now(),
+            end_onset_s=t,
+            status=status,
+            reason=reason,
+            timing=dict(timing or {}),
+            summary=dict(summary or {}),
+        )
+        c["status"] = status
+        if status == "completed":
+            c["completed_attempt"] = att["attempt"]
+        self._save()
+
+    def event(
+        self,
+        type: str,
+        onset_s: float | None = None,
+        duration_s: float = 0.0,
+        condition_id: str | None = None,
+        details: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Append one events.tsv row (``onset_s`` default: :meth:`clock`); flushed to the OS at once."""
+        self._check_writable()
+        idx, att = "", ""
+        if condition_id is not None:
+            c = self.condition(condition_id)
+            idx, att = c["index"], len(c["attempts"])
+        t = self.clock() if onset_s is None else float(onset_s)
+        assert self._events is not None
+        self._events.append((t, float(duration_s), idx, condition_id or "", att, type, dict(details or {}), self.pilot))
+
+    def rating(
+        self,
+        condition_id: str,
+        instrument: str,
+        item: str,
+        value: float | None,
+        shown: Mapping[str, Any] | None = None,
+        rt_s: float | None = None,
+    ) -> None:
+        """Append one ratings.tsv row (long format); ``value`` None = not answered (stored empty)."""
+        self._check_writable()
+        c = self.condition(condition_id)
+        assert self._ratings is not None
+        self._ratings.append(
+            (
+                self.participant,
+                self.experiment,
+                c["index"],
+                condition_id,
+                len(c["attempts"]),
+                instrument,
+                item,
+                None if value is None else float(value),
+                dict(shown or {}),
+                None if rt_s is None else float(rt_s),
+                self.pilot,
+            )
+        )
+
+    def skip_remaining(self, reason: str) -> None:
+        """Mark every condition not yet completed as ``skipped`` (e.g. a stop_on rule ended the experiment)."""
+        self._check_writable()
+        for c in self.meta["conditions"]:
+            if c["status"] in ("pending", "interrupted", "aborted", "faulted"):
+                c["status"], c["skip_reason"] = "skipped", reason
+        self._save()
+
+    def close(self, status: str, reason: str | None = None) -> None:
+        """End the session with ``status`` (completed | aborted | faulted) and ``reason``; fsyncs everything."""
+        if status not in SESSION_STATUS or status == "running":
+            raise ValueError(f"session status must be completed, aborted or faulted, got {status!r}")
+        self._check_writable()
+        for c in self.meta["conditions"]:
+            if c["status"] == "running":
+                raise UserError(f"{self.json_path}: condition {c['id']} still running; finish it first")
+        self.event("session_end", details={"status": status, "reason": reason})
+        assert self._events is not None and self._ratings is not None
+        self._events.close()
+        self._ratings.close()
+        self.meta.update(status=status, reason=reason, ended=_now())
+        self._save()
+        self.writable = False
+        if self._lock_fd >= 0:
+            os.close(self._lock_fd)
+            self._lock_fd = -1
+
+    def release(self) -> None:
+        """Close the files without changing the status (e.g. before a deliberate crash test)."""
+        for app in (self._events, self._ratings):
+            if app is not None:
+                app.close()
+        if self._lock_fd >= 0:
+            os.close(self._lock_fd)
+            self._lock_fd = -1
+        self.writable = False
+
+    def events(self) -> list[dict[str, str]]:
+        return read_tsv(self.dir / "events.tsv", EVENT_COLUMNS)
+
+    def ratings(self) -> list[dict[str, str]]:
+        return read_tsv(self.dir / "ratings.tsv", RATING_COLUMNS)
