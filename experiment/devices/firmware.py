@@ -174,6 +174,8 @@ class FirmwareEmulator:
         self._sample = Sample()
         self._frozen = Sample()
         self._frozen_for: Stuck | None = None
+        self.last_cmd_seq = -1  # device seq at which the last fresh command was taken
+        self.trip_seq = -1  # device seq at which the watchdog last tripped
         # statistics
         self.periods = 0
         self.commands_rx = 0
@@ -295,6 +297,7 @@ class FirmwareEmulator:
         self._last_counter = counter
         self.cmd[0], self.cmd[1] = v["Fx"], v["Fy"]
         self._last_cmd_wall = time.monotonic()
+        self.last_cmd_seq = self.sim.seq
         return True
 
     def _on_frame(self, msg: can.Message) -> None:
@@ -328,6 +331,7 @@ class FirmwareEmulator:
     def _trip(self) -> None:
         self.state = cc.STATE_ERROR
         self.watchdog_tripped = True
+        self.trip_seq = self.sim.seq
         self.cmd[:] = 0.0
         self._send_state()
 
@@ -343,11 +347,11 @@ class FirmwareEmulator:
             self.applied[:] = 0.0
         self.sim.advance(float(self.applied[0]), float(self.applied[1]))
         self.sim.sample(self._sample)
-        self.periods += 1
         if not self.faults.bus_off:
             self._send_status()
             if self.faults.heartbeat and self.sim.seq % self.heartbeat_periods == 0:
                 self._send_heartbeat()
+        self.periods += 1  # last: once it moves, this period's frames are on the bus
 
     # ---------------------------------------------------------------- frames
     def _send(self, frame_id: int, data: bytes) -> None:
