@@ -86,13 +86,15 @@ def rm_anova(data: pd.DataFrame, dv: str, within: str, subject: str, order: list
         raise UserError(f"{dv}: need at least 2 conditions, got {k}")
     if n < k:
         raise UserError(f"{dv}: only {n} complete participant(s) for {k} conditions; the RM-ANOVA needs >= {k}")
+    Y = wide.to_numpy()
+    resid = Y - Y.mean(axis=1, keepdims=True) - Y.mean(axis=0, keepdims=True) + Y.mean()
+    if not np.sum(resid**2) > 1e-12 * max(1.0, float(np.sum((Y - Y.mean()) ** 2))):
+        raise UserError(f"{dv}: no within-participant error variance (all differences constant); F is undefined")
     long = _long(wide, dv, within, subject)
     aov = pg.rm_anova(long, dv=dv, within=within, subject=subject, correction=True, detailed=True, effsize="np2")
     ges = pg.rm_anova(long, dv=dv, within=within, subject=subject, effsize="ng2")["ng2"].iloc[0]
     row = aov.iloc[0]
     df1, df2 = int(row["DF"]), int(aov.iloc[1]["DF"])
-    if not aov.iloc[1]["SS"] > 0:
-        raise UserError(f"{dv}: no within-participant error variance (all differences constant); F is undefined")
     spher = pg.sphericity(long, dv=dv, within=within, subject=subject)
     eps_gg = float(pg.epsilon(long, dv=dv, within=within, subject=subject, correction="gg"))
     eps_hf = float(pg.epsilon(long, dv=dv, within=within, subject=subject, correction="hf"))
