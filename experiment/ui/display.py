@@ -235,7 +235,9 @@ class Display:
                 _put(self.outbox, {"type": "error", "message": f"{path}: exists, screenshot not saved", "fatal": False})
             else:
                 path.parent.mkdir(parents=True, exist_ok=True)
-                pygame.image.save(win, str(path))
+                part = path.with_name(f".{path.stem}.partial{path.suffix or '.png'}")
+                pygame.image.save(win, str(part))
+                os.replace(part, path)  # readers never see a half-written file
                 _put(self.outbox, {"type": "screenshot", "path": str(path)})
         if now - self.last_beat >= HEARTBEAT_S:
             self.last_beat = now
