@@ -4,7 +4,7 @@ Model of a hand on the handle (per axis, SI units):
 
 * **Arm impedance** (immediate, no delay): ``f_imp = -K_arm (p - p_eq) - D_arm v`` with the arm's stiffness
   ``K_arm`` (N/m; co-contracted human arm end-point stiffness is roughly 100..1000 N/m) and damping ``D_arm``
-  (N s/m, roughly 5..50) around the equilibrium point ``p_eq`` the participant holds.
+  (N s/m, roughly 5..100) around the equilibrium point ``p_eq`` the participant holds.
 * **Reaction delay** (s; voluntary corrections start ~0.1..0.25 s after a stimulus): the active part of the
   force only sees the state ``delay_s`` ago. :class:`DelayLine` keeps the last samples in a preallocated ring
   buffer (no allocation per tick) and returns the sample closest to ``t - delay_s``.

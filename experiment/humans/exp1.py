@@ -81,6 +81,10 @@ class Exp1Human:
             rng=rng,
         )
 
+    def bind(self, task: object) -> None:
+        """Uniform with :meth:`Exp2Human.bind`: the Exp 1 human needs no task (it resists what it feels)."""
+        self.reset()
+
     def reset(self) -> None:
         """Forget the history (start of a condition)."""
         self.line.clear()

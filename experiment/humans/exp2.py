@@ -15,7 +15,9 @@ Equilibrium-point model of the reaching arm (per axis, SI units):
 * The total force is bounded by the participant's strength; motor noise as in :mod:`experiment.humans.arm`.
 
 The human reads the task's ``current_target`` and ``target_xy`` (what the screen shows) on every call; in the
-loop that is the state the task published on the previous tick.
+loop that is the state the task published on the previous tick. The human must see the *same* task object the
+loop steps: a human built in another process (or before the task) is attached with ``bind(task)``; unbound it
+holds the handle at the centre.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class Exp2Human:
 
     def __init__(
         self,
-        task: TargetTask,
+        task: TargetTask | None = None,
         reach_kp_N_per_m: float = 260.0,
         reach_kd_Ns_per_m: float = 28.0,
         reaction_delay_s: float = 0.17,
@@ -83,9 +85,18 @@ class Exp2Human:
         self._goal = np.zeros(2)  # goal of the current reach (m)
         self.reset()
 
+    def bind(self, task: TargetTask | None) -> None:
+        """Play ``task`` (the object the loop steps) from now on; resets the human."""
+        self.task = task
+        self.reset()
+
     @classmethod
     def from_participant(
-        cls, part: Participant, task: TargetTask, dt: float = 0.001, rng: np.random.Generator | None = None
+        cls,
+        part: Participant,
+        task: TargetTask | None = None,
+        dt: float = 0.001,
+        rng: np.random.Generator | None = None,
     ):
         """The Exp 2 human of a drawn participant, playing ``task``."""
         return cls(
@@ -120,7 +131,7 @@ class Exp2Human:
         self._t_move = t
         self._from[0] = self.x_eq[0]
         self._from[1] = self.x_eq[1]
-        if k >= 0:
+        if k >= 0 and self.task is not None:
             self._goal[0] = self.task.target_xy[k, 0]
             self._goal[1] = self.task.target_xy[k, 1]
         else:
@@ -132,7 +143,8 @@ class Exp2Human:
         new_tick = t > self._t_last
         h = self.dt if self._t_last == -math.inf else max(t - self._t_last, 0.0)
         self.line.push(t, p, v)
-        shown = self.task.current_target
+        task = self.task
+        shown = task.current_target if task is not None else -1
         if shown != self._seen:
             self._seen = shown
             self._seen_t = t
@@ -148,7 +160,7 @@ class Exp2Human:
             dx = g[0] - self.line.p[i, 0]
             dy = g[1] - self.line.p[i, 1]
             d = math.hypot(dx, dy)
-            if d > self.task.target_radius_m and d > 0.0:
+            if task is not None and d > task.target_radius_m and d > 0.0:
                 ux, uy = dx / d, dy / d
                 if new_tick:
                     self.effort_N = min(self.effort_N + self.effort_rate * self.strength_N * h, self.strength_N)

@@ -9,7 +9,8 @@ and different ids are independent (``numpy.random.SeedSequence`` over the seed a
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -42,7 +43,7 @@ class Participant:
     seed: int
     # --- arm and motor control (experiment.humans.exp1 / exp2) ---
     arm_stiffness_N_per_m: float  # passive + co-contraction end-point stiffness, 100..1000
-    arm_damping_Ns_per_m: float  # end-point damping, 5..50
+    arm_damping_Ns_per_m: float  # end-point damping, 5..100
     reaction_delay_s: float  # delay of voluntary corrections, 0.10..0.25
     correction_kp_N_per_m: float  # Exp 1 delayed active centring stiffness, 0.1..0.4 x arm stiffness
     correction_kd_Ns_per_m: float  # Exp 1 delayed active centring damping, 0.1..0.4 x arm damping
@@ -76,16 +77,34 @@ def _normal(rng: np.random.Generator, mean: float, sd: float, lo: float, hi: flo
     return float(np.clip(mean + sd * rng.standard_normal(), lo, hi))
 
 
-def draw_participant(seed: int, participant_id: str) -> Participant:
+PARAMETER_NAMES: tuple[str, ...] = tuple(
+    f.name for f in fields(Participant) if f.name not in ("participant_id", "seed")
+)
+
+
+def draw_participant(seed: int, participant_id: str, overrides: Mapping[str, float] | None = None) -> Participant:
     """Draw the individual parameters of ``participant_id`` under the study ``seed``.
 
     The draw order is fixed (changing it changes every participant): arm, motor control, strength, reaching,
-    noise, then the response-model parameters.
+    noise, then the response-model parameters. ``overrides`` fixes named parameters for everyone (e.g.
+    ``{"strength_N": 30.0}``) after the draw, so the other parameters stay the same.
     """
+    part = _draw(seed, participant_id)
+    if overrides:
+        for name, val in overrides.items():
+            if name not in PARAMETER_NAMES:
+                raise ValueError(f"{name}: not a participant parameter (one of {', '.join(PARAMETER_NAMES)})")
+            if not isinstance(val, int | float) or isinstance(val, bool) or not np.isfinite(val):
+                raise ValueError(f"{name}: must be a finite number, got {val!r}")
+        part = replace(part, **{k: float(v) for k, v in overrides.items()})
+    return part
+
+
+def _draw(seed: int, participant_id: str) -> Participant:
     rng = participant_rng(seed, participant_id, "participant")
     k_arm = _lognormal(rng, 400.0, 0.45, 100.0, 1000.0)
-    # damping ratio ~0.3..0.8 of the arm (~1.5 kg effective mass) around its own stiffness
-    d_arm = float(np.clip(2.0 * _normal(rng, 0.5, 0.12, 0.25, 0.85) * np.sqrt(k_arm * 1.5), 5.0, 50.0))
+    # damping ratio ~0.4..1.0 of arm + handle (~3.5 kg together) around the arm's own stiffness
+    d_arm = float(np.clip(2.0 * _normal(rng, 0.7, 0.12, 0.4, 1.0) * np.sqrt(k_arm * 3.5), 5.0, 100.0))
     delay = _normal(rng, 0.17, 0.03, 0.10, 0.25)
     # the delayed active loop stays stable only well below the arm's own stiffness: ratio 0.1..0.4
     ratio = _normal(rng, 0.25, 0.08, 0.1, 0.4)
@@ -100,7 +119,7 @@ def draw_participant(seed: int, participant_id: str) -> Participant:
     comfort_f = _lognormal(rng, 16.0, 0.2, 9.0, 28.0)
     spread = _lognormal(rng, 10.0, 0.2, 6.0, 18.0)
     c_bias = _normal(rng, 0.0, 15.0, -40.0, 40.0)
-    expected = _lognormal(rng, 14.0, 0.3, 6.0, 30.0)
+    expected = _lognormal(rng, 15.0, 0.3, 6.0, 30.0)
     s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
     q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
     r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)

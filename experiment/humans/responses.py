@@ -13,7 +13,7 @@ Exp 2 (Godspeed V and comfort), with ``F`` the peak interaction force (N), ``B``
     comfort   = 100 (1 - 2 S) - 10 B + comfort_bias + N(0, comfort_noise)      clipped to -100..100, integer
     relaxed   = 4.69 - 2.2 S           + safety_bias  + N(0, answer_noise)     anxious(1)..relaxed(5)
     calm      = 3.35 - 0.5 S - 0.6 B   + safety_bias  + N(0, answer_noise)     agitated(1)..calm(5)
-    surprised = 2.5 + 0.6 |ln(F / expected_force_N)| + 0.6 B + surprise_bias + N(0, answer_noise)
+    surprised = 2.5 + 0.8 |ln(F / expected_force_N)| + 0.4 B + surprise_bias + N(0, answer_noise)
 
 each Godspeed item rounded and clipped to 1..5. Surprise is about the mismatch with the force the participant
 expected, so it is lowest near the identified force (as in the paper) and rises for much weaker or stronger
@@ -23,7 +23,7 @@ perceived safety 3.46, 3.38, 3.00, lowest at 250 N).
 
 Exp 1 (force rating 1 weak, 2 normal, 3 high, 4 too high): a latent ``L = ln F + force_rating_bias + N(0, 0.2)``
 is cut at ln 4.5, ln 7 and ln 16 N; a peak position disturbance above the participant's ``tolerance_m`` (the
-handle was not controllable) makes the answer 4. With the simulated Exp 1 humans (peak force ~1.1 x the pulse
+handle was not controllable) makes the answer 4. With the simulated Exp 1 humans (peak force ~1.05 x the pulse
 peak) about 2/3 of the participants rate the 8 N condition "high", as in the paper.
 
 Missing answers: each Godspeed item is skipped with probability ``missing_item_prob``; the comfort line and the
@@ -40,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from experiment.humans.population import Participant
+from experiment.errors import UserError
+from experiment.humans.population import Participant, draw_participant
 
 Answers = dict[str, dict[str, float | int | None]]
 
@@ -120,7 +121,7 @@ def exp2_latents(summary: Mapping[str, Any], part: Participant) -> dict[str, flo
         "comfort": 100.0 * (1.0 - 2.0 * S) - 10.0 * B + part.comfort_bias,
         "anxious_relaxed": 4.69 - 2.2 * S + part.safety_bias,
         "agitated_calm": 3.35 - 0.5 * S - 0.6 * B + part.safety_bias,
-        "quiescent_surprised": 2.5 + 0.6 * abs(math.log(F / part.expected_force_N)) + 0.6 * B + part.surprise_bias,
+        "quiescent_surprised": 2.5 + 0.8 * abs(math.log(F / part.expected_force_N)) + 0.4 * B + part.surprise_bias,
     }
 
 
@@ -157,3 +158,27 @@ def respond_exp1(
         rating = 4
     missing = rng.random() < cfg.missing_force_prob
     return {"exp1_force_rating": {"force": None if missing else int(rating)}}
+
+
+def simulated_participant(
+    settings: Mapping[str, Any], seed: int, participant_id: str, where: str = ""
+) -> tuple[Participant, ResponseConfig]:
+    """A protocol's ``simulated_participant`` block -> (drawn participant, response config).
+
+    Keys are :class:`ResponseConfig` fields (missing-answer probabilities) or participant parameters to fix
+    for everyone (:data:`experiment.humans.population.PARAMETER_NAMES`); a bad key or value raises
+    :class:`UserError` prefixed with ``where``.
+    """
+    prefix = f"{where}: simulated_participant." if where else "simulated_participant."
+    cfg_keys = {"missing_item_prob", "missing_comfort_prob", "missing_force_prob"}
+    cfg = {k: v for k, v in settings.items() if k in cfg_keys}
+    rest = {k: v for k, v in settings.items() if k not in cfg_keys}
+    try:
+        config = ResponseConfig(**{k: float(v) for k, v in cfg.items()})
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{prefix}{exc}") from None
+    try:
+        part = draw_participant(seed, participant_id, rest)
+    except ValueError as exc:
+        raise UserError(f"{prefix}{exc}") from None
+    return part, config
