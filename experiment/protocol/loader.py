@@ -140,9 +140,9 @@ def _as_user_error(path: Path, text: str, exc: ValidationError, strip_tag: bool 
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key (not in the schema)"
-        found.append((line_of(node, loc) or 1, f"{format_loc(loc)}: {msg}"))
-    found.sort(key=lambda x: x[0])
-    line, msg = found[0]
+        found.append((line_of(node, loc) or 1, -len(loc), f"{format_loc(loc)}: {msg}"))
+    found.sort(key=lambda x: (x[0], x[1]))  # earliest line; on a line, the deepest field (most specific)
+    line, _, msg = found[0]
     more = f" (and {len(found) - 1} more problem{'s' if len(found) > 2 else ''})" if len(found) > 1 else ""
     return UserError(f"{path}:{line}: {msg}{more}")
 
@@ -166,15 +166,16 @@ def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol
         _raise_at(path, text, ("schema",), f"must be {SCHEMA!r}, got {raw.get('schema')!r}")
     if raw.get("task") not in TASKS:
         _raise_at(path, text, ("task",), f"must be one of {sorted(TASKS)}, got {raw.get('task')!r}")
+    want = EXPERIMENT_TASK.get(raw.get("experiment"))  # type: ignore[arg-type]
+    if want is not None and raw["task"] != want:
+        _raise_at(path, text, ("task",), f"experiment {raw['experiment']} is task {want!r}, not {raw['task']!r}")
     try:
         proto = _ADAPTER.validate_python(raw)
     except ValidationError as exc:
         raise _as_user_error(path, text, exc, strip_tag=True) from exc
     proto._path, proto._text = str(path), text
 
-    want = EXPERIMENT_TASK.get(proto.experiment)
-    if want is not None and proto.task != want:
-        _raise_at(path, text, ("task",), f"experiment {proto.experiment} is task {want!r}, not {proto.task!r}")
+    _check_cross_fields(proto, path, text)
     problems = list(_controller_problems(proto.controller))
     if problems:
         (loc, msg), *rest = problems
@@ -199,6 +200,29 @@ def load_protocol(path: Path | str) -> PulsesProtocol | TargetsProtocol:
     except OSError as exc:
         raise UserError(f"{path}: cannot read protocol ({exc.strerror})") from exc
     return parse_protocol(text, path)
+
+
+def _check_cross_fields(proto: PulsesProtocol | TargetsProtocol, path: Path, text: str) -> None:
+    """Checks that span several fields, each reported at the field that has to change."""
+    if proto.constraints is not None and proto.constraints_file is not None:
+        _raise_at(path, text, ("constraints_file",), "give either constraints (inline) or constraints_file, not both")
+    if isinstance(proto, TargetsProtocol) and proto.constraints is None and proto.constraints_file is None:
+        _raise_at(
+            path,
+            text,
+            ("task",),
+            "task targets needs constraints {force_N, velocity_mps, acceleration_mps2} or constraints_file",
+        )
+    ids: list[str] = []
+    for i, c in enumerate(proto.conditions):
+        if c.id in ids:
+            _raise_at(
+                path, text, ("conditions", i, "id"), f"condition id {c.id!r} repeats conditions[{ids.index(c.id)}]"
+            )
+        ids.append(c.id)
+    seq = proto.order.sequence
+    if seq is not None and sorted(seq) != sorted(ids):
+        _raise_at(path, text, ("order", "sequence"), f"{seq} is not a permutation of the condition ids {ids}")
 
 
 def _check_questionnaires(proto: PulsesProtocol | TargetsProtocol, path: Path, text: str) -> None:
@@ -232,7 +256,10 @@ def _resolve_constraints(proto: PulsesProtocol | TargetsProtocol, path: Path, te
     cpath = (path.parent / proto.constraints_file).resolve()
     if not cpath.is_file():
         _raise_at(path, text, ("constraints_file",), f"{cpath}: no such constraints file (run `phri identify`)")
-    cons, sha = load_constraints_file(cpath)
+    try:
+        cons, sha = load_constraints_file(cpath)
+    except UserError as exc:
+        _raise_at(path, text, ("constraints_file",), str(exc))
     proto._resolved = cons
     prov = cons.provenance if isinstance(cons.provenance, dict) else {"note": cons.provenance}
     proto._constraints_source = {"file": str(cpath), "sha256": sha, "provenance": prov}

@@ -324,19 +324,6 @@ class _ProtocolBase(_Strict):
     _resolved: Constraints | None = PrivateAttr(default=None)
     _constraints_source: dict[str, Any] = PrivateAttr(default_factory=dict)
 
-    @model_validator(mode="after")
-    def _common(self) -> _ProtocolBase:
-        if self.constraints is not None and self.constraints_file is not None:
-            raise ValueError("give either constraints (inline) or constraints_file, not both")
-        ids = [c.id for c in self.conditions]  # type: ignore[attr-defined]
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        if dup:
-            raise ValueError(f"condition ids must be unique; repeated: {dup}")
-        seq = self.order.sequence
-        if seq is not None and sorted(seq) != sorted(ids):
-            raise ValueError(f"order.sequence {seq} must be a permutation of the condition ids {ids}")
-        return self
-
     # -- resolved views (what the runner uses) -------------------------------------------------------------
     @property
     def path(self) -> str:
@@ -420,14 +407,6 @@ class TargetsProtocol(_ProtocolBase):
     task_name: ClassVar[str] = "exp2"  # the ``experiment`` argument of experiment.tasks.base.make_task
     targets: TargetSettings
     conditions: list[TargetCondition] = Field(min_length=1)
-
-    @model_validator(mode="after")
-    def _needs_constraints(self) -> TargetsProtocol:
-        if self.constraints is None and self.constraints_file is None:
-            raise ValueError(
-                "task targets needs constraints (force_N, velocity_mps, acceleration_mps2) or constraints_file"
-            )
-        return self
 
     def targets_for(self, cid: str) -> TargetSettings:
         c = self.condition(cid)

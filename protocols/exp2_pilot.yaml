@@ -1,0 +1,64 @@
+# PILOT variant of exp2.yaml (headless `phri pilot`, simulated participants): same conditions, order policy
+# and geometry, shorter timeouts, no breaks. Data go to the pilot tree and are marked pilot.
+# Experiment 2 (paper Sec. V.C): comfortable interaction under the MPC safety controller.
+# Target-circle game (Fig. 10): the participant pushes the handle to hit every target once, clockwise or
+# counter-clockwise from a first target; the robot's own task is to hold the handle at the centre, with the
+# condition's peak-force bound in the MPC. Levels: (a) low = identified/2, (b) identified, (c) 2 x identified,
+# (d) very high = 250 N. After each condition: Godspeed V (perceived safety) and the comfort continuum.
+# Conditions, first targets and hitting directions are drawn per participant: the order is a balanced
+# (Williams) Latin square indexed by the participant number, the first target and direction are random.
+schema: phri-protocol/1
+experiment: exp2
+task: targets
+version: 1
+title: "Experiment 2: comfortable interaction"
+seed: 20130502
+pilot: true
+
+device:
+  backend: sim
+  sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
+  can: {interface: socketcan, channel: can0, bitrate: 1000000}
+
+# GPC-MPC of Sec. III with the model of Eq. (4)-(5) discretised at 1 ms (Sec. V.B), Table I weights.
+# The MPC runs every 10 ms (experiment.control.chain.EXPERIMENT_MPC); per condition the loader's
+# `controller_for` sets u_min/u_max = -/+ peak force and v/a bounds from `constraints`.
+controller:
+  mpc: {dt: 0.01, N: 30, Nc: 20, Nm: 2, lam: 0.3, q: 10000.0, du_min: -2.0, du_max: 2.0, y_min: -0.1, y_max: 0.1}
+  admittance: {enabled: true}
+
+# The identified limits of Experiment 1 (Sec. V.B): 12.5 N, 0.6 m/s, 0.3 m/s^2.
+# To use your own Exp 1 results replace this block by `constraints_file: ../data/identify/constraints.json`.
+constraints: {force_N: 12.5, velocity_mps: 0.6, acceleration_mps2: 0.3}
+
+order: {policy: latin_square}
+
+targets:
+  n_targets: 8
+  radius_m: 0.06          # circle the target centres lie on (m, device coordinates)
+  target_radius_m: 0.0075 # red target circles (m)
+  centre_radius_m: 0.006  # blue centre start circle (m)
+  timeout_s: 6.0          # a target not hit within 6 s is a miss
+  first_target: random    # drawn per condition
+  direction: random       # cw / ccw drawn per condition
+  return_to_centre: true
+
+procedure:
+  welcome: "Thank you for taking part. Please stand in front of the device."
+  instructions: "Grasp the handle. Push it to hit the highlighted target, then the next one in the indicated direction. Try each target once."
+  break_s: 0
+  questionnaires: [godspeed_v, comfort_continuum]
+  wait_for_experimenter: false
+
+conditions:
+  - {id: a, label: "low (identified/2)", force_scale: 0.5}
+  - {id: b, label: "identified", force_scale: 1.0}
+  - {id: c, label: "high (2 x identified)", force_scale: 2.0}
+  - {id: d, label: "very high", force_N: 250}
+
+display:
+  enabled: false
+  mode: window
+  screen: 0
+  resolution: [1280, 800]
+  pixels_per_m: 2500

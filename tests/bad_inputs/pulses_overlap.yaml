@@ -1,0 +1,32 @@
+# REJECT: interval_s - 2 jitter_s < pulse_s.
+# expect: line=12 field=pulses  (the error names this file, line 12 and the field)
+schema: phri-protocol/1
+experiment: exp1
+task: pulses
+version: 1
+seed: 1
+controller:
+  mpc_enabled: false
+order:
+  policy: fixed
+pulses:  # <-- rejected
+  shape: half_sine
+  pulse_s: 0.4
+  interval_s: 3.0
+  jitter_s: 1.4
+  first_onset_s: 3.0
+  directions: balanced
+  n_pulses: 8
+procedure:
+  questionnaires: [exp1_force_rating]
+stop_on:
+  - instrument: exp1_force_rating
+    item: force
+    values: [4]
+conditions:
+  - id: "1"
+    peak_N: 4
+  - id: "2"
+    peak_N: 8
+  - id: "3"
+    peak_N: 12
