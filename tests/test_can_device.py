@@ -274,18 +274,24 @@ def test_read_never_blocks_longer_than_its_bound(channel: str) -> None:
     with FirmwareEmulator(channel, mode="lockstep") as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=bound) as dev:
             fw.faults.bus_off = True  # nothing will answer
-            durations = []
+            reads, sleeps = [], []
             for _ in range(200):
                 t0 = time.perf_counter()
                 s = dev.read()
-                durations.append(time.perf_counter() - t0)
+                t1 = time.perf_counter()
+                time.sleep(bound)  # baseline: what a plain wait of the bound costs on this (shared) machine now
+                t2 = time.perf_counter()
+                reads.append(t1 - t0)
+                sleeps.append(t2 - t1)
                 assert s.status & Status.STALE
             assert dev.stats.consecutive_losses == 200
-    durations.sort()
-    # the bound plus scheduling noise of a shared 2-core VM; a blocking recv would take for ever
-    assert statistics.median(durations) < bound + 0.0005
-    assert durations[int(0.9 * len(durations))] < bound + 0.002
-    assert durations[len(durations) // 4] >= bound * 0.9  # it did wait, up to the bound
+    reads.sort()
+    sleeps.sort()
+    q = int(0.9 * len(reads))
+    # the bound plus the scheduling noise a plain sleep of the bound sees; a blocking recv would take for ever
+    assert statistics.median(reads) < statistics.median(sleeps) + 0.0005, (reads[::20], sleeps[::20])
+    assert reads[q] < sleeps[q] + 0.001, (reads[::20], sleeps[::20])
+    assert reads[len(reads) // 4] >= bound * 0.9  # it did wait, up to the bound
 
 
 def test_enable_refused_while_latched_and_unconfirmed(channel: str) -> None:

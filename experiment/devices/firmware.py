@@ -175,7 +175,8 @@ class FirmwareEmulator:
         self._frozen = Sample()
         self._frozen_for: Stuck | None = None
         self.last_cmd_seq = -1  # device seq at which the last fresh command was taken
-        self.trip_seq = -1  # device seq at which the watchdog last tripped
+        self.alive_seq = -1  # device seq of the last fresh command or enable while ACTIVE (the watchdog's origin)
+        self.trip_seq = -1  # device seq at which the watchdog last tripped (trip_seq - alive_seq = watchdog_periods)
         # statistics
         self.periods = 0
         self.commands_rx = 0
@@ -231,8 +232,8 @@ class FirmwareEmulator:
             with self._lock:
                 if msg is not None and not self.faults.bus_off:
                     if msg.arbitration_id == cc.ID_FORCE_CMD:
-                        fresh = self._on_command(msg)
-                        self._step(fresh)
+                        self._on_command(msg)
+                        self._step()
                     else:
                         self._on_frame(msg)
                 if self.state == cc.STATE_ACTIVE and time.monotonic() - self._last_cmd_wall > self.lockstep_timeout_s:
@@ -270,16 +271,15 @@ class FirmwareEmulator:
                 pending.append(msg)
             cutoff = deadline + wall_offset
             with self._lock:
-                fresh = False
                 while pending and pending[0].timestamp <= cutoff:
                     msg = pending.popleft()
                     if self.faults.bus_off:
                         continue
                     if msg.arbitration_id == cc.ID_FORCE_CMD:
-                        fresh = self._on_command(msg) or fresh
+                        self._on_command(msg)
                     else:
                         self._on_frame(msg)
-                self._step(fresh)
+                self._step()
 
     # ---------------------------------------------------------------- protocol
     def _on_command(self, msg: can.Message) -> bool:
@@ -298,6 +298,8 @@ class FirmwareEmulator:
         self.cmd[0], self.cmd[1] = v["Fx"], v["Fy"]
         self._last_cmd_wall = time.monotonic()
         self.last_cmd_seq = self.sim.seq
+        if self.state == cc.STATE_ACTIVE:
+            self.alive_seq = self.sim.seq
         return True
 
     def _on_frame(self, msg: can.Message) -> None:
@@ -314,6 +316,7 @@ class FirmwareEmulator:
         if req == cc.REQ_ENABLE and self.state == cc.STATE_INACTIVE:
             self.state = cc.STATE_ACTIVE
             self.missed = 0
+            self.alive_seq = self.sim.seq
             self.cmd[:] = 0.0
             self._last_cmd_wall = time.monotonic()
         elif req == cc.REQ_DISABLE and self.state == cc.STATE_ACTIVE:
@@ -335,10 +338,10 @@ class FirmwareEmulator:
         self.cmd[:] = 0.0
         self._send_state()
 
-    def _step(self, fresh: bool) -> None:
+    def _step(self) -> None:
         """One device period: watchdog, apply force, advance the physics, sample, send."""
         if self.state == cc.STATE_ACTIVE:
-            self.missed = 0 if fresh else self.missed + 1
+            self.missed = self.sim.seq - self.alive_seq  # periods since the last fresh command (or enable)
             if self.missed >= self.watchdog_periods:
                 self._trip()
         if self.state == cc.STATE_ACTIVE:
