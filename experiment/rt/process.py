@@ -33,6 +33,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 import traceback
 from collections import deque
@@ -82,6 +83,10 @@ class RTConfig:
     lock_memory: bool = True
     state_name: str | None = None
     spin_s: float = 50e-6
+    # FirmwareEmulator keywords (channel, mode, watchdog_periods, ...): run the device emulator as a thread of the
+    # RT process (python-can's virtual bus joins buses inside one process only); None on real hardware
+    emulator: dict[str, Any] | None = None
+    switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator thread shares the process (s)
 
 
 def build_task(spec: Any) -> Any:
@@ -113,7 +118,7 @@ class _RTServer:
         self.shutdown_requested = False
         self.core: Any = None
         self.state: SharedState | None = None
-        self.outbox: deque = deque()
+        self.emulator: Any = None
 
     # -- messaging -----------------------------------------------------------------------------------------
     def send(self, *msg: Any) -> None:
@@ -147,6 +152,10 @@ class _RTServer:
         from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
         cfg = self.cfg
+        if cfg.emulator is not None:
+            from experiment.devices.firmware import FirmwareEmulator
+
+            self.emulator = FirmwareEmulator(**cfg.emulator).start()
         device = open_device(cfg.device, **cfg.device_kw)
         chain = ControlChain(ChainConfig.from_dict(cfg.chain), dt=cfg.period_s)
         sup = Supervisor(device.spec, SupervisorConfig.from_dict(cfg.supervisor))
@@ -155,10 +164,27 @@ class _RTServer:
         self.core.on_fault = self._on_fault
         if cfg.realtime:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
+            if self.emulator is not None:
+                self._emulator_priority(rep)
         else:
             rep = apply_realtime(None, None, False)
             rep.failed.append("SCHED_FIFO/pinning/mlockall not requested (realtime=False)")
         return {"pid": os.getpid(), "device": cfg.device, "realtime": rep.as_dict(), "realtime_note": str(rep)}
+
+    def _emulator_priority(self, rep: Any) -> None:
+        """The emulated device stands in for hardware: run its thread just below the loop (SCHED_FIFO), so that
+        it is not preempted by ordinary processes while it holds the GIL the loop needs (priority inversion)."""
+        thread = getattr(self.emulator, "_thread", None)
+        tid = getattr(thread, "native_id", None)
+        try:
+            if tid is None:
+                raise OSError("no emulator thread id")
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, self.cfg.priority - 1)))
+            rep.applied.append(f"emulator thread SCHED_FIFO priority {max(1, self.cfg.priority - 1)}")
+        except (OSError, AttributeError) as exc:
+            rep.failed.append(f"emulator thread priority ({exc})")
+        sys.setswitchinterval(self.cfg.switch_interval_s)
+        rep.applied.append(f"GIL switch interval {self.cfg.switch_interval_s * 1e6:.0f} us")
 
     # -- the idle loop -------------------------------------------------------------------------------------
     def serve(self) -> str:
@@ -248,8 +274,11 @@ class _RTServer:
             self.send("done", {**stats.summary(), "reason": reason, "condition": spec.condition, "empty": True})
             return
         task = build_task(spec.task)
-        if spec.human is not None and hasattr(core.device, "human"):
-            core.device.human = spec.human
+        if spec.human is not None:
+            if hasattr(core.device, "human"):
+                core.device.human = spec.human
+            elif self.emulator is not None:
+                self.emulator.sim.human = spec.human
         meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
         recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
         try:
@@ -340,6 +369,8 @@ class _RTServer:
             core.device.close()
         except Exception as exc:  # noqa: BLE001
             self.send("error", "shutdown", f"device close failed: {exc!r}")
+        if self.emulator is not None:
+            self.emulator.stop()
         if self.state is not None:
             self.state.close()
 

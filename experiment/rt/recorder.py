@@ -12,6 +12,8 @@ ring, a new block is allocated (counted in ``overflow_blocks``) rather than drop
 
 from __future__ import annotations
 
+import contextlib
+import os
 import queue
 import threading
 from pathlib import Path
@@ -149,6 +151,9 @@ class Recorder:
             raise RuntimeError(f"recorder writer failed: {self.error!r}") from self.error
 
     def _run_writer(self) -> None:
+        # threads inherit SCHED_FIFO from the loop thread; the file I/O must never compete with the loop
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         while True:
             item = self._q.get()
             if item is _STOP:

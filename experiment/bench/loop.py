@@ -1,0 +1,188 @@
+"""``phri bench loop``: the 1 kHz loop in real time against an empty loop in the same run, and virtual-time speed.
+
+Method (issue 3). One RT process (:mod:`experiment.rt.process`, SCHED_FIFO and CPU pinning when permitted, with
+the fallback printed) runs, in this order:
+
+1. **baseline**: the empty loop -- the same clock (absolute deadlines, sleep + short spin) and statistics, no work;
+2. **full**: both axes under MPC (the experiments' chain, MPC at 10 ms), the ``can`` backend against the firmware
+   emulator (``mode="realtime"``, a thread of the RT process on python-can's ``virtual`` bus), recording on (trace
+   into a temporary directory, writer thread, fsync at the end), a simulated human pushing above the force limit;
+
+while a separate process reads the shared state at 60 Hz like the display. Then, in this process, the same loop
+in **virtual time** with the ``sim`` backend: ticks per second of wall time / 1000 = ``virtual_time_factor``.
+
+Lateness is measured at the start of each tick against its absolute deadline; a stalled period that is skipped
+counts as a late tick (the fractions are over deadlines). Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and
+< 0.5 % absolute; ``virtual_time_factor`` >= 20.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+KEYS = ("ticks", "frac_late_0p5ms", "frac_late_1ms", "solve_p99_us")
+
+
+class BenchHuman:
+    """Picklable scripted human: pushes of up to 20 N (above the 12.5 N limit) on both axes, rests in between."""
+
+    def force(self, t: float, p: Any, v: Any, out: Any) -> None:
+        phase = t % 2.0
+        out[0] = 20.0 * math.sin(math.pi * (phase - 0.2) / 0.7) if 0.2 <= phase < 0.9 else 0.0
+        out[1] = -15.0 * math.sin(math.pi * (phase - 1.1) / 0.6) if 1.1 <= phase < 1.7 else 0.0
+
+
+def _display_reader(name: str, seconds: float, q: Any) -> None:
+    """The display's access pattern: a consistent snapshot of the shared state at 60 Hz."""
+    from experiment.rt.shared_state import SharedState
+
+    st = SharedState(name)
+    n = misses = 0
+    end = time.monotonic() + seconds
+    next_t = time.monotonic()
+    while time.monotonic() < end:
+        n += 1
+        if st.snapshot() is None:
+            misses += 1
+        next_t += 1 / 60
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    st.close()
+    q.put({"snapshots": n, "misses": misses})
+
+
+def virtual_time_factor(seconds: float) -> dict[str, float]:
+    """Run the full loop (sim backend, real chain, in-memory recording) in virtual time; ticks/s of wall / rate."""
+    from experiment.control.chain import ChainConfig, ControlChain
+    from experiment.devices import open_device
+    from experiment.rt.clock import VirtualClock
+    from experiment.rt.loop import LoopCore, run
+    from experiment.rt.recorder import Recorder
+
+    dev = open_device("sim", human=BenchHuman(), seed=0)
+    core = LoopCore(dev, ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 1e9}}), dt=0.001))
+    core.start_condition(recorder=Recorder(None), limits={"force_N": 12.5})
+    ticks = int(seconds * 1000)
+    t0 = time.perf_counter()
+    run(core, VirtualClock(0.001), max_ticks=ticks)
+    wall = time.perf_counter() - t0
+    core.end_condition()
+    return {"ticks": ticks, "wall_s": wall, "factor": ticks / wall / 1000.0}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seconds", type=float, default=60.0, help="length of each real-time run (s); default 60")
+    p.add_argument("--json", type=Path, help="write the results as JSON")
+    p.add_argument("--backend", choices=("can", "sim"), default="can", help="device backend of the full run")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / pinning / mlockall")
+    p.add_argument("--virtual-seconds", type=float, default=None, help="virtual-time run length (default 10 s)")
+
+
+def _row(name: str, s: dict[str, Any]) -> str:
+    return (
+        f"{name:<9} {s['ticks']:>7d} {s.get('skipped', 0):>6d} {100 * s['frac_late_0p5ms']:>8.3f} "
+        f"{100 * s['frac_late_1ms']:>8.3f} {s['late_p99_ms']:>8.2f} {s['late_max_ms']:>8.1f} "
+        f"{s['solve_p50_us']:>7.0f} {s['solve_p99_us']:>7.0f} {s['busy_p99_us']:>7.0f} {s['cpu_per_tick_us']:>7.1f}"
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from experiment.errors import UserError
+    from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
+
+    if not args.seconds > 0:
+        raise UserError(f"--seconds: must be > 0, got {args.seconds}")
+    backend = args.backend
+    notes: list[str] = []
+    emulator = None
+    device_kw: dict[str, Any] = {"seed": 0}
+    if backend == "can":
+        try:
+            import experiment.devices.can_device  # noqa: F401
+            import experiment.devices.firmware  # noqa: F401
+        except ImportError as exc:
+            notes.append(f"CAN backend not available ({exc}): falling back to the sim backend")
+            backend = "sim"
+    if backend == "can":
+        channel = f"phri-bench-{os.getpid()}"
+        emulator = {"channel": channel, "mode": "realtime", "seed": 0}
+        device_kw = {"interface": "virtual", "channel": channel}
+    cfg = RTConfig(device=backend, device_kw=device_kw, emulator=emulator, realtime=not args.no_realtime)
+    seconds = float(args.seconds)
+    ctx = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory(prefix="phri-bench-loop-") as tmp, RTProcess(cfg) as rt:
+        print(f"loop benchmark: {seconds:g} s each at 1 kHz, backend {backend}, RT process pid {rt.pid}")
+        print(rt.info["realtime_note"])
+        q = ctx.Queue()
+        reader = ctx.Process(target=_display_reader, args=(rt.state.name, 2 * seconds + 5, q), daemon=True)
+        reader.start()
+        rt.start_condition(ConditionSpec(condition=0, name="baseline", empty=True, duration_s=seconds))
+        base = rt.wait_done(seconds + 60)
+        spec = ConditionSpec(
+            condition=1,
+            name="full",
+            trace=str(Path(tmp) / "bench"),
+            human=BenchHuman(),
+            limits={"force_N": 12.5},
+            duration_s=seconds,
+        )
+        rt.start_condition(spec)
+        full = rt.wait_done(seconds + 60)
+        reader.join(10 + seconds)
+        display = q.get(timeout=5) if not q.empty() else {"snapshots": 0, "misses": 0}
+        if reader.is_alive():
+            reader.terminate()
+    vt_seconds = args.virtual_seconds if args.virtual_seconds is not None else min(10.0, max(2.0, seconds))
+    vt = virtual_time_factor(vt_seconds)
+    print()
+    print(
+        f"{'run':<9} {'ticks':>7} {'skip':>6} {'>0.5ms%':>8} {'>1ms%':>8} {'late99':>8} {'latemax':>8} "
+        f"{'solve50':>7} {'solve99':>7} {'busy99':>7} {'cpu/tk':>7}"
+    )
+    print(f"{'':<9} {'':>7} {'':>6} {'':>8} {'':>8} {'ms':>8} {'ms':>8} {'us':>7} {'us':>7} {'us':>7} {'us':>7}")
+    print(_row("baseline", base))
+    print(_row("full", full))
+    ratio = full["frac_late_0p5ms"] / base["frac_late_0p5ms"] if base["frac_late_0p5ms"] > 0 else math.inf
+    ok_ratio = full["frac_late_0p5ms"] <= 1.5 * base["frac_late_0p5ms"]
+    ok_abs = full["frac_late_0p5ms"] < 0.005
+    print(
+        f"full/baseline late>0.5ms: {ratio:.2f}x (target <= 1.5x: {'met' if ok_ratio else 'NOT met'}); "
+        f"absolute {100 * full['frac_late_0p5ms']:.3f} % (target < 0.5 %: {'met' if ok_abs else 'NOT met'})"
+    )
+    print(
+        f"full run: {full.get('rows', 0)} rows recorded, {full.get('clips', 0)} limiter clips, "
+        f"{full.get('overruns', 0)} overruns, fault {full.get('fault', 0)} {full.get('fault_cause', '')}".rstrip()
+    )
+    print(f"display reader: {display['snapshots']} snapshots at 60 Hz, {display['misses']} without a consistent copy")
+    print(
+        f"virtual time (sim backend): {vt['ticks']} ticks in {vt['wall_s']:.2f} s = {vt['factor']:.1f}x real time "
+        f"(target >= 20x: {'met' if vt['factor'] >= 20 else 'NOT met'})"
+    )
+    for n in notes:
+        print(f"note: {n}")
+    if args.json:
+        out = {k: full[k] for k in KEYS}
+        out["baseline"] = {k: base[k] for k in KEYS}
+        out["virtual_time_factor"] = vt["factor"]
+        out["backend"] = backend
+        out["seconds"] = seconds
+        out["realtime"] = rt.info["realtime"]
+        out["full"] = full
+        out["baseline_full"] = base
+        out["display"] = display
+        out["notes"] = notes
+        args.json.write_text(json.dumps(out, indent=2, default=str) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point used by ``experiment.bench.cmd_bench``."""
+    return main(args)
