@@ -5,4 +5,4 @@ velocity_mps: 0.6
 acceleration_mps2: 0.3
 rule: {}
 per_condition: []
-provenance: {note: test}
+provenance: {sessions: [], software_version: 0.1.0, created: 2024-01-01, pilot: false}

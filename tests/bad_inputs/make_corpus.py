@@ -671,12 +671,14 @@ def main() -> None:
     (OUT / "constraints_negative.yaml").write_text(
         "# Not a protocol: a phri-constraints/1 file with a negative force, used by constraints_file_bad.\n"
         "format: phri-constraints/1\nforce_N: -12.5\nvelocity_mps: 0.6\nacceleration_mps2: 0.3\n"
-        "rule: {}\nper_condition: []\nprovenance: {note: test}\n",
+        "rule: {}\nper_condition: []\n"
+        "provenance: {sessions: [], software_version: 0.1.0, created: 2024-01-01, pilot: false}\n",
         encoding="utf-8",
     )
     (OUT / "ok_constraints.json").write_text(
         '{"format": "phri-constraints/1", "force_N": 12.5, "velocity_mps": 0.6, "acceleration_mps2": 0.3, '
-        '"rule": {}, "per_condition": [], "provenance": {"note": "test"}}\n',
+        '"rule": {}, "per_condition": [], '
+        '"provenance": {"sessions": [], "software_version": "0.1.0", "created": "2024-01-01", "pilot": false}}\n',
         encoding="utf-8",
     )
     print(len(CASES))
