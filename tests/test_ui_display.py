@@ -51,8 +51,7 @@ def loop_1khz(shm_name: str, seconds: float, out: str) -> None:
         ss.end()
         rec[k] = (time.monotonic(), now - deadline, time.perf_counter() - w0)
     np.save(out, rec)
-    ss.a = None
-    ss.shm.close()
+    ss.close()
 
 
 def figures(rec: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:

@@ -188,9 +188,12 @@ def test_display_in_process_sends_answers_to_the_outbox() -> None:
     d = Display(None, inbox, outbox, {"video_driver": "dummy"})
     d.open()
     try:
+        key(pygame.K_1)  # typed before the page appeared (during a pause screen): must not answer it
+        key(pygame.K_RETURN)
         inbox.put({"cmd": "questionnaire", "id": "c1/godspeed", "instrument": "godspeed_v", "seed": 5})
         assert d.step(now=50.0)
         form = d.scr.form
+        assert not form.done and all(it.shown_value is None for it in form.items)
         for it in form.items:
             click(form.box_center(it.item_id, 1))
         assert d.step(now=51.0)

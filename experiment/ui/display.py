@@ -161,6 +161,8 @@ class Display:
             pres = plan(inst, msg.get("seed"), msg.get("order"), msg.get("flipped"))
             scr.cmd, scr.request, scr.sent = msg, msg.get("id"), False
             scr.form = Form(inst, pres, self.win.get_size(), now, self.cfg.continuum_px)
+            # input made before the page appeared must not answer it
+            pygame.event.clear((pygame.MOUSEBUTTONDOWN, pygame.MOUSEBUTTONUP, pygame.MOUSEMOTION, pygame.KEYDOWN))
             pygame.mouse.set_visible(True)
         else:
             raise ValueError(f"unknown command {c!r}")
