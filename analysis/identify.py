@@ -8,8 +8,8 @@ Per participant x condition, from the 1 kHz trace (``docs/data-layout.md``):
 * ``velocity_x_mps``, ``velocity_y_mps``: peak ``|v|`` per axis of the recorded velocity (m/s);
 * ``acceleration_x_mps2``, ``acceleration_y_mps2``: peak ``|a|`` per axis (m/s^2), where ``a`` is the central
   difference of the recorded velocity after a zero-phase 2nd-order Butterworth low-pass (``ACC_CUTOFF_HZ``
-  = 10 Hz, ``scipy.signal.filtfilt``): differentiating raw 1 kHz velocity would amplify sensor noise by
-  ``1/dt``;
+  = 10 Hz, ``scipy.signal.filtfilt`` with odd padding of 3 / cutoff s): differentiating raw 1 kHz velocity
+  would amplify sensor noise by ``1/dt``;
 * ``rating``: the ``exp1_force_rating`` answer (1 weak, 2 normal, 3 high, 4 too high).
 
 The rule (configurable, :data:`DEFAULT_RULE`): a condition is *comfortable* when at least ``min_fraction`` of
@@ -104,8 +104,9 @@ def acceleration(t: np.ndarray, v: np.ndarray, cutoff_hz: float = ACC_CUTOFF_HZ)
     dt = float(np.median(np.diff(t)))
     fs = 1.0 / dt
     b, a = signal.butter(ACC_FILTER_ORDER, cutoff_hz / (fs / 2.0))
-    padlen = 3 * max(len(a), len(b))
-    vf = signal.filtfilt(b, a, v) if len(v) > padlen else v
+    # pad (odd extension) over ~3 filter time constants so the start/end transients stay out of the trace
+    padlen = min(len(v) - 1, int(round(3.0 * fs / cutoff_hz)))
+    vf = signal.filtfilt(b, a, v, padlen=padlen) if len(v) > 3 * max(len(a), len(b)) else v
     return np.gradient(vf, t)
 
 

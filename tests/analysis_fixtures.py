@@ -155,7 +155,9 @@ def exp1_tree(root: Path, n: int = 14, pilot: bool = False, duration_s: float = 
             v_amp = 0.05 * (k + 1) * rng.uniform(0.8, 1.2)
             radius = 1e-4 * (k + 1) ** 3 * rng.uniform(0.8, 1.2)
             fy_amp = 0.5 * cond["peak_N"]
-            traces[c] = exp1_trace(f_pos, f_neg, fy_amp, v_amp, radius, duration_s=duration_s, seed=100 * i + k)
+            traces[c] = exp1_trace(
+                f_pos, f_neg, fy_amp, v_amp, radius, duration_s=duration_s, vel_noise=2e-4, seed=100 * i + k
+            )
             truth[(p, c)] = {
                 "force_x_N": max(f_pos, f_neg),
                 "force_y_N": fy_amp,
