@@ -155,6 +155,12 @@ class ControlChain:
         o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
         self.tick = 0
 
+    def set_budget(self, budget_us: float | None) -> None:
+        """Real time only: an MPC solve slower than ``budget_us`` (per axis) is discarded for the fallback.
+        Virtual-time runs (pilot, replay, simulate) leave it None so they are deterministic."""
+        for g in self.gpc:
+            g.params = replace(g.params, budget_us=budget_us)
+
     def set_limits(
         self,
         force_N: float | None = None,
@@ -208,11 +214,11 @@ class ControlChain:
             fh_mean = self.estimator.take_mean()
             worst, slack, us = SOLVED, 0.0, 0.0
             for i, g in enumerate(self.gpc):
-                ri = self._r[i]
                 if r_preview is not None:
+                    ri = self._r[i]
                     ri[:] = r_preview[i, : g.params.N]
                 else:
-                    ri[:] = r[i]
+                    ri = float(r[i])  # held over the horizon: the solver's fast path
                 st = g.solve(float(p[i]), float(v[i]), float(o.u_safe[i]), float(fh_mean[i]), ri)
                 o.u_safe[i] += g.du
                 if st == FALLBACK:

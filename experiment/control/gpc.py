@@ -47,6 +47,8 @@ Backend = Literal["daqp", "osqp", "closed_form"]
 
 # solve status codes (recorded in the trace's `solver` column)
 NOT_SOLVED, SOLVED, SOLVED_CLIPPED, FALLBACK = 0, 1, 2, -1
+CLIP_TOL = 1e-9  # N: a clip smaller than this is rounding, not counted
+INF = 1e30  # 'no bound' for the solvers (OSQP and daqp both treat |b| >= 1e30 as infinite)
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,7 @@ class GPCParams:
     model: AxisParams = field(default_factory=AxisParams)
     discretisation: Discretisation = "euler"
     backend: Backend = "daqp"
-    budget_us: float = 800.0  # a solve slower than this is discarded for the fallback
+    budget_us: float | None = None  # real time only: a solve slower than this (us) is discarded for the fallback
     osqp: dict[str, Any] = field(default_factory=lambda: dict(OSQP_SETTINGS))
 
     def __post_init__(self) -> None:
@@ -136,7 +138,7 @@ OSQP_SETTINGS: dict[str, Any] = {
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
     "max_iter": 400,
-    "polish": False,
+    "polishing": False,
     "adaptive_rho": True,
     "check_termination": 10,
     "verbose": False,
@@ -209,8 +211,6 @@ class AxisGPC:
             H[Nc + k, Nc + k] = eps_s
         self.H = H
         self.G = -2.0 * P.q * (Phi_p.T * w)  # f_u = G @ (r - p_free)
-        self.f = np.zeros(self.n)
-        self.f[Nc:] = P.rho * self.sigma
         # constraint rows (general, beyond the simple bounds on z)
         rows, self._groups = [], []
         L = np.tril(np.ones((Nc, Nc)))
@@ -235,17 +235,28 @@ class AxisGPC:
         self.row_scale = 1.0 / np.maximum(np.linalg.norm(A, axis=1), 1e-300)
         self.A = A * self.row_scale[:, None]
         self.n_rows = A.shape[0]
-        # bounds: simple bounds on z first (daqp convention), then the general rows
-        self.lb = np.full(self.n + self.n_rows, -np.inf)
-        self.ub = np.full(self.n + self.n_rows, np.inf)
-        self.lb[:Nc], self.ub[:Nc] = P.du_min, P.du_max
-        self.lb[Nc : self.n], self.ub[Nc : self.n] = 0.0, np.inf
+        # bounds: simple bounds on z first (daqp convention), then the general rows. Every bound is affine in
+        # xi4 = (p, v, u_prev, f_h): row bound = c - M @ xi4, precomputed (scaled) so a solve costs few numpy calls
         self._ramp = np.arange(1, Nc + 1, dtype=float)
-        self._xi = np.zeros(3)
-        self._r = np.zeros(N)
-        self._pfree = np.zeros(N)
-        self._vfree = np.zeros(N)
-        self._afree = np.zeros(N)
+        F4p = np.hstack([m["Fp"], m["hp"][:, None]])  # p_free = F4p @ xi4
+        F4v = np.hstack([m["Fv"], m["hv"][:, None]])
+        e_v = np.array([0.0, 1.0, 0.0, 0.0])
+        F4a = np.diff(np.vstack([e_v, F4v]), axis=0) / P.dt  # a_free = F4a @ xi4
+        self._free = {"y": F4p, "v": F4v, "a": F4a}
+        self._Gx = self.G @ F4p  # f_u = G @ r - Gx @ xi4
+        # one buffer [f | ub | lb] so that all vectors a solve needs are one affine map of xi5 = (p, v, u_prev,
+        # f_h, r) (r = a reference held over the horizon): buf = C + M5 @ xi5, i.e. two numpy calls per solve
+        n_all = self.n + self.n_rows
+        self._buf = np.zeros(self.n + 2 * n_all)
+        self.f = self._buf[: self.n]
+        self.ub = self._buf[self.n : self.n + n_all]
+        self.lb = self._buf[self.n + n_all :]
+        self._F4p = F4p
+        self._G_sum = self.G.sum(axis=1)
+        self._xi5 = np.zeros(5)
+        self._tmp = np.zeros(self._buf.size)
+        self._build_affine()
+        self._buf[:] = self._C  # a valid problem (xi = 0) for the solver set-up
         self.du = 0.0
         self.slack = 0.0
         self.iterations = 0
@@ -264,7 +275,7 @@ class AxisGPC:
 
             self._daqp = daqp.Model()
             self._sense = np.zeros(self.n + self.n_rows, dtype=np.int32)
-            self._daqp_setup = False
+            self._daqp.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
         elif P.backend == "osqp":
             import osqp
 
@@ -274,24 +285,21 @@ class AxisGPC:
                 P=sp.triu(sp.csc_matrix(self.H), format="csc"),
                 q=self.f,
                 A=Aall,
-                l=self._finite(self.lb),
-                u=self._finite(self.ub),
+                l=self.lb,
+                u=self.ub,
                 **{**OSQP_SETTINGS, **P.osqp},
             )
         else:
             Nc = P.Nc
             self._K = np.linalg.solve(self.H[:Nc, :Nc], np.eye(Nc))[0]  # first row of H^-1
-
-    @staticmethod
-    def _finite(b: np.ndarray) -> np.ndarray:
-        return np.clip(b, -1e30, 1e30)
+            self._z_cf = np.zeros(self.n)
 
     def reset(self) -> None:
         """Forget warm-start state (after a failed solve, an e-stop reset or a condition change)."""
-        self.z[:] = 0.0
-        if self.params.backend == "daqp":
+        self.z = np.zeros(self.n)
+        if self.params.backend == "daqp":  # a fresh workspace, set up now so the next solve pays no setup
             self._daqp = __import__("daqp").Model()
-            self._daqp_setup = False
+            self._daqp.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
         elif self.params.backend == "osqp":
             self._osqp.warm_start(x=np.zeros(self.n), y=np.zeros(self.n + self.n_rows))
 
@@ -307,50 +315,59 @@ class AxisGPC:
         if "a_max" in upd and self.params.a_max is None:
             raise ValueError("a_max was not enabled at construction")
         self.params = replace(self.params, **upd)
+        self._build_affine()
 
     # ----------------------------------------------------------------------------------------------------
-    def _update_vectors(self, p: float, v: float, u_prev: float, f_h: float, r: np.ndarray) -> None:
-        P, m, Nc = self.params, self.m, self.params.Nc
-        xi = self._xi
-        xi[0], xi[1], xi[2] = p, v, u_prev
-        np.dot(m["Fp"], xi, out=self._pfree)
-        self._pfree += m["hp"] * f_h
-        np.subtract(r, self._pfree, out=self._r)
-        np.dot(self.G, self._r, out=self.f[:Nc])
-        lb, ub, o = self.lb, self.ub, self.n
-        # u rows: u_min <= u_prev + cumsum(dU) <= u_max, relaxed to what the du limits can reach when u_prev is
-        # outside the box (e.g. right after a tighter force limit), so the hard rows are always feasible
-        ub[o : o + Nc] = np.maximum(P.u_max - u_prev, self._ramp * P.du_min)
-        lb[o : o + Nc] = np.minimum(P.u_min - u_prev, self._ramp * P.du_max)
-        o += Nc
-        if P.constrain_v or P.a_max is not None:
-            np.dot(m["Fv"], xi, out=self._vfree)
-            self._vfree += m["hv"] * f_h
-        for name, n in self._groups[1:]:
-            if name == "y_up":
-                ub[o : o + n] = P.y_max - self._pfree
-            elif name == "y_lo":
-                lb[o : o + n] = P.y_min - self._pfree
-            elif name == "v_up":
-                ub[o : o + n] = P.v_max - self._vfree
-            elif name == "v_lo":
-                lb[o : o + n] = P.v_min - self._vfree
-            else:  # a_j free response: (v_j - v_{j-1}) / dt with v_0 = v
-                afree = self._afree
-                afree[0] = self._vfree[0] - v
-                np.subtract(self._vfree[1:], self._vfree[:-1], out=afree[1:])
-                afree /= P.dt
-                if name == "a_up":
-                    ub[o : o + n] = P.a_max - afree
-                else:
-                    lb[o : o + n] = -P.a_max - afree
-            o += n
-        rs = self.row_scale
-        ub[self.n :] *= rs
-        lb[self.n :] *= rs
+    def _build_affine(self) -> None:
+        """(Re)build ``C`` and ``M5`` of ``[f | ub | lb] = C + M5 @ xi5`` from the current limits."""
+        P, Nc, n, n_all = self.params, self.params.Nc, self.n, self.n + self.n_rows
+        C, M5 = np.zeros(self._buf.size), np.zeros((self._buf.size, 5))
+        # f: f_u = G @ (r - F4p @ xi4); slack costs rho * sigma
+        M5[:Nc, :4] = -self._Gx
+        M5[:Nc, 4] = self._G_sum
+        C[Nc:n] = P.rho * self.sigma
+        ub, lb = n, n + n_all  # offsets of ub and lb in the buffer
+        C[ub : ub + Nc], C[lb : lb + Nc] = P.du_max, P.du_min  # simple bounds on dU
+        C[ub + Nc : ub + n], C[lb + Nc : lb + n] = INF, 0.0  # slacks >= 0
+        rs_u = self.row_scale[:Nc]
+        C[ub + n : ub + n + Nc], M5[ub + n : ub + n + Nc, 2] = P.u_max * rs_u, -rs_u  # (u_max - u_prev) * rs
+        C[lb + n : lb + n + Nc], M5[lb + n : lb + n + Nc, 2] = P.u_min * rs_u, -rs_u
+        self._relax_up = self._ramp * P.du_min * rs_u  # u rows stay reachable within the du limits
+        self._relax_lo = self._ramp * P.du_max * rs_u
+        lim = {"y": (P.y_min, P.y_max), "v": (P.v_min, P.v_max), "a": (-(P.a_max or INF), P.a_max or INF)}
+        o = n + Nc
+        for name, k in self._groups[1:]:
+            kind, side = name.split("_")
+            rs = self.row_scale[o - n : o - n + k]
+            up, lo = slice(ub + o, ub + o + k), slice(lb + o, lb + o + k)
+            if side == "up":
+                C[up], M5[up, :4], C[lo] = lim[kind][1] * rs, -self._free[kind] * rs[:, None], -INF
+            else:
+                C[lo], M5[lo, :4], C[up] = lim[kind][0] * rs, -self._free[kind] * rs[:, None], INF
+            o += k
+        self._C, self._M5 = C, M5
+        self._ub_u = self.ub[n : n + Nc]
+        self._lb_u = self.lb[n : n + Nc]
 
-    def solve(self, p: float, v: float, u_prev: float, f_h: float, r: np.ndarray) -> int:
-        """One GPC solve from the measured state; ``r`` is the reference over j = 1..N (m).
+    def _update_vectors(self, p: float, v: float, u_prev: float, f_h: float, r: float | np.ndarray) -> None:
+        """Fill f, ub, lb for this solve; ``r`` is the reference over j = 1..N (array) or held (float)."""
+        xi = self._xi5
+        xi[0], xi[1], xi[2], xi[3] = p, v, u_prev, f_h
+        if isinstance(r, float):
+            xi[4] = r
+            np.dot(self._M5, xi, out=self._tmp)
+            np.add(self._C, self._tmp, out=self._buf)
+        else:
+            xi[4] = 0.0
+            np.dot(self._M5, xi, out=self._tmp)
+            np.add(self._C, self._tmp, out=self._buf)
+            self.f[: self.params.Nc] += self.G @ r
+        np.maximum(self._ub_u, self._relax_up, out=self._ub_u)
+        np.minimum(self._lb_u, self._relax_lo, out=self._lb_u)
+
+    def solve(self, p: float, v: float, u_prev: float, f_h: float, r: float | np.ndarray) -> int:
+        """One GPC solve from the measured state; ``r`` is the reference (m) over j = 1..N, or a float held
+        over the horizon (the fast path).
 
         Sets ``self.du`` (the first increment, already clipped to the hard bounds), ``self.slack`` (largest
         violation of a soft constraint group in its own unit), ``self.event`` and returns a status code.
@@ -366,7 +383,7 @@ class AxisGPC:
             self.event = f"solver exception: {type(exc).__name__}: {exc}"
         self.solve_us = (time.perf_counter_ns() - t0) / 1e3
         self.iterations = iters
-        if ok and self.solve_us > P.budget_us:
+        if ok and P.budget_us is not None and self.solve_us > P.budget_us:
             ok = False
             self.event = f"solve over budget: {self.solve_us:.0f} us > {P.budget_us:.0f} us"
         if not ok:
@@ -377,9 +394,13 @@ class AxisGPC:
             self.slack = 0.0
             return FALLBACK
         assert z is not None
-        self.z[:] = z
+        self.z = z
         du = float(z[0])
-        self.slack = float(np.max(np.maximum(z[P.Nc :], 0.0) * self.sigma)) if P.backend != "closed_form" else 0.0
+        if P.backend == "closed_form":
+            self.slack = 0.0
+        else:
+            sg, nc = self.sigma, P.Nc
+            self.slack = max(float(z[nc]) * sg[0], float(z[nc + 1]) * sg[1], float(z[nc + 2]) * sg[2], 0.0)
         lo = max(P.du_min, P.u_min - u_prev)
         hi = min(P.du_max, P.u_max - u_prev)
         if lo > hi:  # u_prev outside the box: move toward it at the du limit
@@ -388,7 +409,7 @@ class AxisGPC:
         viol = max(lo - du, du - hi, 0.0)
         self.max_bound_violation = max(self.max_bound_violation, viol)
         self.du = clipped
-        if clipped != du:
+        if viol > CLIP_TOL:
             self.clip_count += 1
             return SOLVED_CLIPPED
         return SOLVED
@@ -402,20 +423,16 @@ class AxisGPC:
         P = self.params
         if P.backend == "daqp":
             d = self._daqp
-            if not self._daqp_setup:
-                d.setup(self.H, self.f, self.A, self._finite(self.ub), self._finite(self.lb), self._sense)
-                self._daqp_setup = True
-            else:
-                d.update(f=self.f, bupper=self._finite(self.ub), blower=self._finite(self.lb))
+            d.update(f=self.f, bupper=self.ub, blower=self.lb)
             x, _fval, exitflag, info = d.solve()
             return exitflag == 1, x, int(info["iterations"])
         if P.backend == "osqp":
             s = self._osqp
-            s.update(q=self.f, l=self._finite(self.lb), u=self._finite(self.ub))
+            s.update(q=self.f, l=self.lb, u=self.ub)
             res = s.solve()
             ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
             return ok, res.x, int(res.info.iter)
         Nc = P.Nc
-        z = np.zeros(self.n)
+        z = self._z_cf
         z[0] = -float(self._K @ self.f[:Nc])
         return True, z, 0

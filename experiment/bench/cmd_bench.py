@@ -1,0 +1,27 @@
+"""``phri bench controller | loop``: the benchmarks whose figures the README and the issues quote."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+BENCHES = {
+    "controller": ("experiment.bench.controller", "per-tick GPC latency against cvxpy and the closed form"),
+    "loop": ("experiment.bench.loop", "the 1 kHz real-time loop against an empty loop, and virtual time"),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    for name, (module, help_text) in BENCHES.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            importlib.import_module(module).add_arguments(sp)
+        except ModuleNotFoundError as exc:  # a bench whose module is missing from this checkout
+            sp.set_defaults(missing=str(exc))
+
+
+def run(args: argparse.Namespace) -> int:
+    if getattr(args, "missing", None):
+        raise SystemExit(f"phri bench {args.bench}: not available: {args.missing}")
+    return int(importlib.import_module(BENCHES[args.bench][0]).run(args) or 0)
