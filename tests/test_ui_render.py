@@ -194,3 +194,20 @@ def test_bad_display_config_is_a_user_error() -> None:
         load_display_config({"colours": {"target": "red"}}, "protocols/x.yaml: display")
     with pytest.raises(UserError, match="pixels_per_m"):
         load_display_config({"pixels_per_m": -1})
+
+
+def test_display_config_from_the_protocol_schema() -> None:
+    from experiment.protocol.schema import Display, TargetSettings
+    from experiment.ui.render import from_protocol
+
+    disp = Display(mode="fullscreen", screen=1, resolution=(1920, 1080), pixels_per_m=2500.0)
+    tgt = TargetSettings(n_targets=6, radius_m=0.06, target_radius_m=0.0075, centre_radius_m=0.006)
+    cfg = from_protocol(disp, tgt, pilot=True, video_driver="dummy")
+    assert cfg.fullscreen and cfg.screen == 1 and cfg.size == (1920, 1080) and cfg.pilot
+    assert (cfg.n_targets, cfg.radius_m, cfg.pixels_per_m) == (6, 0.06, 2500.0)
+    assert cfg.colours.target == (0xD6, 0x27, 0x28) and cfg.colours.centre == (0x1F, 0x77, 0xB4)
+    surf = pygame.Surface(cfg.size)
+    Renderer(cfg).game(surf, state(target=1.0), {})
+    pos = target_positions_px(cfg, cfg.size)
+    assert pos[0] == (960 + 150, 540) and px(surf, pos[0]) == cfg.colours.target
+    assert px(surf, pos[1]) == cfg.colours.highlight

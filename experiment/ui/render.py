@@ -97,6 +97,49 @@ def load_display_config(data: dict[str, Any] | DisplayConfig | None, where: str 
         raise UserError(f"{where}: {field}: {err['msg']}") from exc
 
 
+def _rgb(value: Any) -> Colour:
+    """``"#rrggbb"`` or an (r, g, b) sequence -> (r, g, b)."""
+    if isinstance(value, str):
+        h = value.lstrip("#")
+        return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
+    r, g, b = value
+    return (int(r), int(g), int(b))
+
+
+_PROTOCOL_COLOURS = {
+    "background": "background", "text": "text", "cursor": "cursor", "start": "centre", "target": "target",
+    "active_target": "highlight", "hit": "hit", "missed": "miss",
+}  # fmt: skip
+
+
+def from_protocol(display: Any, targets: Any = None, pilot: bool = False, **overrides: Any) -> DisplayConfig:
+    """DisplayConfig from the protocol's ``display`` block (``experiment.protocol.schema.Display``: mode, screen,
+    resolution, pixels_per_m, fps, colours as "#rrggbb") and its Exp 2 ``targets`` block (n_targets, radius_m,
+    target_radius_m, centre_radius_m); ``overrides`` win (e.g. ``video_driver="dummy"``)."""
+    data: dict[str, Any] = {
+        "fullscreen": getattr(display, "mode", "window") == "fullscreen",
+        "screen": int(getattr(display, "screen", 0)),
+        "pixels_per_m": float(getattr(display, "pixels_per_m", DisplayConfig().pixels_per_m)),
+        "fps": float(getattr(display, "fps", 60)),
+        "pilot": bool(pilot),
+    }
+    res = getattr(display, "resolution", None)
+    if res is not None:
+        data["width_px"], data["height_px"] = int(res[0]), int(res[1])
+    cols = getattr(display, "colours", None)
+    if cols is not None:
+        mine = Colours().model_dump()
+        for theirs, ours in _PROTOCOL_COLOURS.items():
+            if hasattr(cols, theirs):
+                mine[ours] = _rgb(getattr(cols, theirs))
+        data["colours"] = mine
+    if targets is not None:
+        for name in ("n_targets", "radius_m", "target_radius_m", "centre_radius_m"):
+            data[name] = getattr(targets, name)
+    data.update(overrides)
+    return load_display_config(data, "protocol display")
+
+
 def to_px(cfg: DisplayConfig, size: tuple[int, int], x_m: float, y_m: float) -> tuple[int, int]:
     """Handle position (m) -> pixel (x right, y down) about the surface centre."""
     cx, cy = size[0] / 2.0, size[1] / 2.0
