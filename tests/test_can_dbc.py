@@ -155,3 +155,11 @@ def test_bus_load_at_1kHz_fits_1Mbit() -> None:
     assert 0.3 < worst < 0.6  # 52 % worst case at 1 kHz on 1 Mbit/s
     text = cc.format_bus_load()
     assert f"{100 * worst:.1f} %" in text
+
+
+def test_doc_quotes_the_computed_tables() -> None:
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "can-bus.md").read_text()
+    assert cc.format_bus_load() in doc
+    assert cc.format_frames() in doc
