@@ -181,6 +181,10 @@ class _RTServer:
                 raise OSError("no emulator thread id")
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, self.cfg.priority - 1)))
             rep.applied.append(f"emulator thread SCHED_FIFO priority {max(1, self.cfg.priority - 1)}")
+            others = os.sched_getaffinity(tid) - os.sched_getaffinity(0)
+            if others:  # off the loop's CPU: preempted there by the loop while holding the GIL, it would block it
+                os.sched_setaffinity(tid, others)
+                rep.applied.append(f"emulator thread on CPU {','.join(map(str, sorted(others)))}")
         except (OSError, AttributeError) as exc:
             rep.failed.append(f"emulator thread priority ({exc})")
         sys.setswitchinterval(self.cfg.switch_interval_s)

@@ -151,9 +151,12 @@ class Recorder:
             raise RuntimeError(f"recorder writer failed: {self.error!r}") from self.error
 
     def _run_writer(self) -> None:
-        # threads inherit SCHED_FIFO from the loop thread; the file I/O must never compete with the loop
+        # threads inherit SCHED_FIFO from the loop thread: stay real-time (an ordinary thread preempted while it
+        # holds the GIL would stall the loop) but below the loop, so the file I/O never delays a tick
         with contextlib.suppress(OSError, AttributeError):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            if os.sched_getscheduler(0) == os.SCHED_FIFO:
+                prio = max(1, os.sched_getparam(0).sched_priority - 2)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
         while True:
             item = self._q.get()
             if item is _STOP:
