@@ -329,7 +329,7 @@ class FirmwareEmulator:
             self.missed = 0
         self._send_state()
         if self.mode == "lockstep":
-            self._send_status()
+            self._send_status(resend=True)
 
     def _trip(self) -> None:
         self.state = cc.STATE_ERROR
@@ -394,20 +394,25 @@ class FirmwareEmulator:
             out.f[:] = s.f
         return out
 
-    def _send_status(self) -> None:
+    def _send_status(self, resend: bool = False) -> None:
+        """This period's position, velocity and force frames. ``resend`` (lockstep answer to a request): the
+        same period again; only a permanent drop applies, counted faults are left for the next period."""
         f = self.faults
-        if f._take("drop_periods"):
+        if resend:
+            if f.drop_periods < 0:
+                return
+        elif f._take("drop_periods"):
             return
         s = self._measured()
         seq = s.seq % cc.SEQ_MOD
         c = self._clamp
-        if f._take("range_periods"):
+        if not resend and f._take("range_periods"):
             pos = self.codec.encode_raw(cc.ID_POSITION, {"Px": (1 << 21) - 1, "Py": 0, "Seq": seq})
         else:
             pos = self.codec.encode(
                 cc.ID_POSITION, {"Px": c(s.p[0], -0.2, 0.2), "Py": c(s.p[1], -0.2, 0.2), "Seq": seq}
             )
-        if f._take("corrupt_periods"):
+        if not resend and f._take("corrupt_periods"):
             pos = pos[:-1] + bytes([pos[-1] ^ 0x5A])
         vel = self.codec.encode(cc.ID_VELOCITY, {"Vx": c(s.v[0], -4.0, 4.0), "Vy": c(s.v[1], -4.0, 4.0), "Seq": seq})
         frc = self.codec.encode(
