@@ -8,6 +8,7 @@ import importlib
 BENCHES = {
     "controller": ("experiment.bench.controller", "per-tick GPC latency against cvxpy and the closed form"),
     "loop": ("experiment.bench.loop", "the 1 kHz real-time loop against an empty loop, and virtual time"),
+    "rate": ("experiment.bench.mpc_rate", "closed-loop study behind the experiments' MPC period"),
 }
 
 

@@ -1,0 +1,82 @@
+"""``phri bench rate``: the evidence for the experiments' MPC period (multi-rate: MPC below the 1 kHz loop).
+
+Closed loop of the whole chain (estimator -> GPC -> admittance -> position loop) on the simulated device at 1 kHz,
+Experiment 2 style: the robot holds the centre while a scripted human pushes 20 N on x for 1.5 s (then lets go)
+and 10 N on y. For each MPC period (N = 30, Nc = 20 steps at that period) and the very-high (250 N) and
+identified (12.5 N) force limits it prints how well the centre is held (peak and RMS displacement), whether the
+force limit holds, the soft-constraint violations, and the mean MPC cost per 1 ms tick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiment.control.chain import EXPERIMENT_MPC, ChainConfig, ControlChain
+from experiment.devices.sim import SimDevice
+
+PERIODS_MS = (1, 2, 5, 10, 20, 50)
+
+
+class Pushes:
+    def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+        out[0] = 20.0 if 0.5 <= t < 2.0 else 0.0
+        out[1] = 10.0 if 1.0 <= t < 2.5 else 0.0
+
+
+def run_one(period_ms: int, force_N: float, seconds: float = 4.0) -> dict[str, float]:
+    cfg = ChainConfig.from_dict({"mpc": {**EXPERIMENT_MPC, "dt": period_ms / 1000.0}})
+    chain = ControlChain(cfg, dt=0.001)
+    chain.set_limits(force_N=force_N)
+    dev = SimDevice(human=Pushes(), seed=0)
+    dev.open()
+    dev.enable()
+    r = np.zeros(2)
+    n = int(seconds / 0.001)
+    p = np.zeros((n, 2))
+    umax, slack, solve_us = 0.0, 0.0, 0.0
+    t0 = time.perf_counter()
+    for k in range(n):
+        s = dev.read()
+        o = chain.step(s.p, s.v, s.f, r)
+        dev.command(*o.u_c)
+        p[k] = s.p
+        umax = max(umax, float(np.abs(o.u_safe).max()))
+        slack = max(slack, o.slack)
+        solve_us += o.solve_us
+    wall = time.perf_counter() - t0
+    d = np.hypot(p[:, 0], p[:, 1])
+    return {
+        "period_ms": period_ms,
+        "force_N": force_N,
+        "horizon_s": 30 * period_ms / 1000.0,
+        "peak_disp_mm": float(d.max() * 1e3),
+        "rms_disp_mm": float(np.sqrt(np.mean(d**2)) * 1e3),
+        "peak_u_safe_N": umax,
+        "max_slack": slack,
+        "mpc_us_per_tick": solve_us / n,
+        "fallbacks": chain.fallbacks,
+        "realtime_factor": seconds / wall,
+    }
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", type=Path, help="write the rows as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    rows = [run_one(ms, f) for f in (250.0, 12.5) for ms in PERIODS_MS]
+    print(f"{'F limit':>8}{'MPC dt':>8}{'horizon':>9}{'peak disp':>11}{'rms disp':>10}{'peak u_safe':>12}"
+          f"{'max slack':>11}{'MPC us/tick':>12}")  # fmt: skip
+    for r in rows:
+        print(
+            f"{r['force_N']:7.1f}N{r['period_ms']:6d}ms{r['horizon_s']:8.2f}s{r['peak_disp_mm']:9.2f}mm"
+            f"{r['rms_disp_mm']:8.2f}mm{r['peak_u_safe_N']:11.2f}N{r['max_slack']:11.3g}{r['mpc_us_per_tick']:12.1f}"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    return 0
