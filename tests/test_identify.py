@@ -145,3 +145,11 @@ def test_pilot_tree_refused_unless_included(tmp_path: Path, capsys: pytest.Captu
     assert load_constraints(out)["provenance"]["pilot"] is True
     assert (tmp_path / "c_fig8.png").stat().st_size > 1000 and (tmp_path / "c_fig8.pdf").exists()
     assert main(["identify", str(root), "--out", str(out), "--include-pilot"]) == 2  # never overwritten
+
+
+def test_protocol_loader_accepts_the_written_file(result: dict, tmp_path: Path) -> None:
+    from experiment.protocol.loader import load_constraints_file
+
+    path = write_constraints(tmp_path / "constraints.yaml", constraints_document(result))
+    cons, sha = load_constraints_file(path)
+    assert cons.force_N == pytest.approx(result["limits"]["force_N"]) and len(sha) == 64
