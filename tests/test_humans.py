@@ -267,14 +267,22 @@ def test_summaries_from_a_known_trace() -> None:
     assert s1["peak_disturbance_m"] == pytest.approx(0.005)
     assert s1["rms_error_m"] == pytest.approx(math.sqrt((0.005**2 + 0.001**2) / 3))
     ev = [(0.0, 0.0, "target_onset", {}), (1.0, 0.8, "hit", {}), (2.0, 1.2, "hit", {}), (9.0, 6.0, "miss", {})]
-    s2 = summarize_exp2(p, f, ev)
+    u = np.array([[0.0, 0.0], [-6.25, 3.0], [2.0, 6.25]])
+    s2 = summarize_exp2(p, f, ev, u)
     assert (s2["hits"], s2["misses"]) == (2, 1) and s2["mean_time_to_hit_s"] == pytest.approx(1.0)
-    assert math.isnan(summarize_exp2(p, f, [])["mean_time_to_hit_s"])
-    with pytest.raises(KeyError, match="peak_force_N"):
+    assert s2["resist_force_N"] == pytest.approx(6.25)  # per axis, as the limit bounds it
+    assert s2["peak_force_N"] == pytest.approx(10.0)
+    none = summarize_exp2(p, f, [])
+    assert math.isnan(none["mean_time_to_hit_s"]) and math.isnan(none["resist_force_N"])
+    with pytest.raises(KeyError, match="resist_force_N"):
         respond_exp2({"hits": 1, "misses": 0}, draw_participant(1, "P01"), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="resist_force_N is NaN"):
+        respond_exp2(none, draw_participant(1, "P01"), np.random.default_rng(0))
 
 
-EXP2_CONDITIONS = {"a": (10.0, 0), "b": (16.0, 0), "c": (27.0, 0), "d": (40.0, 8)}  # peak N, misses of 8
+# robot's resisting force (N) and misses of 8 as the simulated humans meet them under the MPC at 6.25, 12.5,
+# 25 and 250 N (at 250 N the robot resists with the participant's full strength and every target times out)
+EXP2_CONDITIONS = {"a": (6.25, 0), "b": (12.5, 0), "c": (25.0, 0), "d": (45.0, 8)}
 
 
 def exp2_means(n: int = 120, cfg: ResponseConfig | None = None) -> dict[str, np.ndarray]:
@@ -284,7 +292,10 @@ def exp2_means(n: int = 120, cfg: ResponseConfig | None = None) -> dict[str, np.
         part = draw_participant(11, pid)
         for c, (F, miss) in EXP2_CONDITIONS.items():
             a = respond_exp2(
-                {"peak_force_N": F, "hits": 8 - miss, "misses": miss}, part, participant_rng(11, pid, c), cfg
+                {"resist_force_N": F, "peak_force_N": 2 * F, "hits": 8 - miss, "misses": miss},
+                part,
+                participant_rng(11, pid, c),
+                cfg,
             )
             g = a["godspeed_v"]
             vals = [
@@ -317,7 +328,7 @@ def test_exp2_answers_are_in_range_and_individual() -> None:
     seen = set()
     for i in range(1, 30):
         part = draw_participant(2, f"P{i:02d}")
-        a = respond_exp2({"peak_force_N": 16.0, "hits": 8, "misses": 0}, part, rng)
+        a = respond_exp2({"resist_force_N": 12.5, "hits": 8, "misses": 0}, part, rng)
         for v in a["godspeed_v"].values():
             assert v is None or (isinstance(v, int) and 1 <= v <= 5)
         c = a["comfort_continuum"]["comfort"]
@@ -326,13 +337,14 @@ def test_exp2_answers_are_in_range_and_individual() -> None:
     assert len(seen) > 15  # individual variability
     # same participant, same experience: latents identical; answers differ only through the rng
     part = draw_participant(2, "P01")
-    lat = exp2_latents({"peak_force_N": 12.0, "hits": 8, "misses": 0}, part)
-    assert lat == exp2_latents({"peak_force_N": 12.0, "hits": 8, "misses": 0}, part)
+    lat = exp2_latents({"resist_force_N": 12.0, "hits": 8, "misses": 0}, part)
+    assert lat == exp2_latents({"resist_force_N": 12.0, "hits": 8, "misses": 0}, part)
+    assert lat["comfort"] > exp2_latents({"resist_force_N": 12.0, "hits": 4, "misses": 4}, part)["comfort"]
 
 
 def test_missing_answers_follow_the_configured_probability() -> None:
     part = draw_participant(1, "P01")
-    s = {"peak_force_N": 12.0, "hits": 8, "misses": 0}
+    s = {"resist_force_N": 12.0, "hits": 8, "misses": 0}
     none = respond_exp2(s, part, np.random.default_rng(1), ResponseConfig(missing_item_prob=0.0))
     assert None not in none["godspeed_v"].values() and none["comfort_continuum"]["comfort"] is not None
     allm = respond_exp2(

@@ -30,6 +30,7 @@ class DelayLine:
             raise ValueError(f"dt must be > 0 s, got {dt}")
         if max_delay_s < 0:
             raise ValueError(f"max_delay_s must be >= 0 s, got {max_delay_s}")
+        self.dt = float(dt)
         self.size = int(math.ceil(max_delay_s / dt)) + margin
         self.t = np.full(self.size, -math.inf)
         self.p = np.zeros((self.size, 2))
@@ -56,16 +57,29 @@ class DelayLine:
         self.v[h, 1] = v[1]
 
     def delayed(self, t: float, delay_s: float) -> int:
-        """Row index (into ``p``/``v``) of the newest sample with time <= ``t - delay_s``; -1 if empty."""
-        if self.count == 0:
+        """Row index (into ``p``/``v``) of the newest sample with time <= ``t - delay_s``; -1 if empty.
+
+        Starts at the guess ``round(delay_s / dt)`` samples back (exact for regular sampling) and corrects by
+        walking along the ring, so the usual cost is O(1)."""
+        n = self.count
+        if n == 0:
             return -1
         target = t - delay_s + 1e-9
-        i = self.head
-        for _ in range(self.count - 1):
-            if self.t[i] <= target:
-                return i
-            i = (i - 1) % self.size
-        return i  # the oldest sample
+        size, ts = self.size, self.t
+        back = min(int(round(delay_s / self.dt)), n - 1)
+        i = (self.head - back) % size
+        if ts[i] > target:  # too new: walk back towards the oldest sample
+            while back < n - 1 and ts[i] > target:
+                back += 1
+                i = (self.head - back) % size
+            return i
+        while back > 0:  # maybe a newer sample still qualifies
+            j = (self.head - back + 1) % size
+            if ts[j] > target:
+                break
+            back -= 1
+            i = j
+        return i
 
 
 class MotorNoise:

@@ -9,9 +9,11 @@ Equilibrium-point model of the reaching arm (per axis, SI units):
   moves from where it is to the goal along a minimum-jerk path of ``movement_time_s``.
 * ``K_r``, ``D_r`` are the arm's stiffness and damping while reaching (``reach_kp_N_per_m``,
   ``reach_kd_Ns_per_m``).
-* ``e(t) u`` is extra effort when stuck: once the reach is over and the (delayed) handle position is still
-  outside the target, the participant pushes harder along the unit vector ``u`` towards the target, ``e``
-  growing by ``effort_rate_per_s * strength_N`` per second; it is reset by a new goal.
+* ``e(t) u`` is extra effort when stuck: once the reach is over and the (delayed) handle is still outside the
+  target, the participant pushes along the unit vector ``u`` towards the target, with
+  ``de/dt = effort_rate_per_s * strength_N * clip(1 - v_u / push_speed_mps, -1, 1)``, ``0 <= e <= strength``
+  (``v_u`` the delayed handle speed towards the target): the push grows while the handle does not progress at
+  the wanted speed (~0.1 m/s) and eases off when it moves faster; a new goal resets it.
 * The total force is bounded by the participant's strength; motor noise as in :mod:`experiment.humans.arm`.
 
 The human reads the task's ``current_target`` and ``target_xy`` (what the screen shows) on every call; in the
@@ -52,6 +54,7 @@ class Exp2Human:
         movement_time_s: float = 0.55,
         strength_N: float = 40.0,
         effort_rate_per_s: float = 0.7,
+        push_speed_mps: float = 0.1,
         force_noise_N: float = 0.12,
         dt: float = 0.001,
         rng: np.random.Generator | None = None,
@@ -66,6 +69,8 @@ class Exp2Human:
         ):
             if not (math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {val}")
+        if not push_speed_mps > 0:
+            raise ValueError(f"push_speed_mps must be > 0 m/s, got {push_speed_mps}")
         if not movement_time_s > 0:
             raise ValueError(f"movement_time_s must be > 0 s, got {movement_time_s}")
         self.task = task
@@ -75,6 +80,7 @@ class Exp2Human:
         self.mt = float(movement_time_s)
         self.strength_N = float(strength_N)
         self.effort_rate = float(effort_rate_per_s)
+        self.push_speed_mps = float(push_speed_mps)
         self.dt = float(dt)
         rng = rng if rng is not None else np.random.default_rng(0)
         self.line = DelayLine(self.delay_s, dt)
@@ -163,7 +169,11 @@ class Exp2Human:
             if task is not None and d > task.target_radius_m and d > 0.0:
                 ux, uy = dx / d, dy / d
                 if new_tick:
-                    self.effort_N = min(self.effort_N + self.effort_rate * self.strength_N * h, self.strength_N)
+                    # progress deficit: +1 when stuck, 0 at the wanted speed, < 0 (ease off) when faster
+                    toward = ux * self.line.v[i, 0] + uy * self.line.v[i, 1]
+                    deficit = min(1.0, max(-1.0, 1.0 - toward / self.push_speed_mps))
+                    e = self.effort_N + deficit * self.effort_rate * self.strength_N * h
+                    self.effort_N = min(max(e, 0.0), self.strength_N)
         if new_tick:
             self.noise.next(self._n)
             self._t_last = t

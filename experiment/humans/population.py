@@ -54,10 +54,10 @@ class Participant:
     effort_rate_per_s: float  # Exp 2 growth of the extra push when stuck (fraction of strength per s), 0.3..1.5
     force_noise_N: float  # motor noise std, 0.05..0.3
     # --- questionnaire response model (experiment.humans.responses) ---
-    comfort_force_N: float  # peak force rated neither comfortable nor uncomfortable, 9..28
-    comfort_spread_N: float  # force change from neutral to ~ -46 comfort (logistic scale), 6..18
+    comfort_force_N: float  # robot force rated neither comfortable nor uncomfortable, 7..22
+    comfort_spread_N: float  # force change from neutral to ~ -46 comfort (logistic scale), 6..20
     comfort_bias: float  # personal offset on the comfort line, -40..40
-    expected_force_N: float  # force the participant expects from such a device (surprise is about it), 6..30
+    expected_force_N: float  # force the participant expects from such a device (surprise is about it), 5..30
     safety_bias: float  # personal offset on the Godspeed items (scale points), -1..1
     surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
     force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
@@ -116,10 +116,10 @@ def _draw(seed: int, participant_id: str) -> Participant:
     mt = _lognormal(rng, 0.55, 0.2, 0.35, 0.9)
     effort = _lognormal(rng, 0.7, 0.35, 0.3, 1.5)
     noise = _lognormal(rng, 0.12, 0.4, 0.05, 0.3)
-    comfort_f = _lognormal(rng, 16.0, 0.2, 9.0, 28.0)
-    spread = _lognormal(rng, 10.0, 0.2, 6.0, 18.0)
+    comfort_f = _lognormal(rng, 12.5, 0.2, 7.0, 22.0)
+    spread = _lognormal(rng, 11.0, 0.2, 6.0, 20.0)
     c_bias = _normal(rng, 0.0, 15.0, -40.0, 40.0)
-    expected = _lognormal(rng, 15.0, 0.3, 6.0, 30.0)
+    expected = _lognormal(rng, 12.5, 0.3, 5.0, 30.0)
     s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
     q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
     r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)

@@ -5,21 +5,25 @@ After each condition the runner condenses what the participant experienced into 
 :func:`respond_exp2`). Answers are ``{instrument: {item: value or None}}`` on each item's own orientation as
 defined in ``questionnaires/*.yaml`` (e.g. ``quiescent_surprised`` 5 = surprised); ``None`` is a missing answer.
 
-Exp 2 (Godspeed V and comfort), with ``F`` the peak interaction force (N), ``B`` the fraction of targets missed
-(the device felt like a solid body) and participant parameters from
+Exp 2 (Godspeed V and comfort). What the participant feels is the device *pushing back*: ``F`` is
+``resist_force_N``, the largest per-axis magnitude of the robot's own force (the MPC output ``u_safe``, trace
+columns ``usx, usy``), which is what the condition's (per-axis) force limit bounds. (The peak *interaction*
+force is dominated by accelerating the rendered 40 kg mass and separates the low conditions poorly; it is
+reported but not used.)
+``B`` is the fraction of targets missed (the device felt like a solid body). With participant parameters from
 :class:`~experiment.humans.population.Participant`:
 
     S         = 1 / (1 + exp(-(F - comfort_force_N) / comfort_spread_N))     felt intensity, 0..1
     comfort   = 100 (1 - 2 S) - 10 B + comfort_bias + N(0, comfort_noise)      clipped to -100..100, integer
     relaxed   = 4.69 - 2.2 S           + safety_bias  + N(0, answer_noise)     anxious(1)..relaxed(5)
     calm      = 3.35 - 0.5 S - 0.6 B   + safety_bias  + N(0, answer_noise)     agitated(1)..calm(5)
-    surprised = 2.5 + 0.8 |ln(F / expected_force_N)| + 0.4 B + surprise_bias + N(0, answer_noise)
+    surprised = 2.5 + 0.5 |ln(F / expected_force_N)| + 0.4 B + surprise_bias + N(0, answer_noise)
 
 each Godspeed item rounded and clipped to 1..5. Surprise is about the mismatch with the force the participant
-expected, so it is lowest near the identified force (as in the paper) and rises for much weaker or stronger
-devices. Calibrated so that peak forces of ~10, 16, 27 N and a blocked ~40 N (what the simulated humans feel
-at limits of 6.25, 12.5, 25 and 250 N) give condition means near the paper's (comfort 27, -1, -56, -80;
-perceived safety 3.46, 3.38, 3.00, lowest at 250 N).
+expected (median 12.5 N), so it is lowest near the identified force (as in the paper) and rises for much weaker
+or stronger devices. Calibrated so that resisting forces of 6.25, 12.5, 25 N and a blocked ~45 N (at 250 N the
+robot resists with whatever the participant pushes, up to their strength) give condition means near the
+paper's (comfort 27, -1, -56, -80; perceived safety 3.46, 3.38, 3.00, lowest at 250 N).
 
 Exp 1 (force rating 1 weak, 2 normal, 3 high, 4 too high): a latent ``L = ln F + force_rating_bias + N(0, 0.2)``
 is cut at ln 4.5, ln 7 and ln 16 N; a peak position disturbance above the participant's ``tolerance_m`` (the
@@ -80,11 +84,22 @@ def summarize_exp1(p: np.ndarray, f: np.ndarray) -> dict[str, float]:
     return {"peak_force_N": peak, "rms_error_m": rms, "peak_disturbance_m": pmax}
 
 
-def summarize_exp2(p: np.ndarray, f: np.ndarray, events: Iterable[tuple[float, float, str, Mapping]]) -> dict:
-    """Summary of an Exp 2 condition: trace as in :func:`summarize_exp1` plus the task's events
-    ``(onset_s, duration_s, type, details)``. Keys: ``peak_force_N``, ``rms_error_m``, ``hits``, ``misses``,
+def summarize_exp2(
+    p: np.ndarray,
+    f: np.ndarray,
+    events: Iterable[tuple[float, float, str, Mapping]],
+    u_robot: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Summary of an Exp 2 condition: trace as in :func:`summarize_exp1`, the task's events
+    ``(onset_s, duration_s, type, details)`` and ``u_robot`` (N, 2), the robot's force (MPC output ``u_safe``,
+    trace columns ``usx, usy``; N). Keys: ``peak_force_N``, ``resist_force_N`` (largest per-axis |u_robot|,
+    as the per-axis limit bounds it; NaN without it), ``rms_error_m``, ``hits``, ``misses``,
     ``mean_time_to_hit_s`` (NaN without hits)."""
     peak, rms, _ = _peak_and_rms(p, f)
+    resist = math.nan
+    if u_robot is not None:
+        u = np.asarray(u_robot, dtype=float).reshape(-1, 2)
+        resist = float(np.abs(u).max()) if len(u) else math.nan
     hits = misses = 0
     tth: list[float] = []
     for _onset, duration, kind, _details in events:
@@ -95,6 +110,7 @@ def summarize_exp2(p: np.ndarray, f: np.ndarray, events: Iterable[tuple[float, f
             misses += 1
     return {
         "peak_force_N": peak,
+        "resist_force_N": resist,
         "rms_error_m": rms,
         "hits": hits,
         "misses": misses,
@@ -113,7 +129,7 @@ def _need(summary: Mapping[str, Any], key: str) -> float:
 
 def exp2_latents(summary: Mapping[str, Any], part: Participant) -> dict[str, float]:
     """Noise-free latent answers of :func:`respond_exp2` (before rounding, clipping and missingness)."""
-    F = max(_need(summary, "peak_force_N"), 1e-3)
+    F = max(_need(summary, "resist_force_N"), 1e-3)
     n = _need(summary, "hits") + _need(summary, "misses")
     B = _need(summary, "misses") / n if n > 0 else 0.0
     S = 1.0 / (1.0 + math.exp(-(F - part.comfort_force_N) / part.comfort_spread_N))
@@ -121,7 +137,7 @@ def exp2_latents(summary: Mapping[str, Any], part: Participant) -> dict[str, flo
         "comfort": 100.0 * (1.0 - 2.0 * S) - 10.0 * B + part.comfort_bias,
         "anxious_relaxed": 4.69 - 2.2 * S + part.safety_bias,
         "agitated_calm": 3.35 - 0.5 * S - 0.6 * B + part.safety_bias,
-        "quiescent_surprised": 2.5 + 0.8 * abs(math.log(F / part.expected_force_N)) + 0.4 * B + part.surprise_bias,
+        "quiescent_surprised": 2.5 + 0.5 * abs(math.log(F / part.expected_force_N)) + 0.4 * B + part.surprise_bias,
     }
 
 
