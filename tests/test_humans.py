@@ -380,3 +380,40 @@ def test_exp1_rating_rises_with_force_and_most_rate_8N_high() -> None:
     assert np.mean(np.array(dist[4]) <= 2) > 0.7  # 4 N mostly weak / normal
     big = respond_exp1({"peak_force_N": 5.0, "peak_disturbance_m": 0.2}, part, np.random.default_rng(0))
     assert big["exp1_force_rating"]["force"] == 4  # not controllable
+
+
+def test_exp2_human_under_the_mpc_chain_and_responses_follow() -> None:
+    """Closed loop with the real controller chain (MPC, admittance, position loop) in virtual time."""
+    from experiment.control.chain import ControlChain
+    from experiment.rt.clock import VirtualClock
+    from experiment.rt.loop import LoopCore
+
+    part = draw_participant(1, "P05")
+    answers = {}
+    for limit in (6.25, 250.0):
+        task = TargetTask(n_targets=4, radius_m=0.06, target_radius_m=0.0075, centre_radius_m=0.006, timeout_s=3.0)
+        human = Exp2Human.from_participant(part, task, rng=participant_rng(1, "P05", "human"))
+        dev = SimDevice(human=human, seed=1)
+        dev.open()
+        core = LoopCore(dev, ControlChain())
+        core.start_condition(task, None, 0, {"force_N": limit, "velocity_mps": 0.6})
+        clock = VirtualClock(DT)
+        clock.start()
+        ps, fs, us, events = [], [], [], []
+        while not task.done and clock.tick < 30000:
+            clock.wait()
+            core.tick(clock.t, clock.tick, 0.0)
+            ps.append(core._sample.p.copy())
+            fs.append(core._sample.f.copy())
+            us.append(core.chain.out.u_safe.copy())
+            events += task.drain_events()
+        core.end_condition()
+        s = summarize_exp2(np.array(ps), np.array(fs), events, np.array(us))
+        if limit == 6.25:
+            assert s["hits"] == 4 and s["resist_force_N"] == pytest.approx(6.25, rel=0.02)
+        else:
+            assert s["misses"] == 4 and s["resist_force_N"] > 25.0  # a solid body: pushing at full strength
+        assert s["peak_force_N"] <= part.strength_N + 0.5
+        answers[limit] = exp2_latents(s, part)
+    assert answers[6.25]["comfort"] > answers[250.0]["comfort"] + 80
+    assert answers[6.25]["anxious_relaxed"] > answers[250.0]["anxious_relaxed"]
