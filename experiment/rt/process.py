@@ -211,7 +211,24 @@ class _RTServer:
                     return "shutdown"
             self._heartbeat()
 
+    def _drain_device(self, max_s: float = 5.0) -> None:
+        """Consume the frames a bus device queued while nothing ticked (idle, empty-loop baseline), so that
+        ``enable()`` finds its answer in time. Only for devices with a ``bus`` (the sim has nothing queued)."""
+        dev = self.core.device
+        if getattr(dev, "bus", None) is None:
+            return
+        end = time.monotonic() + max_s
+        while time.monotonic() < end:
+            t0 = time.perf_counter()
+            try:
+                dev.read()
+            except Exception:  # noqa: BLE001 - a read failure here is seen again by the supervisor when ticking
+                return
+            if time.perf_counter() - t0 < 0.002:
+                return
+
     def _heartbeat(self) -> None:
+        self._drain_device(0.005)
         st = self.state
         if st is None:
             return
@@ -285,6 +302,7 @@ class _RTServer:
                 self.emulator.sim.human = spec.human
         meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
         recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
+        self._drain_device()
         try:
             core.start_condition(task, recorder, spec.condition, spec.limits, spec.envelope_N)
         except Exception:
