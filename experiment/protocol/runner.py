@@ -1,0 +1,816 @@
+"""The session walker shared by ``phri run`` and ``phri pilot``.
+
+Per participant (:class:`SessionRunner`):
+
+1. open the study tree (pilot or real, refusing the other kind) and create the session, or ``--resume`` it
+   (stored order and draws, protocol hash checked); the draws are written to ``session.json`` before the first
+   condition;
+2. for each condition in the drawn order that is not completed: instructions / break / wait for the
+   experimenter, then the condition itself on an *executor*: the real-time process
+   (:class:`RTExecutor`, ``phri run``) or the same objects in virtual time in this process
+   (:class:`VirtualExecutor`, ``phri pilot``). The task's events and the supervisor's faults are appended to
+   ``events.tsv`` as they arrive (onsets shifted to session time);
+3. the experience summary from the recorded trace (:func:`experiment.protocol.summary.summarize_trace`),
+   the questionnaires (screen, terminal, a scripted answers file or the simulated participant's response
+   model), the ratings appended, then ``finish_condition`` (fsync of events and ratings, timing statistics
+   and summary into ``session.json``);
+4. the stop rules (Exp 1: "too high" ends the experiment, remaining conditions ``skipped``).
+
+A condition stays ``running`` in ``session.json`` until its ratings are written, so a kill at any moment
+before that makes it ``interrupted`` on resume and it is run again as a new attempt (new trace file). SIGINT and
+SIGTERM latch the e-stop (zero force on the next tick), the condition ends ``aborted`` with the reason and the
+session is closed ``aborted`` (the caller exits 130 / 143). A supervisor fault ends the condition and the
+session ``faulted`` with the cause (exit 1); ``--resume`` continues.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import signal
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from experiment.errors import UserError
+from experiment.protocol.console import ESTOP_KEYS, Console
+from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
+from experiment.protocol.runsheet import build_runsheet, format_runsheet
+from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
+from experiment.protocol.summary import json_safe, summarize_trace
+from experiment.rt.process import ConditionSpec, build_task
+from experiment.storage.session import Session, StudyTree
+from experiment.storage.timeseries import read_timeseries
+from experiment.ui.answers import Answer, Presentation
+
+AnyProtocol = PulsesProtocol | TargetsProtocol
+Event = tuple[float, float, str, dict[str, Any]]
+PERIOD_S = 0.001
+ANSWERS_FORMAT = "phri-answers/1"
+
+
+# ----------------------------------------------------------------------------------------------- signals
+class Interrupted(BaseException):
+    """Raised (only inside :meth:`Signals.interruptible`) when SIGINT/SIGTERM arrived."""
+
+    def __init__(self, reason: str, signum: int) -> None:
+        super().__init__(reason)
+        self.reason, self.signum = reason, signum
+
+
+class Signals:
+    """SIGINT/SIGTERM handlers: remember the first signal; raise :class:`Interrupted` only where waiting is
+    safe to abandon (input, breaks), so no session write is ever cut in half."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signum = 0
+        self._raise = 0
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.reason is None:
+            self.reason, self.signum = f"received {signal.Signals(signum).name}", signum
+        if self._raise:
+            raise Interrupted(self.reason, self.signum)
+
+    def install(self) -> Signals:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def restore(self) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
+
+    def check(self) -> None:
+        if self.reason is not None:
+            raise Interrupted(self.reason, self.signum)
+
+    @contextlib.contextmanager
+    def interruptible(self) -> Iterator[None]:
+        self.check()
+        self._raise += 1
+        try:
+            yield
+        finally:
+            self._raise -= 1
+
+
+# ------------------------------------------------------------------------------------------------ answers
+class ScriptedAnswers:
+    """Answers from a YAML/JSON file (``--answers``)::
+
+        format: phri-answers/1
+        default: {godspeed_v: {anxious_relaxed: 4, agitated_calm: 4, quiescent_surprised: 2},
+                  comfort_continuum: {comfort: 30}}
+        conditions:                       # per condition id, replacing the default's instruments
+          d: {comfort_continuum: {comfort: -80}}
+        participants:                     # per participant, then per condition id
+          P02: {a: {comfort_continuum: {comfort: 10}}}
+
+    A value may be null (not answered; refused for required instruments). Values are on the item's own
+    orientation and checked against the instrument.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"{self.path}: cannot read answers file ({exc.strerror})") from exc
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            raise UserError(f"{self.path}:{mark.line + 1 if mark else 1}: invalid YAML/JSON") from exc
+        if not isinstance(doc, dict):
+            raise UserError(f"{self.path}:1: (top level): expected a mapping")
+        if doc.get("format") != ANSWERS_FORMAT:
+            raise UserError(f"{self.path}: format: must be {ANSWERS_FORMAT!r}, got {doc.get('format')!r}")
+        unknown = set(doc) - {"format", "default", "conditions", "participants"}
+        if unknown:
+            raise UserError(f"{self.path}: {sorted(unknown)[0]}: unknown key")
+        self.default = self._block(doc.get("default") or {}, "default")
+        self.conditions = {str(c): self._block(b, f"conditions.{c}") for c, b in (doc.get("conditions") or {}).items()}
+        self.participants: dict[str, dict[str, dict]] = {}
+        for p, conds in (doc.get("participants") or {}).items():
+            if not isinstance(conds, dict):
+                raise UserError(f"{self.path}: participants.{p}: expected a mapping of condition ids")
+            self.participants[str(p)] = {str(c): self._block(b, f"participants.{p}.{c}") for c, b in conds.items()}
+        self.sha256 = __import__("hashlib").sha256(text.encode()).hexdigest()
+
+    def _block(self, block: Any, loc: str) -> dict[str, dict[str, float | None]]:
+        if not isinstance(block, dict):
+            raise UserError(f"{self.path}: {loc}: expected a mapping instrument -> {{item: value}}")
+        out: dict[str, dict[str, float | None]] = {}
+        for qid, items in block.items():
+            try:
+                inst = load_instrument(str(qid))
+            except UserError as exc:
+                raise UserError(f"{self.path}: {loc}.{qid}: unknown instrument ({exc})") from None
+            if not isinstance(items, dict):
+                raise UserError(f"{self.path}: {loc}.{qid}: expected a mapping item -> value")
+            ids = {i.id for i in inst.items}
+            vals: dict[str, float | None] = {}
+            for item, v in items.items():
+                where = f"{self.path}: {loc}.{qid}.{item}"
+                if item not in ids:
+                    raise UserError(f"{where}: {qid} has no item {item!r}")
+                if v is None:
+                    if inst.required:
+                        raise UserError(f"{where}: {qid} must be answered (required)")
+                    vals[item] = None
+                    continue
+                if isinstance(v, bool) or not isinstance(v, int | float) or not inst.valid(float(v)):
+                    raise UserError(f"{where}: {v!r} is not a valid answer of {qid}")
+                vals[item] = float(v)
+            out[str(qid)] = vals
+        return out
+
+    def values(self, participant: str, cid: str, inst: Instrument) -> dict[str, float | None]:
+        """The scripted answers of one administration; every item must be given somewhere."""
+        for src, name in (
+            (self.participants.get(participant, {}).get(cid, {}), f"participants.{participant}.{cid}"),
+            (self.conditions.get(cid, {}), f"conditions.{cid}"),
+            (self.default, "default"),
+        ):
+            if inst.id in src:
+                vals = src[inst.id]
+                missing = [i.id for i in inst.items if i.id not in vals]
+                if missing:
+                    raise UserError(f"{self.path}: {name}.{inst.id}: missing item(s) {', '.join(missing)}")
+                return vals
+        raise UserError(f"{self.path}: no answers for {inst.id} (condition {cid}); add it to default or conditions")
+
+
+def presentation_of(cd: ConditionDraw, qid: str, inst: Instrument) -> Presentation:
+    """The drawn presentation (item order, flipped poles) of instrument ``qid`` in condition ``cd``."""
+    for q in cd.questionnaires:
+        if q.instrument == qid:
+            ids = [i.id for i in inst.items]  # QuestionnaireDraw.flipped is in the instrument's file order
+            return Presentation(order=list(q.item_order), flipped=dict(zip(ids, q.flipped, strict=True)))
+    ids = [i.id for i in inst.items]
+    return Presentation(order=ids, flipped=dict.fromkeys(ids, False))
+
+
+def _answers_from_values(
+    inst: Instrument, pres: Presentation, values: Mapping[str, float | None], medium: str
+) -> list[Answer]:
+    out = []
+    for item in inst.items:
+        v = values.get(item.id)
+        shown = {
+            "position": pres.order.index(item.id) if item.id in pres.order else None,
+            "flipped": bool(pres.flipped.get(item.id, False)),
+            "order": list(pres.order),
+            "medium": medium,
+        }
+        out.append(Answer(inst.id, item.id, None if v is None else float(v), shown, None, []))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ tasks
+class BoundTask:
+    """Picklable task factory that binds a simulated human to the task it builds (in the RT process the
+    human is attached to the device separately; one pickle keeps both references to the same human)."""
+
+    def __init__(self, experiment: str, params: dict[str, Any], human: Any = None, where: str = "") -> None:
+        self.experiment, self.params, self.human, self.where = experiment, params, human, where
+
+    def __call__(self) -> Any:
+        task = build_task({"experiment": self.experiment, "params": self.params, "where": self.where})
+        if self.human is not None and hasattr(self.human, "bind"):
+            self.human.bind(task)
+        return task
+
+
+# -------------------------------------------------------------------------------------------- executors
+@dataclass
+class ConditionRun:
+    """What an executor reports for one condition."""
+
+    summary: dict[str, Any]  # the RT "done" summary (timing statistics, reason, fault, rows, ...)
+    onset_s: float  # session time at which the condition's t = 0 was (s)
+    events: list[Event] = field(default_factory=list)  # task events (condition time)
+    stop_cause: str | None = None  # why we stopped it (signal, e-stop key), None if it ended by itself
+
+
+class Sink:
+    """Callbacks of an executor into the runner while a condition runs."""
+
+    def __init__(self, runner: SessionRunner, cid: str) -> None:
+        self.runner, self.cid = runner, cid
+        self.onset = 0.0
+        self.events: list[Event] = []
+        self.faults: set[tuple[float, int]] = set()
+
+    def started(self, onset_s: float) -> None:
+        self.onset = onset_s
+
+    def task_events(self, events: list[Event]) -> None:
+        s = self.runner.session
+        for onset, dur, kind, details in events:
+            self.events.append((onset, dur, kind, details))
+            s.event(kind, onset_s=self.onset + onset, duration_s=dur, condition_id=self.cid, details=details)
+
+    def fault(self, t: float, code: int, name: str, cause: str) -> None:
+        if (round(t, 6), code) in self.faults:
+            return
+        self.faults.add((round(t, 6), code))
+        self.runner.session.event(
+            "fault", onset_s=self.onset + t, condition_id=self.cid, details={"code": code, "name": name, "cause": cause}
+        )
+
+    def poll(self) -> str | None:
+        """A reason to stop the condition now (signal, e-stop key) or None."""
+        return self.runner.stop_request()
+
+
+class VirtualExecutor:
+    """``phri pilot``: the same objects as the RT process (sim device, chain, supervisor, recorder, task), in
+    this process, in virtual time (no sleeping). One instance per participant, like one RT process."""
+
+    def __init__(self, device_kw: dict[str, Any], chain: dict[str, Any], progress: Callable[[float], None] | None):
+        from experiment.control.chain import ChainConfig, ControlChain
+        from experiment.devices import open_device
+        from experiment.rt.loop import LoopCore
+        from experiment.rt.supervisor import Supervisor
+
+        self.device = open_device("sim", **device_kw)
+        self.core = LoopCore(self.device, ControlChain(ChainConfig.from_dict(chain), dt=PERIOD_S), None, None, PERIOD_S)
+        self.core.sup = Supervisor(self.device.spec)
+        self.progress = progress
+        self.sim_s = 0.0  # simulated time spent in conditions (s)
+
+    def run_condition(self, spec: ConditionSpec, sink: Sink, onset_s: float) -> ConditionRun:
+        from experiment.rt.clock import VirtualClock
+        from experiment.rt.loop import run
+        from experiment.rt.recorder import Recorder
+
+        core = self.core
+        task = build_task(spec.task)
+        if spec.human is not None:
+            self.device.human = spec.human
+        rec = Recorder(Path(spec.trace), {"condition": spec.condition, "name": spec.name, **spec.meta})
+        core.on_fault = lambda code, cause, t: sink.fault(t, code, _fault_name(code), cause)
+        core.start_condition(task, rec, spec.condition, spec.limits, spec.envelope_N)
+        sink.started(onset_s)
+        clock = VirtualClock(PERIOD_S)
+        state = {"stop": None, "last": 0}
+
+        def poll() -> bool:
+            ev = task.drain_events() if task is not None else []
+            if ev:
+                sink.task_events(ev)
+            if self.progress is not None:
+                self.progress((clock.tick - state["last"]) * PERIOD_S)
+                state["last"] = clock.tick
+            if state["stop"] is not None:
+                return True  # the e-stop tick (zero force) has run
+            why = sink.poll()
+            if why is not None:
+                state["stop"] = why
+                core.estop(why)
+            return False
+
+        try:
+            reason = run(core, clock, duration_s=spec.duration_s, poll=poll, poll_every=100)
+        finally:
+            if task is not None:
+                ev = task.drain_events()
+                if ev:
+                    sink.task_events(ev)
+            summary = core.end_condition(clock.skipped)
+        if self.progress is not None:
+            self.progress((clock.tick - state["last"]) * PERIOD_S)
+        summary["reason"] = "stopped" if state["stop"] else reason
+        summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+        self.sim_s += summary["ticks"] * PERIOD_S
+        return ConditionRun(summary, onset_s, sink.events, state["stop"])
+
+    def close(self) -> None:
+        self.device.close()
+
+
+def _fault_name(code: int) -> str:
+    from experiment.rt.supervisor import Fault
+
+    try:
+        return Fault(code).name
+    except ValueError:
+        return str(code)
+
+
+class RTExecutor:
+    """``phri run``: the RT process (experiment.rt.process) runs each condition; this side relays its
+    messages into the session, draws the status line and turns a signal or the e-stop key into an e-stop."""
+
+    def __init__(self, config: Any, console: Console, display: Any = None) -> None:
+        from experiment.rt.process import RTProcess
+
+        self.rt = RTProcess(config)
+        self.info = self.rt.start()
+        self.console = console
+        self.display = display
+
+    @property
+    def state(self) -> Any:
+        return self.rt.state
+
+    def run_condition(self, spec: ConditionSpec, sink: Sink, label: str, clock: Callable[[], float]) -> ConditionRun:
+        from experiment.rt.process import RTError
+
+        self.rt.start_condition(spec)
+        sink.started(clock())
+        stop_cause: str | None = None
+        done: dict[str, Any] | None = None
+        stop_sent_at = math.inf
+        nfaults = 0
+        with self.console.keys() as key:
+            while done is None:
+                for m in self.rt.messages(timeout=0.02):
+                    kind = m[0]
+                    if kind == "task_events":
+                        sink.task_events(m[1]["events"])
+                    elif kind == "fault":
+                        f = m[1]
+                        nfaults += 1
+                        sink.fault(f["t"], f["code"], f["name"], f["cause"])
+                    elif kind == "done":
+                        done = m[1]
+                    elif kind == "loop_exception":
+                        sink.runner.session.event("loop_exception", condition_id=sink.cid, details={"tb": m[1][-500:]})
+                    elif kind in ("crash", "exit"):
+                        raise RTError(f"RT process ended during condition {sink.cid}: {m[1:]}")
+                if done is not None:
+                    break
+                k = key()
+                why = sink.poll() or (f"e-stop key {k!r} pressed by the experimenter" if k in ESTOP_KEYS else None)
+                if why is not None and stop_cause is None:
+                    stop_cause = why
+                    stop_sent_at = time.monotonic()
+                    try:
+                        self.rt.conn.send(("estop", why))
+                        self.rt.conn.send(("stop",))
+                    except (OSError, BrokenPipeError):
+                        pass
+                if not self.rt.proc.is_alive() and not self.rt.conn.poll():
+                    raise RTError(f"RT process died during condition {sink.cid} (exit code {self.rt.proc.exitcode})")
+                if time.monotonic() - stop_sent_at > 10.0:
+                    raise RTError(f"RT process did not stop condition {sink.cid} within 10 s")
+                if self.display is not None and not self.display.alive() and self.display.events:
+                    for e in self.display.events:
+                        sink.runner.session.event("display_died", condition_id=sink.cid, details=e)
+                    self.display.events.clear()
+                self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults)
+        for e in done.get("events", []):
+            sink.fault(e["t"], e["code"], _fault_name(e["code"]), e["cause"])
+        if stop_cause is not None:
+            done["reason"] = "stopped"
+        self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults, force=True)
+        self.console.say("")
+        return ConditionRun(done, sink.onset, sink.events, stop_cause)
+
+    def close(self) -> None:
+        self.rt.shutdown()
+
+
+# ------------------------------------------------------------------------------------------------ runner
+@dataclass
+class Participant:
+    """A simulated participant (pilot, --simulate-participant): drawn parameters and the response config."""
+
+    params: Any  # experiment.humans.population.Participant
+    config: Any  # experiment.humans.responses.ResponseConfig
+    seed: int  # the study seed the draws come from
+
+
+def simulated(protocol: AnyProtocol, seed: int, participant: str) -> Participant:
+    """Draw the simulated participant of ``participant`` under ``seed`` (protocol's simulated_participant)."""
+    from experiment.humans.responses import simulated_participant
+
+    part, cfg = simulated_participant(protocol.simulated_participant, seed, participant, where=protocol.path)
+    return Participant(part, cfg, seed)
+
+
+def make_human(protocol: AnyProtocol, sp: Participant, cid: str) -> Any:
+    """The task's simulated human for condition ``cid`` (motor noise seeded per participant and condition)."""
+    from experiment.humans.population import participant_rng
+
+    rng = participant_rng(sp.seed, sp.params.participant_id, protocol.experiment, cid, "human")
+    if isinstance(protocol, PulsesProtocol):
+        from experiment.humans.exp1 import Exp1Human
+
+        return Exp1Human.from_participant(sp.params, dt=PERIOD_S, rng=rng)
+    from experiment.humans.exp2 import Exp2Human
+
+    return Exp2Human.from_participant(sp.params, None, dt=PERIOD_S, rng=rng)
+
+
+def condition_limits(protocol: AnyProtocol, cd: ConditionDraw) -> dict[str, float]:
+    """``ControlChain.set_limits`` keywords of a condition (Exp 2: force, velocity, acceleration bounds)."""
+    if isinstance(protocol, TargetsProtocol):
+        cons = protocol.resolved_constraints
+        if cons is None:
+            raise UserError(f"{protocol.path}: constraints: not resolved (need constraints or constraints_file)")
+        return {
+            "force_N": float(cd.peak_force_N),
+            "velocity_mps": float(cons.velocity_mps),
+            "acceleration_mps2": float(cons.acceleration_mps2),
+        }
+    return {}
+
+
+def chain_config(protocol: AnyProtocol, cid: str) -> dict[str, Any]:
+    """The controller mapping for ``ChainConfig.from_dict`` (Exp 2 with the condition's MPC bounds)."""
+    if isinstance(protocol, TargetsProtocol):
+        return protocol.controller_for(cid)
+    return dict(protocol.controller)
+
+
+def duration_cap_s(protocol: AnyProtocol, task_params_: dict[str, Any]) -> float:
+    """Safety cap on a condition's length (s): the task normally ends it much earlier."""
+    if isinstance(protocol, PulsesProtocol):
+        from experiment.tasks.exp1 import PulseTask
+
+        return PulseTask(**task_params_).duration_s + 5.0
+    n, timeout = task_params_["n_targets"], task_params_["timeout_s"]
+    return 2.0 * n * timeout + 30.0
+
+
+class SessionRunner:
+    """Walk one participant's session (see the module docstring). ``executor`` is an :class:`RTExecutor` or a
+    :class:`VirtualExecutor`; ``answer`` decides who answers the questionnaires."""
+
+    def __init__(
+        self,
+        protocol: AnyProtocol,
+        tree: StudyTree,
+        participant: str,
+        executor: Any,
+        console: Console,
+        signals: Signals,
+        resume: bool = False,
+        scripted: ScriptedAnswers | None = None,
+        sim: Participant | None = None,
+        display: Any = None,
+        virtual: bool = False,
+        extra: Mapping[str, Any] | None = None,
+        stdin: Any = None,
+        stdout: Any = None,
+    ) -> None:
+        self.p, self.tree, self.pid = protocol, tree, participant
+        self.executor, self.console, self.signals = executor, console, signals
+        self.resume, self.scripted, self.sim, self.display = resume, scripted, sim, display
+        self.virtual = virtual
+        self.extra = dict(extra or {})
+        self.stdin, self.stdout = stdin, stdout
+        self.session: Session = None  # type: ignore[assignment]
+        self.vt = 0.0  # virtual session time (s), pilot only
+        self.running_cid: str | None = None
+        self.on_condition: Callable[[str, str], None] | None = None  # (condition id, status) after each one
+
+    # -- helpers ---------------------------------------------------------------------------------------------
+    def clock(self) -> float:
+        return self.vt if self.virtual else self.session.clock()
+
+    def stop_request(self) -> str | None:
+        return self.signals.reason
+
+    def _open(self) -> Draws:
+        p = self.p
+        if self.resume:
+            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256)
+            draws = Draws.from_dict(self.session.draws)
+            self.console.say(
+                f"resuming {self.session.dir}: next condition {self.session.next_condition} of {len(draws.order)} "
+                f"(order {' '.join(draws.order)})"
+            )
+            return draws
+        draws = draw(p, self.pid)
+        controllers = {c.id: chain_config(p, c.id) for c in p.conditions}
+        limits = {cd.condition: condition_limits(p, cd) for cd in draws.conditions}
+        extra = {
+            "mode": "pilot" if self.virtual else "run",
+            "constraints": (
+                None
+                if p.resolved_constraints is None
+                else {**p.resolved_constraints.model_dump(), "source": p.constraints_source}
+            ),
+            "controller": controllers,
+            "limits": limits,
+            "period_s": PERIOD_S,
+            **self.extra,
+        }
+        if self.sim is not None:
+            extra["simulated_participant"] = {"seed": self.sim.seed, **self.sim.params.as_dict()}
+        self.session = Session.create(self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), extra=extra)
+        if self.virtual:
+            self.session.clock = self.clock  # type: ignore[method-assign]  # session time = simulated time
+        return draws
+
+    # -- the walk --------------------------------------------------------------------------------------------
+    def run(self) -> tuple[str, str | None]:
+        """Run the session; returns (status, reason): completed | aborted | faulted."""
+        draws = self._open()
+        s = self.session
+        try:
+            if not self.resume and self.p.procedure.welcome and not self.virtual:
+                self._screen("instructions", title=self.p.title, text=self.p.procedure.welcome)
+                with self.signals.interruptible():
+                    self.console.wait_for_experimenter("welcome shown")
+            first = True
+            for cid in draws.order:
+                c = s.condition(cid)
+                if c["status"] in ("completed", "skipped"):
+                    continue
+                cd = draws.for_condition(cid)
+                self.signals.check()
+                self._before(cd, first)
+                first = False
+                status, reason = self._condition(cd)
+                if self.on_condition is not None:
+                    self.on_condition(cid, status)
+                if status != "completed":
+                    s.close(status, reason)
+                    return status, reason
+                stop = self._stop_rule(cid)
+                if stop is not None:
+                    s.event("stop_rule", condition_id=cid, details={"rule": stop})
+                    s.skip_remaining(stop)
+                    s.close("completed", stop)
+                    return "completed", stop
+            s.close("completed", None)
+            return "completed", None
+        except Interrupted as exc:
+            self._abort(exc.reason)
+            return "aborted", exc.reason
+        except BaseException as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+            self._abort(reason, status="faulted")
+            raise
+
+    def _abort(self, reason: str, status: str = "aborted") -> None:
+        s = self.session
+        if s is None or not s.writable:
+            return
+        if self.running_cid is not None:
+            with contextlib.suppress(Exception):
+                s.finish_condition(self.running_cid, status, reason=reason, onset_s=self.clock())
+        with contextlib.suppress(Exception):
+            s.close(status, reason)
+
+    def _screen(self, screen: str, **fields: Any) -> None:
+        if self.display is not None:
+            self.display.show(screen, **fields)
+
+    def _before(self, cd: ConditionDraw, first: bool) -> None:
+        p, cid = self.p, cd.condition
+        pause = p.break_s(cid)
+        if not first and pause > 0:
+            self.session.event("break", duration_s=pause, condition_id=cid)
+            if self.virtual:
+                self.vt += pause
+            else:
+                self._screen("pause", title="Break", text=f"Please rest for {pause:g} s.")
+                with self.signals.interruptible():
+                    self.console.countdown(pause)
+        text = p.instructions(cid)
+        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text)
+        if p.procedure.wait_for_experimenter and not self.virtual:
+            with self.signals.interruptible():
+                self.console.wait_for_experimenter(f"next: condition {cd.index} ({cid}); participant ready?")
+
+    def _spec(self, cd: ConditionDraw, stem: Path, attempt: int) -> ConditionSpec:
+        p, cid = self.p, cd.condition
+        params = task_params(p, cd)
+        human = make_human(p, self.sim, cid) if self.sim is not None else None
+        where = f"{p.path}: conditions[{[c.id for c in p.conditions].index(cid)}]"
+        limits = condition_limits(p, cd)
+        meta = {
+            **self.session.trace_meta(cid),
+            "attempt": attempt,
+            "protocol_sha256": p.sha256,
+            "task": p.task_name,
+            "task_params": params,
+            "controller": chain_config(p, cid),
+            "limits": limits,
+            "envelope_N": None,
+            "device": self.extra.get("device", {}),
+        }
+        return ConditionSpec(
+            condition=cd.index,
+            name=cid,
+            trace=str(stem),
+            meta=meta,
+            limits=dict(limits),
+            envelope_N=None,
+            task=BoundTask(p.task_name, params, human, where),
+            human=human,
+            duration_s=duration_cap_s(p, params),
+            virtual=self.virtual,
+        )
+
+    def _condition(self, cd: ConditionDraw) -> tuple[str, str | None]:
+        """Run one condition, its questionnaires and ratings; returns (status, reason) of the condition."""
+        p, s, cid = self.p, self.session, cd.condition
+        stem = s.start_condition(cid, onset_s=self.clock())
+        self.running_cid = cid
+        attempt = len(s.condition(cid)["attempts"])
+        spec = self._spec(cd, stem, attempt)
+        sink = Sink(self, cid)
+        label = f"[{cd.index}/{len(p.conditions)}] {cid}"
+        self.console.say(f"{label}: running (peak force {cd.peak_force_N:g} N) -> {stem.name}")
+        if isinstance(p, TargetsProtocol):
+            t = p.targets_for(cid)
+            geo = {k: getattr(t, k) for k in ("n_targets", "radius_m", "target_radius_m", "centre_radius_m")}
+            self._screen("game", geometry=geo, caption="")
+        else:
+            self._screen("exp1", caption="")
+        if self.virtual:
+            run = self.executor.run_condition(spec, sink, self.vt)
+            self.vt += run.summary["ticks"] * PERIOD_S
+        else:
+            run = self.executor.run_condition(spec, sink, label, s.clock)
+        self._screen("blank")
+        timing = {k: v for k, v in run.summary.items() if k != "events"}
+        trace = read_timeseries(stem)
+        self._trace, self._events = trace, run.events
+        limits = spec.limits
+        summary = json_safe(
+            summarize_trace(trace, run.events, limits.get("force_N"), limits.get("velocity_mps"))
+            if len(trace)
+            else {"samples": 0}
+        )
+        end = self.clock()
+        if run.stop_cause is not None:
+            reason = run.stop_cause
+            status = "aborted"
+            s.finish_condition(cid, status, timing=timing, reason=reason, summary=summary, onset_s=end)
+            self.running_cid = None
+            if self.signals.reason is None:  # the experimenter's e-stop, not a signal
+                return status, reason
+            raise Interrupted(reason, self.signals.signum)
+        if timing.get("fault"):
+            reason = f"fault {_fault_name(int(timing['fault']))}: {timing.get('fault_cause', '')}"
+            s.finish_condition(cid, "faulted", timing=timing, reason=reason, summary=summary, onset_s=end)
+            self.running_cid = None
+            self.console.say(f"{label}: FAULT - {reason}")
+            return "faulted", reason
+        self.console.say(
+            f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
+            + (f", hits {summary['hits']}, misses {summary['misses']}" if isinstance(p, TargetsProtocol) else "")
+        )
+        answers = self._questionnaires(cd, summary)
+        for a in answers:
+            shown = dict(a.shown)
+            if a.history:
+                shown["history"] = [[round(t, 4), v] for t, v in a.history]
+            s.rating(cid, a.instrument, a.item, a.value, shown=shown, rt_s=a.rt_s)
+        s.finish_condition(cid, "completed", timing=timing, summary=summary, onset_s=self.clock())
+        self.running_cid = None
+        self._last_answers = {(a.instrument, a.item): a.value for a in answers}
+        return "completed", None
+
+    def _questionnaires(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> list[Answer]:
+        """Collect every questionnaire's answers of the condition (written only when all are in)."""
+        p, s, cid = self.p, self.session, cd.condition
+        out: list[Answer] = []
+        model: dict[str, dict[str, Any]] | None = None
+        for qid in p.questionnaires(cid):
+            inst = load_instrument(qid)
+            pres = presentation_of(cd, qid, inst)
+            s.event("questionnaire_start", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
+            if self.scripted is not None:
+                out += _answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
+            elif self.sim is not None:
+                if model is None:
+                    model = self._model_answers(cd, summary)
+                out += _answers_from_values(inst, pres, model.get(qid, {}), "simulated")
+            else:
+                out += self._ask(inst, pres)
+            s.event("questionnaire_end", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
+        return out
+
+    def _model_answers(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        from experiment.humans.population import participant_rng
+        from experiment.humans.responses import respond_exp1, respond_exp2
+
+        sp = self.sim
+        assert sp is not None
+        from experiment.humans import responses
+
+        rng = participant_rng(sp.seed, self.pid, self.p.experiment, cd.condition, "responses")
+        df, events = self._trace, self._events
+        pos, force = df[["px", "py"]].to_numpy(), df[["fx", "fy"]].to_numpy()
+        if isinstance(self.p, PulsesProtocol):  # the response model's own summary of the same trace, on top
+            rs = responses.summarize_exp1(pos, force)
+            return respond_exp1({**summary, **rs}, sp.params, rng, sp.config)
+        rs = responses.summarize_exp2(pos, force, events, u_robot=df[["usx", "usy"]].to_numpy())
+        return respond_exp2({**summary, **rs}, sp.params, rng, sp.config)
+
+    def _ask(self, inst: Instrument, pres: Presentation) -> list[Answer]:
+        from experiment.ui.terminal import ask_terminal
+
+        with self.signals.interruptible():
+            if self.display is not None:
+                got = self.display.ask(inst, pres)
+                if got is not None:
+                    return list(got["answers"])
+                for e in self.display.events:
+                    self.session.event("display_died", details=e)
+                self.display.events.clear()
+                self.console.say("display process died: questionnaire on the terminal")
+                self.display = None
+            return ask_terminal(inst, pres, stdin=self.stdin, stdout=self.stdout)
+
+    def _stop_rule(self, cid: str) -> str | None:
+        answers = getattr(self, "_last_answers", {})
+        for r in self.p.stop_on:
+            v = answers.get((r.instrument, r.item))
+            if v is not None and any(math.isclose(v, x) for x in r.values):
+                return f"stop rule: {r.instrument}.{r.item} = {v:g} in condition {cid} -> {r.action}"
+        return None
+
+
+def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None = None) -> str:
+    """The run sheet the console shows before the first condition."""
+    return format_runsheet(build_runsheet(protocol, participant, draws))
+
+
+def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, human: Any = None) -> dict[str, Any]:
+    """``RTConfig`` device name and keywords for ``backend`` (sim | can) from the protocol's device block.
+
+    For ``can`` on python-can's ``virtual`` interface the firmware emulator runs inside the RT process (the
+    virtual bus joins buses of one process only); its human is set per condition.
+    """
+    d = protocol.device
+    if backend == "sim":
+        kw = {
+            "seed": int(cd0.device_seed),
+            "force_noise_N": d.sim.force_noise_N,
+            "pos_noise_m": d.sim.pos_noise_m,
+            "vel_noise_mps": d.sim.vel_noise_mps,
+        }
+        return {"device": "sim", "device_kw": kw, "emulator": None}
+    if backend == "can":
+        kw = {"interface": d.can.interface, "channel": d.can.channel, "bitrate": d.can.bitrate}
+        emu = None
+        if d.can.interface == "virtual":
+            emu = {"channel": d.can.channel, "mode": "realtime", "seed": int(cd0.device_seed)}
+        return {"device": "can", "device_kw": kw, "emulator": emu}
+    raise UserError(f"--device: unknown backend {backend!r} (sim or can)")
+
+
+def jsonable(obj: Any) -> Any:
+    """Round-trip through JSON (numpy scalars to floats) for session.json extras."""
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if isinstance(o, np.generic) else str(o)))
