@@ -251,9 +251,19 @@ def _is_pilot(value: object) -> bool:
 
 
 def _read_ratings_tsv(
-    path: Path, participant: str, experiment: str, cond_ids: list[str], insts: dict, item_of: dict
+    path: Path,
+    participant: str,
+    experiment: str,
+    cond_ids: list[str],
+    insts: dict,
+    item_of: dict,
+    counted: dict[str, int | None] | None = None,
 ) -> tuple[list[dict], bool]:
-    """Rows of one session's ratings.tsv as ``{participant, condition, item: value}`` records; and pilot flag."""
+    """Rows of one session's ratings.tsv as ``{participant, condition, item: value}`` records; and pilot flag.
+
+    ``counted`` maps a condition to the attempt that counts (session.json ``completed_attempt``): rows of other
+    attempts (a condition re-run after a crash) are skipped; a condition without a completed attempt counts none.
+    Conditions absent from ``counted`` (sessions without attempts) keep all their rows."""
     records: dict[str, dict] = {}
     seen: dict[tuple[str, str], int] = {}
     pilot = False
@@ -283,6 +293,9 @@ def _read_ratings_tsv(
             c = get["condition"]
             if c not in cond_ids:
                 raise UserError(f"{where(path, line, 'condition')}: {c!r} is not a condition of session.json")
+            if counted is not None and c in counted and "attempt" in col:
+                if counted[c] is None or get["attempt"] != str(counted[c]):
+                    continue
             inst_id, item = get["instrument"], get["item"]
             if inst_id not in insts:
                 raise UserError(f"{where(path, line, 'instrument')}: {inst_id!r} not used by {experiment}")
@@ -365,7 +378,8 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
             raise UserError(f"{sj_path}: experiment: no analysis is defined for {experiment!r}")
         insts, item_of = _instruments(inst_names)
         cond_ids = [str(c["id"]) for c in conds]
-        recs, rpilot = _read_ratings_tsv(d / "ratings.tsv", participant, experiment, cond_ids, insts, item_of)
+        counted = {str(c["id"]): c.get("completed_attempt") for c in conds if "completed_attempt" in c}
+        recs, rpilot = _read_ratings_tsv(d / "ratings.tsv", participant, experiment, cond_ids, insts, item_of, counted)
         if rpilot:
             pilot = True
             if not include_pilot:
