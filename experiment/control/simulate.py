@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -43,24 +45,116 @@ SCENARIO_KEYS = {
 
 
 def load_scenario(path: Path) -> dict[str, Any]:
+    """Read and validate a scenario file; UserError ``FILE:LINE: field: message`` for anything wrong."""
     try:
-        d = yaml.safe_load(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not UTF-8 text") from None
     except OSError as exc:
         raise UserError(f"{path}: cannot read scenario ({exc.strerror})") from exc
+    try:
+        d = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from exc
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML: {problem}") from None
     if not isinstance(d, dict):
-        raise UserError(f"{path}:1: a scenario must be a mapping")
-    unknown = set(d) - SCENARIO_KEYS
-    if unknown:
-        raise UserError(f"{path}: {sorted(unknown)[0]}: unknown scenario key")
+        raise UserError(f"{path}:1: (top level): a scenario must be a mapping")
+    _validate_scenario(d, path, text)
+    return d
+
+
+_REFERENCE_KEYS = {"step": {"type", "at_s", "from", "to"}, "constant": {"type", "value"}}
+_HUMAN_KEYS = {"start_s", "duration_s", "force_N"}
+MAX_STEPS = 2_000_000  # duration_s / dt: a bound on memory and run time (200 s at 0.1 ms)
+
+
+def _validate_scenario(d: dict[str, Any], path: Path, text: str) -> None:
+    """Field-by-field checks of a scenario mapping (units: s, N, m); the first problem raises UserError."""
+    from experiment.protocol.yamlpos import line_of
+
+    def bad(loc: tuple[str | int, ...], msg: str) -> None:
+        field = "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(loc))
+        raise UserError(f"{path}:{line_of(text, loc) or 1}: {field}: {msg}")
+
+    def number(loc: tuple[str | int, ...], v: object, lo: float | None = None, strict: bool = False) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            bad(loc, f"must be a finite number, got {v!r}")
+        if lo is not None and (v <= lo if strict else v < lo):
+            bad(loc, f"must be {'>' if strict else '>='} {lo:g}, got {v!r}")
+        return float(v)
+
+    for key in d:
+        if key not in SCENARIO_KEYS:
+            bad((str(key),), "unknown scenario key")
     for key in ("name", "duration_s", "reference"):
         if key not in d:
-            raise UserError(f"{path}: {key}: required")
-    if not str(d["name"]).replace("_", "").replace("-", "").isalnum():
-        raise UserError(f"{path}: name: must be letters, digits, '-' or '_'")
-    return d
+            bad((key,), "required")
+    name = d["name"]
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
+        bad(("name",), f"must be 1-64 letters, digits, '-' or '_' (it names the output files), got {name!r}")
+    for key in ("description", "claim"):
+        if key in d and not isinstance(d[key], str):
+            bad((key,), f"must be text, got {type(d[key]).__name__}")
+    duration = number(("duration_s",), d["duration_s"], 0.0, strict=True)
+    if "seed" in d and (isinstance(d["seed"], bool) or not isinstance(d["seed"], int) or d["seed"] < 0):
+        bad(("seed",), f"must be an integer >= 0, got {d['seed']!r}")
+    if "noise_std" in d:
+        number(("noise_std",), d["noise_std"], 0.0)
+    if d.get("discretisation", "euler") not in ("euler", "zoh"):
+        bad(("discretisation",), f"must be 'euler' or 'zoh', got {d['discretisation']!r}")
+    plant = d.get("plant") or {}
+    if not isinstance(plant, dict):
+        bad(("plant",), "must be a mapping {M, D, K}")
+    for key, v in plant.items():
+        if key not in ("M", "D", "K"):
+            bad(("plant", str(key)), "unknown plant parameter (M kg, D N s/m, K N/m)")
+        number(("plant", key), v)
+    try:
+        plant_p = AxisParams(**plant)
+    except ValueError as exc:
+        bad(("plant",), str(exc))
+    ctrl = d.get("controller") or {}
+    if not isinstance(ctrl, dict):
+        bad(("controller",), "must be a mapping of GPC parameters")
+    ctrl = dict(ctrl)
+    ctrl.setdefault("model", {"M": plant_p.M, "D": plant_p.D, "K": plant_p.K})
+    ctrl.setdefault("discretisation", d.get("discretisation", "euler"))
+    try:
+        gp = GPCParams.from_dict(ctrl)
+    except (ValueError, TypeError, KeyError) as exc:
+        bad(("controller",), str(exc) or type(exc).__name__)
+    if duration / gp.dt > MAX_STEPS:
+        bad(("duration_s",), f"{duration:g} s is more than {MAX_STEPS} controller periods of {gp.dt:g} s")
+    ref = d["reference"]
+    if not isinstance(ref, dict):
+        bad(("reference",), "must be a mapping {type: step|constant, ...}")
+    kind = ref.get("type", "step")
+    if kind not in _REFERENCE_KEYS:
+        bad(("reference", "type"), f"must be one of {', '.join(_REFERENCE_KEYS)}, got {kind!r}")
+    for key in ref:
+        if key not in _REFERENCE_KEYS[kind]:
+            bad(("reference", str(key)), f"unknown key for a {kind} reference")
+    for key in _REFERENCE_KEYS[kind] - {"type"}:
+        if key in ref or key in ("to", "value"):
+            if key not in ref:
+                bad(("reference", key), "required")
+            number(("reference", key), ref[key], 0.0 if key == "at_s" else None)
+    human = d.get("human") or []
+    if not isinstance(human, list):
+        bad(("human",), "must be a list of pushes {start_s, duration_s, force_N}")
+    for i, push in enumerate(human):
+        if not isinstance(push, dict):
+            bad(("human", i), "must be a mapping {start_s, duration_s, force_N}")
+        for key in push:
+            if key not in _HUMAN_KEYS:
+                bad(("human", i, str(key)), "unknown key (start_s, duration_s, force_N)")
+        for key in sorted(_HUMAN_KEYS):
+            if key not in push:
+                bad(("human", i, key), "required")
+        number(("human", i, "start_s"), push["start_s"], 0.0)
+        number(("human", i, "duration_s"), push["duration_s"], 0.0, strict=True)
+        number(("human", i, "force_N"), push["force_N"])
 
 
 def reference_at(ref: dict[str, Any], t: np.ndarray) -> np.ndarray:
@@ -193,6 +287,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    for path in args.scenarios:  # every scenario is checked before anything is written
+        load_scenario(path)
     for path in args.scenarios:
         m = run_file(path, args.out)
         print(
