@@ -64,7 +64,7 @@ class NullChain:
     def __init__(self) -> None:
         self.out = self.Out()
 
-    def reset(self, p=None) -> None:
+    def reset(self, p=None, v=None) -> None:
         self.out.u_c[:] = 0.0
 
     def set_limits(self, **kw) -> None:

@@ -23,10 +23,11 @@ class Admittance:
         self.v_d = np.zeros(2)
         self.a_d = np.zeros(2)
 
-    def reset(self, p: np.ndarray | None = None) -> None:
-        """Restart at rest at position ``p`` (m; default the centre) so nothing jumps."""
+    def reset(self, p: np.ndarray | None = None, v: np.ndarray | None = None) -> None:
+        """Restart at the handle's position ``p`` (m; default the centre) and velocity ``v`` (m/s; default at
+        rest) so nothing jumps: restarting at rest under a moving handle would brake it hard."""
         self.p_d[:] = 0.0 if p is None else p
-        self.v_d[:] = 0.0
+        self.v_d[:] = 0.0 if v is None else v
         self.a_d[:] = 0.0
 
     def step(self, f: np.ndarray) -> None:

@@ -143,12 +143,13 @@ class ControlChain:
     def horizon(self) -> int:
         return self.gpc[0].params.N
 
-    def reset(self, p: np.ndarray | None = None) -> None:
-        """Clear every state (previous u, warm start, estimator, admittance) so nothing jumps on restart."""
+    def reset(self, p: np.ndarray | None = None, v: np.ndarray | None = None) -> None:
+        """Clear every state (previous u, warm start, estimator) and restart the admittance at the handle's
+        position ``p`` and velocity ``v`` so nothing jumps on restart."""
         for g in self.gpc:
             g.reset()
         self.estimator.reset()
-        self.admittance.reset(p)
+        self.admittance.reset(p, v)
         o = self.out
         o.fh[:] = o.u_safe[:] = o.u_c[:] = 0.0
         o.p_d[:] = self.admittance.p_d

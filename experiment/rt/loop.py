@@ -200,7 +200,8 @@ class LoopCore:
         self.condition = condition
         self.sup.set_envelope(envelope_N if envelope_N is not None else self.sup.cfg.force_envelope_N)
         self.chain.set_limits(**(limits or {}))
-        self.chain.reset(None if self._sample is None else self._sample.p)
+        s = self._sample
+        self.chain.reset(None if s is None else s.p, None if s is None else s.v)
         self.sup.reset()
         self.r[:] = 0.0
         self.u_ovr[:] = 0.0
@@ -245,7 +246,8 @@ class LoopCore:
         """Leave a latched fault: supervisor, controller (previous u, warm start, admittance) and device reset,
         then the device is re-enabled if a condition is running."""
         self.sup.reset()
-        self.chain.reset(None if self._sample is None else self._sample.p)
+        s = self._sample
+        self.chain.reset(None if s is None else s.p, None if s is None else s.v)
         self.device.reset()
         self._fault_seen = False
         if self.running:

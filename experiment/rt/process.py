@@ -87,6 +87,7 @@ class RTConfig:
     # RT process (python-can's virtual bus joins buses inside one process only); None on real hardware
     emulator: dict[str, Any] | None = None
     switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator thread shares the process (s)
+    mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
 
 
 def build_task(spec: Any) -> Any:
@@ -288,6 +289,7 @@ class _RTServer:
         core = self.core
         cfg = self.cfg
         clock = VirtualClock(cfg.period_s) if spec.virtual else RealClock(cfg.period_s, spin_s=cfg.spin_s)
+        core.chain.set_budget(None if spec.virtual else cfg.mpc_budget_us)  # virtual time stays deterministic
         if spec.empty:
             self.send("ok", "start", {"condition": spec.condition, "empty": True})
             with gc_pause():
