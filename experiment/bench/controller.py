@@ -6,7 +6,8 @@ harder than the force limit on both axes and reference steps, so the input bound
 The QP inputs of every tick (p, v, u_prev, f_h, reference) are recorded, and that same sequence is then solved by
 every backend in the same run: ``controller`` (daqp, the default), ``osqp``, ``cvxpy`` with parameters (what a
 researcher writes first; a prefix of the sequence, since it is ~100x slower) and ``closed_form`` (the
-unconstrained gain, the floor). Times are per tick, both axes together, with the garbage collector off.
+unconstrained gain, the floor). Times are per tick, both axes together, with the garbage collector off, and (unless
+``--no-realtime``) under the RT process's settings: SCHED_FIFO, pinned to one CPU, single-threaded BLAS.
 ``--sweep`` adds OSQP tolerance settings against their error from the daqp solution.
 """
 
@@ -152,10 +153,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cvxpy-ticks", type=int, default=1000, help="prefix of the sequence solved by cvxpy")
     p.add_argument("--sweep", action="store_true", help="also sweep OSQP tolerances (speed vs accuracy)")
     p.add_argument("--json", type=Path, help="write the results as JSON")
+    p.add_argument(
+        "--no-realtime", action="store_true", help="do not pin/SCHED_FIFO the benchmark like the RT loop process"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     P = bench_params()
+    if not args.no_realtime:  # the controller runs in the RT process: measure it under the same settings
+        from experiment.rt.realtime import apply_realtime
+
+        print(apply_realtime(priority=50, cpu=-1, lock_memory=False, freeze_gc=False))
     print(f"GPC benchmark: N={P.N} ({P.N * P.dt * 1e3:.0f} ms), Nc={P.Nc}, dt={P.dt * 1e3:.0f} ms, 2 axes, "
           f"{args.ticks} ticks")  # fmt: skip
     seq = record_sequence(args.ticks)
