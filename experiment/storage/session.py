@@ -234,7 +234,11 @@ def timing_stats(late_s: np.ndarray, period_s: float = 0.001) -> dict[str, float
 def _listed_conditions(protocol_copy: str) -> list[dict[str, Any]]:
     try:
         doc = yaml.safe_load(protocol_copy)
-        return [{"id": str(c["id"]), "label": str(c.get("label", ""))} for c in doc["conditions"]]
+        # every scalar parameter of the condition (peak_N, force_N, force_scale, label...): the analysis reads them
+        return [
+            {**{k: v for k, v in c.items() if isinstance(v, str | int | float | bool)}, "id": str(c["id"])}
+            for c in doc["conditions"]
+        ]
     except (yaml.YAMLError, KeyError, TypeError) as exc:
         raise ValueError("protocol_copy has no conditions list; pass conditions=") from exc
 
