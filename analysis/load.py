@@ -9,6 +9,7 @@ value is a :class:`~experiment.errors.UserError` whose message starts with ``fil
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import re
@@ -132,18 +133,15 @@ def read_ratings_csv(path: str | Path) -> Study:
     items = list(item_of)
     expected = list(CSV_KEY_COLUMNS) + items
     conds = list(EXP2_FORCES_N)
-    try:
-        fh = open(path, newline="", encoding="utf-8")  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ratings ({exc.strerror})") from exc
+    fh = io.StringIO(_read_text(path, "ratings"), newline="")
     with fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)
         except StopIteration:
-            raise UserError(f"{where(path, 1)}: empty file (expected a header row)") from None
-        except (csv.Error, UnicodeDecodeError) as exc:
-            raise UserError(f"{where(path, 1)}: unreadable CSV ({exc})") from None
+            raise UserError(f"{where(path, 1, 'header')}: empty file (expected a header row)") from None
+        except csv.Error as exc:
+            raise UserError(f"{where(path, 1, 'header')}: unreadable CSV ({exc})") from None
         header = [h.strip() for h in header]
         dup = sorted({h for h in header if header.count(h) > 1})
         missing = [c for c in expected if c not in header]
@@ -215,11 +213,9 @@ def read_ratings_csv(path: str | Path) -> Study:
                     rec[it] = _parse_value(cell(it), insts[item_of[it]], where(path, line, it))
                 records.append(rec)
         except csv.Error as exc:
-            raise UserError(f"{where(path, reader.line_num)}: unreadable CSV ({exc})") from None
-        except UnicodeDecodeError as exc:
-            raise UserError(f"{path}: not UTF-8 ({exc.reason})") from None
+            raise UserError(f"{where(path, reader.line_num, 'row')}: unreadable CSV ({exc})") from None
     if not records:
-        raise UserError(f"{where(path, 2)}: no data rows")
+        raise UserError(f"{where(path, 2, 'rows')}: no data rows")
     raw = pd.DataFrame.from_records(records)
     df = _finish(raw, conds, items, sorted(set(raw["participant"])))
     conditions = [{"id": c, "force_N": f} for c, f in EXP2_FORCES_N.items()]
@@ -234,11 +230,24 @@ def read_ratings_csv(path: str | Path) -> Study:
     )
 
 
-def _read_json(path: Path) -> dict:
+def _read_text(path: Path, what: str) -> str:
+    """The whole file as UTF-8 text; an unreadable file or a bad byte is a UserError (with the byte's line)."""
     try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: missing") from None
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise UserError(f"{where(path, line, 'encoding')}: not UTF-8 ({exc.reason} at byte {exc.start})") from None
+
+
+def _read_json(path: Path) -> dict:
+    if not path.exists():
+        raise UserError(f"{path}: missing")
+    try:
+        obj = json.loads(_read_text(path, "JSON"))
     except json.JSONDecodeError as exc:
         raise UserError(f"{path}:{exc.lineno}: corrupt JSON ({exc.msg})") from None
     if not isinstance(obj, dict):
@@ -269,8 +278,11 @@ def _read_ratings_tsv(
     pilot = False
     if not path.exists():
         return [], False
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.reader(fh, delimiter="\t")
+    text = _read_text(path, "ratings")
+    if text and not text.endswith("\n"):
+        raise UserError(f"{where(path, text.count(chr(10)) + 1)}: torn last row (crash during a write?)")
+    with io.StringIO(text, newline="") as fh:
+        reader = csv.reader(fh, delimiter="\t", quoting=csv.QUOTE_NONE)
         header = next(reader, None)
         if header is None:
             return [], False
@@ -283,8 +295,9 @@ def _read_ratings_tsv(
             line = reader.line_num
             if not row or all(not c.strip() for c in row):
                 continue
-            if len(row) < len(header):
-                row = row + [""] * (len(header) - len(row))
+            if len(row) != len(header):
+                n = len(header)
+                raise UserError(f"{where(path, line)}: expected {n} tab-separated fields, got {len(row)}")
             get = {h: row[i].strip() for h, i in col.items()}
             if get["participant"] != participant:
                 raise UserError(f"{where(path, line, 'participant')}: {get['participant']!r} in {participant}'s folder")
