@@ -33,6 +33,7 @@ from scipy import signal
 from analysis.load import Study, load_sessions
 from experiment import __version__
 from experiment.errors import UserError
+from experiment.protocol.yamlpos import read_yaml
 from experiment.storage.timeseries import read_timeseries
 
 FORMAT = "phri-constraints/1"
@@ -78,14 +79,8 @@ def parse_rule(text: str | None) -> dict:
         return dict(DEFAULT_RULE)
     path = Path(text)
     if path.suffix in (".yaml", ".yml", ".json"):
-        try:
-            raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read rule file ({exc.strerror})") from None
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from None
-        return validate_rule(raw, str(path))
+        _text, raw = read_yaml(path, "rule file", mapping=False)
+        return validate_rule(raw or {}, str(path))
     rule: dict[str, Any] = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         key, sep, value = part.partition("=")
@@ -344,17 +339,8 @@ def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:
 def load_constraints(path: str | Path) -> dict[str, Any]:
     """Read and validate a ``phri-constraints/1`` file; UserError names the file and the field."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML") from None
-    if not isinstance(doc, dict):
-        raise UserError(f"{path}:1: expected a mapping")
+    text, doc = read_yaml(path, "constraints file")
+    assert isinstance(doc, dict)
 
     def line(key: str) -> int:
         for i, ln in enumerate(text.splitlines(), 1):

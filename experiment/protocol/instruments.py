@@ -10,11 +10,10 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from experiment.errors import UserError
-from experiment.protocol.yamlpos import format_loc, line_of
+from experiment.protocol.yamlpos import format_loc, line_of, read_yaml
 
 QUESTIONNAIRE_DIR = Path(__file__).resolve().parents[2] / "questionnaires"
 
@@ -131,15 +130,7 @@ def load_instrument(name_or_path: str | Path) -> Instrument:
         if not str(name_or_path).isidentifier():
             raise UserError(f"{name_or_path}: not an instrument id")
         path = QUESTIONNAIRE_DIR / f"{name_or_path}.yaml"
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read instrument ({exc.strerror})") from exc
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise UserError(f"{path}:{mark.line + 1 if mark else '?'}: invalid YAML") from exc
+    text, raw = read_yaml(path, "instrument", mapping=False)
     try:
         return Instrument.model_validate(raw)
     except ValidationError as exc:

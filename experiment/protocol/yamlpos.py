@@ -77,3 +77,37 @@ def format_loc(loc: Sequence[str | int], skip: Sequence[str] = ()) -> str:
             continue
         out += f".{part}" if out else part
     return out or "(top level)"
+
+
+def parse_yaml(text: str, path: object, what: str = "file") -> object:
+    """``yaml.safe_load`` of ``text`` read from ``path``; a syntax error is a UserError ``FILE:LINE: invalid YAML``.
+
+    The one place the platform parses YAML (safe loader only: no tag can construct Python objects)."""
+    from experiment.errors import UserError
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or "syntax error"
+        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML in {what}: {problem}") from None
+
+
+def read_yaml(path: object, what: str = "file", mapping: bool = True) -> tuple[str, object]:
+    """Read and parse a YAML (or JSON) file: returns ``(text, document)``; unreadable files, syntax errors and
+    (with ``mapping``) a top level that is not a mapping are UserErrors naming the file."""
+    from pathlib import Path
+
+    from experiment.errors import UserError
+
+    p = Path(str(path))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise UserError(f"{p}:1: {what} is not UTF-8 text") from None
+    except OSError as exc:
+        raise UserError(f"{p}: cannot read {what} ({exc.strerror})") from None
+    doc = parse_yaml(text, p, what)
+    if mapping and not isinstance(doc, dict):
+        raise UserError(f"{p}:1: (top level): {what} must be a mapping, got {type(doc).__name__}")
+    return text, doc
