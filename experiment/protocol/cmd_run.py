@@ -77,6 +77,29 @@ def display_config(protocol, pilot: bool) -> dict:  # noqa: ANN001 - a loaded pr
     return cfg
 
 
+def sim_supervisor(backend: str) -> dict:
+    """Supervisor overrides from ``PHRI_SIM_SUPERVISOR`` (a JSON mapping of SupervisorConfig fields, e.g.
+    ``{"max_overruns": 100000, "max_stall_s": 5}`` for CI on an overloaded machine); honoured with the sim
+    device only, refused with a real device."""
+    import json
+
+    text = os.environ.get("PHRI_SIM_SUPERVISOR", "").strip()
+    if not text:
+        return {}
+    if backend != "sim":
+        raise UserError("PHRI_SIM_SUPERVISOR: only honoured with the sim device; unset it for --device can")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"PHRI_SIM_SUPERVISOR: invalid JSON ({exc.msg})") from None
+    if not isinstance(d, dict):
+        raise UserError("PHRI_SIM_SUPERVISOR: expected a JSON object of supervisor settings")
+    from experiment.rt.supervisor import SupervisorConfig
+
+    SupervisorConfig.from_dict(d, where="PHRI_SIM_SUPERVISOR")
+    return d
+
+
 def run(args: argparse.Namespace) -> int:
     from experiment.protocol.console import Console
     from experiment.protocol.loader import load_protocol
@@ -126,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         device_kw=dev["device_kw"],
         emulator=dev["emulator"],
         chain=chain_config(proto, draws.order[0]),
+        supervisor=sim_supervisor(backend),
         realtime=realtime,
     )
     console = Console()

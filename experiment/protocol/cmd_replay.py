@@ -1,0 +1,262 @@
+"""``phri replay SESSION_DIR_OR_TRACE [--set controller.mpc.lam=0.7 ...] --out DIR``.
+
+Re-drives the recorded measured human force (trace columns ``fx, fy``) through the (changed) controller and the
+simulated handle, using the ``replay`` device (experiment.devices.replay), the same control chain, supervisor and
+recorder as a run, in virtual time, for exactly as many ticks as were recorded. The controller mapping, the
+condition's MPC limits and the task (Exp 1 pulses replace u_safe) come from the trace's column dictionary, which
+``phri run`` / ``phri pilot`` fill. ``--set`` changes them: ``controller.<path>=VALUE`` (e.g.
+``controller.mpc.lam=0.7``; ``controller.lambda`` is an alias of ``controller.mpc.lam``) or ``limits.<name>=VALUE``
+(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML.
+
+Writes, into ``--out`` (never replacing a file): the replayed trace per condition (same format, same name as the
+recording) and ``comparison.csv`` / ``comparison.json`` (per condition and metric: recorded, replayed, difference:
+peak interaction force, peak command, peak MPC force, time at the force and velocity bounds, RMS and peak position
+error, hits and misses), and prints the comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from experiment.errors import UserError
+
+METRICS = (
+    "peak_force_N",
+    "peak_command_N",
+    "peak_mpc_force_N",
+    "time_at_force_bound_s",
+    "time_at_velocity_bound_s",
+    "rms_error_m",
+    "peak_disturbance_m",
+    "hits",
+    "misses",
+)
+ALIASES = {("controller", "lambda"): ("controller", "mpc", "lam"), ("controller", "lam"): ("controller", "mpc", "lam")}
+LIMIT_KEYS = ("force_N", "velocity_mps", "acceleration_mps2", "position_m")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", type=Path, help="session folder (sub-P07/exp2) or one trace (.f64/.json/stem)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output folder (replayed traces, comparison)")
+
+
+def parse_sets(items: list[str]) -> list[tuple[tuple[str, ...], Any]]:
+    """``KEY=VALUE`` strings -> (key path, YAML value); UserError naming the bad one."""
+    out = []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        path = tuple(k.strip() for k in key.split("."))
+        if not sep or not all(path) or len(path) < 2:
+            raise UserError(f"--set {item}: expected KEY=VALUE with KEY controller.<path> or limits.<name>")
+        path = ALIASES.get(path, path)
+        if path[0] not in ("controller", "limits"):
+            raise UserError(f"--set {item}: {path[0]}: only controller.* and limits.* can be changed")
+        if path[0] == "limits" and (len(path) != 2 or path[1] not in LIMIT_KEYS):
+            raise UserError(f"--set {item}: limits: one of {', '.join('limits.' + k for k in LIMIT_KEYS)}")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise UserError(f"--set {item}: value {raw!r} is not valid YAML") from None
+        if path[0] == "limits" and (isinstance(value, bool) or not isinstance(value, int | float) or value <= 0):
+            raise UserError(f"--set {item}: a limit must be a number > 0")
+        out.append((path, value))
+    return out
+
+
+def apply_sets(controller: dict[str, Any], limits: dict[str, Any], sets: list[tuple[tuple[str, ...], Any]]) -> None:
+    """Apply parsed ``--set`` changes in place."""
+    for path, value in sets:
+        if path[0] == "limits":
+            limits[path[1]] = float(value)
+            continue
+        d = controller
+        for k in path[1:-1]:
+            nxt = d.get(k)
+            if not isinstance(nxt, dict):
+                nxt = {}
+                d[k] = nxt
+            d = nxt
+        d[path[-1]] = value
+
+
+def find_traces(source: Path) -> list[Path]:
+    """Trace stems to replay: one trace, or every completed condition of a session folder (run order)."""
+    if source.is_dir():
+        sj = source / "session.json"
+        if not sj.is_file():
+            raise UserError(f"{source}: not a session folder (no session.json) and not a trace")
+        try:
+            meta = json.loads(sj.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{sj}: cannot read ({exc})") from None
+        stems = []
+        conds = sorted(meta.get("conditions", []), key=lambda c: c.get("index", 0))
+        for c in conds:
+            k = c.get("completed_attempt")
+            if k:
+                stems.append(source / c["attempts"][k - 1]["stem"])
+        if not stems:
+            raise UserError(f"{sj}: conditions: no completed condition to replay")
+        return stems
+    stem = source.with_suffix("") if source.suffix in (".f64", ".json") else source
+    if not stem.with_suffix(".json").is_file():
+        raise UserError(f"{source}: no such trace (expected <stem>.json and <stem>.f64)")
+    return [stem]
+
+
+class _Endless:
+    """Wraps a task so that it never ends the run (the replay runs exactly the recorded number of ticks)."""
+
+    def __init__(self, task: Any) -> None:
+        self.task = task
+        self.done = False
+
+    def reset(self, t0: float) -> None:
+        self.task.reset(t0)
+
+    def step(self, t, p, v, r_out, u_override_out) -> bool:  # noqa: ANN001 - the loop's Task protocol
+        return self.task.step(t, p, v, r_out, u_override_out)
+
+    def drain_events(self) -> list:
+        return self.task.drain_events()
+
+    def publish(self, a, index) -> None:  # noqa: ANN001
+        self.task.publish(a, index)
+
+
+def replay_trace(
+    stem: Path, out_stem: Path, sets: list[tuple[tuple[str, ...], Any]], set_text: list[str]
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Replay one trace into ``out_stem``; returns (recorded summary, replayed summary, replay info)."""
+    from experiment.control.chain import ChainConfig, ControlChain
+    from experiment.devices import open_device
+    from experiment.protocol.summary import json_safe, summarize_trace
+    from experiment.rt.clock import VirtualClock
+    from experiment.rt.loop import LoopCore, run
+    from experiment.rt.recorder import Recorder
+    from experiment.rt.supervisor import Supervisor
+    from experiment.storage.timeseries import read_timeseries, read_timeseries_meta
+    from experiment.tasks.base import make_task
+
+    meta = read_timeseries_meta(stem)
+    where = stem.with_suffix(".json")
+    if not isinstance(meta.get("controller"), dict) or not isinstance(meta.get("limits"), dict):
+        raise UserError(f"{where}: controller/limits: missing; replay needs a trace written by phri run or pilot")
+    df = read_timeseries(stem)
+    if len(df) == 0:
+        raise UserError(f"{stem.with_suffix('.f64')}: no rows to replay")
+    controller, limits = copy.deepcopy(meta["controller"]), dict(meta["limits"])
+    apply_sets(controller, limits, sets)
+    try:
+        cfg = ChainConfig.from_dict(controller)
+        chain = ControlChain(cfg, dt=1.0 / float(meta.get("rate_hz", 1000.0)))
+    except (ValueError, TypeError, KeyError) as exc:
+        raise UserError(f"--set {' '.join(set_text) or '(none)'}: controller rejected: {exc}") from None
+    period = 1.0 / float(meta.get("rate_hz", 1000.0))
+    dev = open_device("replay", trace=df)
+    for i, (pc, vc) in enumerate((("px", "vx"), ("py", "vy"))):  # start where the recording started
+        dev.sim.axes[i].p, dev.sim.axes[i].v = float(df[pc].iloc[0]), float(df[vc].iloc[0])
+    core = LoopCore(dev, chain, Supervisor(dev.spec), None, period)
+    task = None
+    if meta.get("task") and isinstance(meta.get("task_params"), dict):
+        task = _Endless(make_task(meta["task"], meta["task_params"], where=str(where)))
+    new_meta = {
+        **{k: v for k, v in meta.items() if k not in ("format", "dtype", "rate_hz", "columns")},
+        "replay_of": str(stem),
+        "replay_set": list(set_text),
+        "controller": controller,
+        "limits": limits,
+    }
+    rec = Recorder(out_stem, new_meta, rate_hz=1.0 / period)
+    # as in a run, the controller is reset at the handle's position (LoopCore resets the admittance at its last
+    # sample; in a session that is where the previous condition left the handle)
+    core._sample = dev.read()
+    core.start_condition(task, rec, int(meta.get("condition_index", -1) or -1), limits, meta.get("envelope_N"))
+    events: list = []
+
+    def poll() -> bool:
+        if task is not None:
+            events.extend(task.drain_events())
+        return False
+
+    run(core, VirtualClock(period), max_ticks=len(df), poll=poll, poll_every=100)
+    if task is not None:
+        events.extend(task.drain_events())
+    timing = core.end_condition()
+    dev.close()
+    rec_sum = summarize_trace(df, (), meta["limits"].get("force_N"), meta["limits"].get("velocity_mps"))
+    new_sum = summarize_trace(read_timeseries(out_stem), events, limits.get("force_N"), limits.get("velocity_mps"))
+    info = {"ticks": timing["ticks"], "fault": timing["fault"], "fault_cause": timing["fault_cause"]}
+    return json_safe(rec_sum), json_safe(new_sum), info
+
+
+def _session_summary(stem: Path) -> dict[str, Any]:
+    """hits/misses of the recorded attempt from session.json next to the trace (if there is one)."""
+    sj = stem.parent / "session.json"
+    try:
+        meta = json.loads(sj.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return {}
+    for c in meta.get("conditions", []):
+        for a in c.get("attempts", []):
+            if a.get("stem") == stem.name:
+                return dict(a.get("summary") or {})
+    return {}
+
+
+def _fmt(v: Any) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def run(args: argparse.Namespace) -> int:
+    sets = parse_sets(args.set)
+    stems = find_traces(args.source)
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: not a directory")
+    targets = [out / "comparison.csv", out / "comparison.json"]
+    targets += [out / (s.name + ext) for s in stems for ext in (".f64", ".json")]
+    for t in targets:
+        if t.exists():
+            raise UserError(f"{t}: exists; refusing to overwrite (choose another --out)")
+    out.mkdir(parents=True, exist_ok=True)
+    rows, conds = [], []
+    for stem in stems:
+        rec, new, info = replay_trace(stem, out / stem.name, sets, args.set)
+        recorded_events = _session_summary(stem)
+        for k in ("hits", "misses"):
+            rec[k] = recorded_events.get(k, rec.get(k))
+        conds.append({"trace": str(stem), "replayed": str(out / stem.name), "recorded": rec, "replay": new, **info})
+        for m in METRICS:
+            a, b = rec.get(m), new.get(m)
+            diff = b - a if isinstance(a, int | float) and isinstance(b, int | float) else None
+            rows.append({"trace": stem.name, "metric": m, "recorded": a, "replayed": b, "difference": diff})
+    with open(targets[0], "x", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=["trace", "metric", "recorded", "replayed", "difference"])
+        w.writeheader()
+        w.writerows(rows)
+    with open(targets[1], "x", encoding="utf-8") as fh:
+        json.dump({"source": str(args.source), "set": list(args.set), "conditions": conds}, fh, indent=2)
+        fh.write("\n")
+    print(f"replay of {args.source} with {' '.join(args.set) or 'the recorded controller'}")
+    print(f"{'trace':<16} {'metric':<26} {'recorded':>11} {'replayed':>11} {'difference':>11}")
+    for r in rows:
+        print(
+            f"{r['trace']:<16} {r['metric']:<26} {_fmt(r['recorded']):>11} {_fmt(r['replayed']):>11} "
+            f"{_fmt(r['difference']):>11}"
+        )
+    print(f"wrote {targets[0]}, {targets[1]} and {len(stems)} replayed trace(s) in {out}")
+    return 0
