@@ -135,11 +135,32 @@ class _Endless:
         self.task.publish(a, index)
 
 
+def configure(
+    stem: Path, sets: list[tuple[tuple[str, ...], Any]], set_text: list[str]
+) -> tuple[dict[str, Any], dict[str, Any], Any]:
+    """The (changed) controller mapping, limits and a built ControlChain for the trace ``stem``."""
+    from experiment.control.chain import ChainConfig, ControlChain
+    from experiment.storage.timeseries import read_timeseries_meta
+
+    meta = read_timeseries_meta(stem)
+    if not isinstance(meta.get("controller"), dict) or not isinstance(meta.get("limits"), dict):
+        raise UserError(
+            f"{stem.with_suffix('.json')}: controller/limits: missing; replay needs a trace of phri run or pilot"
+        )
+    controller, limits = copy.deepcopy(meta["controller"]), dict(meta["limits"])
+    apply_sets(controller, limits, sets)
+    try:
+        chain = ControlChain(ChainConfig.from_dict(controller), dt=1.0 / float(meta.get("rate_hz", 1000.0)))
+        chain.set_limits(**limits)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise UserError(f"--set {' '.join(set_text) or '(none)'}: controller rejected: {exc}") from None
+    return controller, limits, chain
+
+
 def replay_trace(
     stem: Path, out_stem: Path, sets: list[tuple[tuple[str, ...], Any]], set_text: list[str]
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Replay one trace into ``out_stem``; returns (recorded summary, replayed summary, replay info)."""
-    from experiment.control.chain import ChainConfig, ControlChain
     from experiment.devices import open_device
     from experiment.protocol.summary import json_safe, summarize_trace
     from experiment.rt.clock import VirtualClock
@@ -151,18 +172,10 @@ def replay_trace(
 
     meta = read_timeseries_meta(stem)
     where = stem.with_suffix(".json")
-    if not isinstance(meta.get("controller"), dict) or not isinstance(meta.get("limits"), dict):
-        raise UserError(f"{where}: controller/limits: missing; replay needs a trace written by phri run or pilot")
     df = read_timeseries(stem)
     if len(df) == 0:
         raise UserError(f"{stem.with_suffix('.f64')}: no rows to replay")
-    controller, limits = copy.deepcopy(meta["controller"]), dict(meta["limits"])
-    apply_sets(controller, limits, sets)
-    try:
-        cfg = ChainConfig.from_dict(controller)
-        chain = ControlChain(cfg, dt=1.0 / float(meta.get("rate_hz", 1000.0)))
-    except (ValueError, TypeError, KeyError) as exc:
-        raise UserError(f"--set {' '.join(set_text) or '(none)'}: controller rejected: {exc}") from None
+    controller, limits, chain = configure(stem, sets, set_text)
     period = 1.0 / float(meta.get("rate_hz", 1000.0))
     dev = open_device("replay", trace=df)
     for i, (pc, vc) in enumerate((("px", "vx"), ("py", "vy"))):  # start where the recording started
@@ -232,6 +245,8 @@ def run(args: argparse.Namespace) -> int:
     for t in targets:
         if t.exists():
             raise UserError(f"{t}: exists; refusing to overwrite (choose another --out)")
+    for stem in stems:  # every trace's controller is checked before anything is written
+        configure(stem, sets, args.set)
     out.mkdir(parents=True, exist_ok=True)
     rows, conds = [], []
     for stem in stems:
