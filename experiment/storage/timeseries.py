@@ -101,8 +101,18 @@ def read_timeseries_meta(stem_or_path: Path | str) -> dict:
         raise UserError(f"{meta_path}: missing column dictionary") from exc
     except json.JSONDecodeError as exc:
         raise UserError(f"{meta_path}:{exc.lineno}: corrupt JSON ({exc.msg})") from exc
-    if meta.get("format") != FORMAT or not isinstance(meta.get("columns"), list):
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or not isinstance(meta.get("columns"), list):
         raise UserError(f"{meta_path}: format: not a {FORMAT} column dictionary")
+    cols = meta["columns"]
+    if not cols or not all(isinstance(c, dict) and isinstance(c.get("name"), str) and c["name"] for c in cols):
+        raise UserError(f"{meta_path}: columns: expected a non-empty list of {{name, unit, description}} objects")
+    names = [c["name"] for c in cols]
+    if len(set(names)) != len(names):
+        raise UserError(
+            f"{meta_path}: columns: duplicated column name(s) {sorted({n for n in names if names.count(n) > 1})}"
+        )
+    if meta.get("dtype", "<f8") != "<f8":
+        raise UserError(f"{meta_path}: dtype: {meta['dtype']!r}; only little-endian float64 ('<f8') is written here")
     return meta
 
 
@@ -114,5 +124,21 @@ def read_timeseries(stem_or_path: Path | str) -> pd.DataFrame:
     raw = np.fromfile(data_path, dtype="<f8") if data_path.exists() else np.zeros(0)
     n = raw.size // len(names)
     df = pd.DataFrame(raw[: n * len(names)].reshape(n, len(names)), columns=names)
+    _check_rows(df, data_path, Path(stem_or_path).with_suffix(".json"))
     df.attrs["meta"] = meta
     return df
+
+
+def _check_rows(df: pd.DataFrame, data_path: Path, meta_path: Path) -> None:
+    """Refuse rows that cannot be what the column dictionary says: ``tick`` must be strictly increasing whole
+    numbers and ``t`` (s) finite and non-decreasing. A dictionary that lies about the columns (count or order)
+    misaligns every row and fails this at once."""
+    for name, check in (
+        ("tick", lambda v: np.all(np.isfinite(v)) and np.all(v == np.round(v)) and np.all(np.diff(v) > 0)),
+        ("t", lambda v: np.all(np.isfinite(v)) and np.all(np.diff(v) >= 0)),
+    ):
+        if name in df.columns and len(df) and not check(df[name].to_numpy()):
+            raise UserError(
+                f"{data_path}: columns: the rows do not fit the column dictionary {meta_path.name} "
+                f"(column {name!r} is not a {'tick counter' if name == 'tick' else 'time'}); left untouched"
+            )
