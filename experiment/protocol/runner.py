@@ -45,7 +45,7 @@ from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.runsheet import build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.summary import json_safe, summarize_trace
-from experiment.rt.process import ConditionSpec, build_task
+from experiment.rt.process import ConditionSpec, RTError, build_task
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
@@ -594,6 +594,10 @@ class SessionRunner:
         except Interrupted as exc:
             self._abort(exc.reason)
             return "aborted", exc.reason
+        except RTError as exc:  # the RT process died or stopped answering: it fails closed on its own
+            reason = f"RT process: {exc}"
+            self._abort(reason, status="faulted")
+            return "faulted", reason
         except BaseException as exc:
             reason = f"{type(exc).__name__}: {exc}"
             self._abort(reason, status="faulted")
