@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     proto = load_protocol(args.protocol)
-    if args.participant:
+    if args.participant is not None:  # "" is an (invalid) id, not "no id"
         sheet = check_runsheet(proto, args.participant)
         print(json.dumps(sheet.to_dict(), indent=2) if args.json else format_runsheet(sheet))
         return 0

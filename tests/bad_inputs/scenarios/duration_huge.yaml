@@ -1,0 +1,12 @@
+# REJECT: 10^13 controller periods
+# expect: line=5 field=duration_s
+name: bad
+description: "a short step scenario"
+duration_s: 1.0e+12
+plant: {M: 40, D: 30, K: 10}
+discretisation: euler
+noise_std: 0.0
+seed: 1
+controller: {dt: 0.1, N: 30, Nc: 20, Nm: 2, lam: 0.3, u_min: -10, u_max: 10}
+reference: {type: step, at_s: 0.0, from: 0.0, to: 5.0}
+human: [{start_s: 0.0, duration_s: 1.0, force_N: 1.0}]

@@ -1,0 +1,2 @@
+# REJECT: empty file
+# expect: line=1 field=(top level)
