@@ -18,6 +18,7 @@ class Admittance:
         self.M = np.array([p.M for p in params])
         self.D = np.array([p.D for p in params])
         self.K = np.array([p.K for p in params])
+        self._M, self._D, self._K = self.M.tolist(), self.D.tolist(), self.K.tolist()
         self.dt = dt
         self.p_d = np.zeros(2)
         self.v_d = np.zeros(2)
@@ -32,10 +33,8 @@ class Admittance:
 
     def step(self, f: np.ndarray) -> None:
         """Advance one period under the total virtual force ``f = u_safe + f_h_hat`` (N)."""
-        a = self.a_d
-        np.multiply(self.D, self.v_d, out=a)
-        a += self.K * self.p_d
-        np.subtract(f, a, out=a)
-        a /= self.M
-        self.v_d += a * self.dt
-        self.p_d += self.v_d * self.dt
+        dt, a_d, v_d, p_d = self.dt, self.a_d, self.v_d, self.p_d
+        for i in range(2):  # two scalars: plain floats cost ~20x less than numpy calls on 2-element arrays
+            a = (float(f[i]) - self._D[i] * v_d[i] - self._K[i] * p_d[i]) / self._M[i]
+            v = v_d[i] + a * dt
+            a_d[i], v_d[i], p_d[i] = a, v, p_d[i] + v * dt

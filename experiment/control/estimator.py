@@ -39,13 +39,12 @@ class HumanForceEstimator:
 
     def update(self, f_meas: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """Estimate from this tick's measured force (N) and the u_safe applied over the last period (N)."""
-        if self.mode == "direct":
-            self.fh[:] = f_meas
-        else:
-            np.subtract(f_meas, u_prev, out=self.fh)
-        self._sum += self.fh
+        fh, acc, direct = self.fh, self._sum, self.mode == "direct"
+        for i in range(2):
+            fh[i] = f_meas[i] if direct else f_meas[i] - u_prev[i]
+            acc[i] += fh[i]
         self._n += 1
-        return self.fh
+        return fh
 
     def take_mean(self) -> np.ndarray:
         """Mean estimate since the last call (what the MPC holds constant over its horizon)."""

@@ -29,17 +29,15 @@ class PositionLoop:
     def __init__(self, gains: PositionGains) -> None:
         self.g = gains
         self.u_c = np.zeros(2)
-        self._e = np.zeros(2)
 
     def step(
         self, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, p: np.ndarray, v: np.ndarray, fh: np.ndarray
     ) -> np.ndarray:
-        g, u, e = self.g, self.u_c, self._e
-        np.subtract(p_d, p, out=e)
-        np.multiply(e, g.kp, out=u)
-        np.subtract(v_d, v, out=e)
-        e *= g.kd
-        u += e
-        if g.feedforward:
-            u += g.handle_mass * a_d + g.handle_damping * v_d - fh
+        g, u = self.g, self.u_c
+        kp, kd, m, d = g.kp, g.kd, g.handle_mass, g.handle_damping
+        for i in range(2):  # plain floats: ~20x cheaper than numpy calls on 2-element arrays
+            ui = kp * (p_d[i] - p[i]) + kd * (v_d[i] - v[i])
+            if g.feedforward:
+                ui += m * a_d[i] + d * v_d[i] - fh[i]
+            u[i] = ui
         return u

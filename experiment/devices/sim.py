@@ -51,7 +51,8 @@ class HandleSim:
         self.u = np.zeros(2)  # motor force applied over the last period (N)
         self._p = np.zeros(2)
         self._v = np.zeros(2)
-        self._noise = np.zeros(3 * 2)
+        self._noise_block = np.zeros((1024, 6))  # drawn 1024 samples at a time (same stream as per-sample draws)
+        self._noise_i = 1024
 
     def sample(self, out: Sample) -> None:
         """Fill ``out`` with the noisy measurement at the current time (the human force is evaluated here)."""
@@ -60,9 +61,12 @@ class HandleSim:
             self._v[i] = ax.v
         if self.human is not None:
             self.human.force(self.t, self._p, self._v, self.f_h)
-        self.rng.standard_normal(out=self._noise)
+        if self._noise_i == 1024:
+            self.rng.standard_normal(out=self._noise_block)
+            self._noise_i = 0
+        n = self._noise_block[self._noise_i]
+        self._noise_i += 1
         sp, sv, sf = self.noise
-        n = self._noise
         for i in range(2):
             out.p[i] = self._p[i] + sp * n[i]
             out.v[i] = self._v[i] + sv * n[2 + i]
