@@ -83,6 +83,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("can", "sim"), default="can", help="device backend of the full run")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO / pinning / mlockall")
     p.add_argument("--virtual-seconds", type=float, default=None, help="virtual-time run length (default 10 s)")
+    p.add_argument(
+        "--display",
+        action="store_true",
+        help="add a third run with the real participant display process (game screen at 60 Hz; SDL's dummy "
+        "driver when there is no X display) to compare the loop's lateness with the display running vs not",
+    )
 
 
 def _row(name: str, s: dict[str, Any]) -> str:
@@ -135,6 +141,9 @@ def main(args: argparse.Namespace) -> int:
         )
         rt.start_condition(spec)
         full = rt.wait_done(seconds + 60)
+        with_display = None
+        if args.display:
+            with_display = _run_with_display(rt, spec, seconds, tmp)
         reader.join(10 + seconds)
         display = q.get(timeout=5) if not q.empty() else {"snapshots": 0, "misses": 0}
         if reader.is_alive():
@@ -149,6 +158,8 @@ def main(args: argparse.Namespace) -> int:
     print(f"{'':<9} {'':>7} {'':>6} {'':>8} {'':>8} {'ms':>8} {'ms':>8} {'us':>7} {'us':>7} {'us':>7} {'us':>7}")
     print(_row("baseline", base))
     print(_row("full", full))
+    if with_display is not None:
+        print(_row("+display", with_display))
     ratio = full["frac_late_0p5ms"] / base["frac_late_0p5ms"] if base["frac_late_0p5ms"] > 0 else math.inf
     ok_ratio = full["frac_late_0p5ms"] <= 1.5 * base["frac_late_0p5ms"]
     ok_abs = full["frac_late_0p5ms"] < 0.005
@@ -177,10 +188,33 @@ def main(args: argparse.Namespace) -> int:
         out["full"] = full
         out["baseline_full"] = base
         out["display"] = display
+        if with_display is not None:
+            out["with_display"] = {k: with_display[k] for k in KEYS}
         out["notes"] = notes
         args.json.write_text(json.dumps(out, indent=2, default=str) + "\n", encoding="utf-8")
         print(f"wrote {args.json}")
     return 0
+
+
+def _run_with_display(rt: Any, spec: Any, seconds: float, tmp: str) -> dict[str, Any]:
+    """The full run again with the participant display process drawing the game from the shared state."""
+    from dataclasses import replace
+
+    from experiment.ui.display import DisplayProcess
+
+    driver = None if os.environ.get("DISPLAY") else "dummy"
+    disp = DisplayProcess({"video_driver": driver, "width_px": 1280, "height_px": 800}, shm_name=rt.state.name)
+    disp.start()
+    disp.show("game", geometry={"n_targets": 8, "radius_m": 0.06, "target_radius_m": 0.0075})
+    try:
+        rt.reset()  # a fault latched by the previous run (e.g. a VM stall) must not block this one
+        rt.start_condition(replace(spec, condition=2, name="display", trace=str(Path(tmp) / "bench-display")))
+        out = rt.wait_done(seconds + 60)
+        disp.poll()
+        out["display_frames"] = disp.stats
+    finally:
+        disp.stop()
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
