@@ -166,7 +166,8 @@ def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol
         _raise_at(path, text, ("schema",), f"must be {SCHEMA!r}, got {raw.get('schema')!r}")
     if raw.get("task") not in TASKS:
         _raise_at(path, text, ("task",), f"must be one of {sorted(TASKS)}, got {raw.get('task')!r}")
-    want = EXPERIMENT_TASK.get(raw.get("experiment"))  # type: ignore[arg-type]
+    exp = raw.get("experiment")
+    want = EXPERIMENT_TASK.get(exp) if isinstance(exp, str) else None  # a non-string is refused by the schema
     if want is not None and raw["task"] != want:
         _raise_at(path, text, ("task",), f"experiment {raw['experiment']} is task {want!r}, not {raw['task']!r}")
     try:
