@@ -4,9 +4,10 @@ The trace columns and their order are the contract of ``docs/data-layout.md`` (t
 defined once here, in :data:`TRACE_COLUMNS`. The loop writes the values of a tick into :attr:`Recorder.row` (a
 preallocated ``(n_cols,)`` float64 array; use :data:`COL` for the indices) and calls :meth:`Recorder.commit`,
 which copies the row into the current block of a preallocated ring of blocks (``block_rows`` rows each, 1 s at
-1 kHz). A full block is handed to a writer thread through a queue (one small tuple a second); the thread appends it
-to the :class:`~experiment.storage.timeseries.TimeseriesWriter` (file I/O releases the GIL), and ``sync()`` /
-``close()`` fsync at condition boundaries. Nothing is allocated per tick. If the writer falls behind by the whole
+1 kHz; a block is also handed off once it spans ``block_rows`` ticks, so that it never holds more than 1 s). A full
+block is handed to a writer thread through a queue (one small tuple a second); the thread appends it to the
+:class:`~experiment.storage.timeseries.TimeseriesWriter` (file I/O releases the GIL), and ``sync()`` / ``close()``
+fsync at condition boundaries. Nothing is allocated per tick. If the writer falls behind by the whole
 ring, a new block is allocated (counted in ``overflow_blocks``) rather than dropping data or blocking the loop.
 """
 
@@ -106,11 +107,14 @@ class Recorder:
         return None if self._writer is None else self._writer.data_path
 
     def commit(self) -> None:
-        """Copy :attr:`row` into the current block; hand the block to the writer when it is full."""
-        self._block[self._i] = self.row
+        """Copy :attr:`row` into the current block; hand the block to the writer when it is full or when it spans
+        ``block_rows`` ticks of time (column ``tick``): after a stall the clock skips deadlines, and a block counted
+        in rows alone would then hold more than 1 s of the condition (found by ``phri bench crash``: 1.027 s lost)."""
+        block = self._block
+        block[self._i] = self.row
         self._i += 1
         self.rows += 1
-        if self._i == self.block_rows:
+        if self._i == self.block_rows or self.row[1] - block[0, 1] >= self.block_rows - 1:
             self._hand_off()
 
     def _hand_off(self) -> None:

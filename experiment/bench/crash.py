@@ -1,0 +1,852 @@
+"""``phri bench crash --kills N --seed S``: kill headless ``phri run`` sessions with SIGKILL and prove no data is lost.
+
+The harness (issue 7, "Crash and kill") drives the real path: ``phri run`` in a subprocess with the simulated
+device, the simulated participant and a scripted answers file (its own short Exp 1 protocol, written into the work
+folder), the RT process, the recorder and the session storage. It kills the run at a seeded random moment, either
+
+- ``group``: the whole process group (protocol process, RT process, resource tracker) at once, the harshest case
+  for the data: the recorder's block in memory is lost; or
+- ``protocol``: the protocol process only; the orphaned RT process must notice, zero the force, flush and exit,
+
+then checks, after every kill:
+
+1. nothing outside the session folder changed (sha256 of every other file of the study tree before and after;
+   ``participants.tsv`` may only have gained this participant's row);
+2. ``session.json`` parses and its statuses agree with the files: a completed condition has its trace with
+   ``rows = timing.rows`` and ``rows + skipped deadlines = duration x 1 kHz`` (last tick index), its events
+   (``condition_start``, one ``pulse`` per pulse, questionnaire start/end, ``condition_end``) and its ratings (the
+   scripted values); a pending condition has no trace and no ratings; the interrupted condition's trace reads up
+   to its last flushed block;
+3. the samples lost in the interrupted condition: the last tick the RT loop published in shared memory (read from
+   the block after the kill) minus the last tick on disk; must be <= 1000 (1 s of 1 kHz data);
+4. files written before are unchanged (traces byte-identical, TSVs only grown, completed conditions kept);
+5. ``analysis.load.load_sessions(tree, "exp1")`` reads the tree (it is a real, non-pilot tree);
+
+and the next run is ``--resume``: it must continue at the first unfinished condition with the stored order. Each
+session is killed up to ``per_session`` times, then resumed to the end and checked complete (every condition
+completed, ratings loadable with the scripted values). A kill that lands after the process ended on its own does
+not count. ``run_harness`` returns a :class:`HarnessReport` with kills survived / tried and samples lost at most.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import json
+import math
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiment.errors import UserError
+
+ROOT = Path(__file__).resolve().parents[2]
+EXPERIMENT = "exp1"
+RATE_HZ = 1000.0
+MAX_LOST_SAMPLES = 1000  # the storage contract: time series flushed in chunks of at most 1 s at 1 kHz
+FAULT_PARENT_LOST = 13  # experiment.rt.supervisor.Fault.PARENT_LOST
+SHM_FIELDS = 23  # len(experiment.rt.shared_state.FIELDS)
+SHM_SEQ, SHM_TICK, SHM_RUNNING, SHM_CONDITION = 0, 2, 14, 15
+
+PROTOCOL = """\
+schema: phri-protocol/1
+experiment: exp1
+task: pulses
+version: 1
+seed: 7
+pilot: false
+controller: {{mpc_enabled: false}}
+order: {{policy: fixed}}
+pulses: {{shape: half_sine, pulse_s: 0.2, interval_s: {interval_s}, jitter_s: 0.05, first_onset_s: 0.3,
+          n_pulses: {n_pulses}, settle_s: 0.3}}
+procedure: {{break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}}
+conditions: [{{id: "1", peak_N: 4}}, {{id: "2", peak_N: 8}}, {{id: "3", peak_N: 12}}]
+display: {{enabled: false}}
+"""
+#: scripted force ratings per condition (1 weak .. 3 high; never 4, which would end the experiment)
+ANSWER_VALUES = {"1": 1.0, "2": 2.0, "3": 3.0}
+
+
+# ------------------------------------------------------------------------------------------------ inputs
+@dataclass
+class HarnessConfig:
+    """Settings of one harness run (times in s)."""
+
+    kills: int = 20
+    seed: int = 1
+    workdir: Path | None = None  # None: a temporary folder, removed at the end unless keep
+    keep: bool = False
+    mode: str = "mixed"  # group | protocol | mixed (seeded 50/50 per kill)
+    per_session: int = 4  # kills per session before it is resumed to the end
+    n_pulses: int = 2
+    interval_s: float = 0.5
+    startup_fraction: float = 0.1  # share of kills aimed at the start-up (before the RT process is up)
+    timeout_s: float = 120.0  # one phri run
+    python: str = sys.executable
+
+
+@dataclass
+class Inputs:
+    protocol: Path
+    answers: Path
+    data: Path
+    logs: Path
+
+
+def write_inputs(workdir: Path, cfg: HarnessConfig) -> Inputs:
+    """The harness's protocol and answers files, and the study tree's path, under ``workdir``."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    proto = workdir / "crash_exp1.yaml"
+    proto.write_text(PROTOCOL.format(n_pulses=cfg.n_pulses, interval_s=cfg.interval_s), encoding="utf-8")
+    answers = workdir / "crash_answers.yaml"
+    conds = ", ".join(f'"{c}": {{exp1_force_rating: {{force: {v:g}}}}}' for c, v in ANSWER_VALUES.items())
+    answers.write_text(
+        f"format: phri-answers/1\ndefault: {{exp1_force_rating: {{force: 2}}}}\nconditions: {{{conds}}}\n",
+        encoding="utf-8",
+    )
+    logs = workdir / "logs"
+    logs.mkdir(exist_ok=True)
+    return Inputs(proto, answers, workdir / "data", logs)
+
+
+def child_env() -> dict[str, str]:
+    """Environment of the ``phri run`` children: no display, no SCHED_FIFO, overrun-tolerant sim supervisor (the
+    shared CI machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged)."""
+    env = {
+        **os.environ,
+        "PHRI_RT_REALTIME": "0",
+        "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
+        "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+    }
+    for k in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        env.pop(k, None)
+    return env
+
+
+def phri_run_argv(inp: Inputs, pid: str, resume: bool, python: str = sys.executable) -> list[str]:
+    """``phri run`` headless and scripted for participant ``pid``."""
+    argv = [python, "-m", "experiment", "run", str(inp.protocol), "--participant", pid, "--data", str(inp.data)]
+    argv += ["--device", "sim", "--no-display", "--answers", str(inp.answers), "--simulate-participant"]
+    return argv + (["--resume"] if resume else [])
+
+
+# ------------------------------------------------------------------------------------------------ process
+class PhriProcess:
+    """A ``phri run`` child in its own process group; stderr is read by a thread (console lines: the RT pid)."""
+
+    def __init__(self, argv: list[str], env: dict[str, str], log: Path, timeout_s: float) -> None:
+        self.log_path = log
+        self.timeout_s = timeout_s
+        self.t0 = time.monotonic()
+        self.proc = subprocess.Popen(
+            argv,
+            env=env,
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            start_new_session=True,
+        )
+        self.rt_pid: int | None = None
+        self.rt_up_at: float | None = None  # monotonic time the RT process reported ready
+        self.shm: np.ndarray | None = None
+        self.shm_path: Path | None = None
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        with open(self.log_path, "ab") as log:
+            for raw in iter(self.proc.stderr.readline, b""):
+                log.write(raw)
+                line = raw.decode("utf-8", "replace").rstrip("\r\n")
+                self.lines.append(line)
+                if self.rt_pid is None and line.startswith("RT process "):
+                    with contextlib.suppress(ValueError):
+                        self.rt_pid = int(line.split()[2].rstrip(":"))
+                    self._map_shared_state()
+                    self.rt_up_at = time.monotonic()
+
+    def _map_shared_state(self) -> None:
+        """Map the RT process's shared-state block (read-only) while it exists, to read its last tick after a kill
+        (``/dev/shm/psm_*`` named in ``/proc/<pid>/maps``; mapped directly, not registered anywhere)."""
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/{self.pid}/maps").read_text().splitlines():
+                if "/dev/shm/psm_" in line:
+                    self.shm_path = Path(line.split()[-1])
+                    self.shm = np.memmap(self.shm_path, dtype="<f8", mode="r", shape=(SHM_FIELDS,))
+                    return
+
+    def shared_state(self) -> dict[str, float] | None:
+        """A consistent copy (seqlock) of tick, running and condition, or None if the block was never mapped."""
+        a = self.shm
+        if a is None:
+            return None
+        for _ in range(1000):
+            s1 = float(a[SHM_SEQ])
+            c = np.array(a)
+            if int(s1) % 2 == 0 and float(a[SHM_SEQ]) == s1:
+                return {
+                    "tick": float(c[SHM_TICK]),
+                    "running": float(c[SHM_RUNNING]),
+                    "condition": float(c[SHM_CONDITION]),
+                }
+        return None
+
+    def kill(self, target: str) -> None:
+        """SIGKILL the protocol process only (``protocol``) or its whole process group (``group``)."""
+        with contextlib.suppress(ProcessLookupError):
+            if target == "group":
+                os.killpg(self.pid, signal.SIGKILL)
+            else:
+                os.kill(self.pid, signal.SIGKILL)
+
+    def wait_all(self, timeout_s: float = 20.0) -> list[str]:
+        """Wait for the protocol process and the RT process to be gone; returns problems (e.g. an orphan left)."""
+        problems: list[str] = []
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            problems.append(f"phri run {self.pid} did not exit within {timeout_s} s")
+            self.kill("group")
+            self.proc.wait(10)
+        self._thread.join(5)
+        if self.rt_pid is not None:
+            end = time.monotonic() + timeout_s
+            while _alive(self.rt_pid) and time.monotonic() < end:
+                time.sleep(0.02)
+            if _alive(self.rt_pid):
+                problems.append(f"orphaned RT process {self.rt_pid} still alive {timeout_s} s after the kill")
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.rt_pid, signal.SIGKILL)
+        return problems
+
+    def cleanup(self) -> None:
+        """Unlink the shared-state block a group kill leaked (its resource tracker was killed with it)."""
+        self.shm = None
+        if self.shm_path is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self.shm_path.unlink()
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return stat.rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
+
+
+# ------------------------------------------------------------------------------------------------ checks
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def tree_fingerprint(tree: Path, exclude: Path | None) -> dict[str, str]:
+    """sha256 of every file of ``tree`` outside ``exclude`` (the session folder); ``.lock`` files skipped."""
+    out: dict[str, str] = {}
+    if not tree.exists():
+        return out
+    ex = None if exclude is None else exclude.resolve()
+    for p in sorted(tree.rglob("*")):
+        if not p.is_file() or p.name == ".lock":
+            continue
+        rp = p.resolve()
+        if ex is not None and rp.is_relative_to(ex):
+            continue
+        out[str(p.relative_to(tree))] = sha256_file(p)
+    return out
+
+
+def compare_outside(before: dict[str, str], after: dict[str, str], tree: Path, pid: str) -> list[str]:
+    """Problems if anything outside the session changed (participants.tsv may only gain ``pid``'s row;
+    a new tree may gain dataset.json and participants.tsv)."""
+    problems = []
+    for name in sorted(set(before) | set(after)):
+        if before.get(name) == after.get(name):
+            continue
+        if name == "participants.tsv":
+            lines = (tree / name).read_text(encoding="utf-8").splitlines()
+            rows = [ln.split("\t")[0] for ln in lines[1:]]
+            if rows.count(pid) == 1 and rows[-1] == pid and len(set(rows)) == len(rows):
+                continue
+            problems.append(f"{name}: changed beyond adding {pid}: {rows}")
+        elif name == "dataset.json" and name not in before:
+            continue
+        elif name.startswith(f"sub-{pid}/") and name not in before:
+            problems.append(f"{name}: created outside the session folder")
+        else:
+            problems.append(f"{name}: {'created' if name not in before else 'changed or removed'} outside the session")
+    return problems
+
+
+@dataclass
+class Expectation:
+    """What a complete session of the harness protocol contains."""
+
+    order: list[str]
+    index: dict[str, int]  # condition id -> 1-based position
+    last_tick: dict[str, int]  # condition id -> last tick index of a full condition (ceil(duration x 1 kHz))
+    n_pulses: int
+    ratings: dict[str, float]
+
+
+def expectation(protocol_path: Path, pid: str) -> Expectation:
+    """The expected order and per-condition sizes, computed from the protocol (not from the recording)."""
+    from experiment.protocol.loader import load_protocol
+    from experiment.protocol.ordering import draw, task_params
+    from experiment.tasks.exp1 import PulseTask
+
+    p = load_protocol(protocol_path)
+    d = draw(p, pid)
+    last = {}
+    for cd in d.conditions:
+        dur = PulseTask(**task_params(p, cd)).duration_s
+        last[cd.condition] = math.ceil(dur * RATE_HZ - 1e-9)  # the first tick with t >= duration ends it
+    n = p.pulses.n_pulses
+    return Expectation(list(d.order), {cd.condition: cd.index for cd in d.conditions}, last, n, dict(ANSWER_VALUES))
+
+
+@dataclass
+class Snapshot:
+    """What a check saw, to compare against at the next check (files never rewritten, TSVs only grown)."""
+
+    frozen: dict[str, str] = field(default_factory=dict)  # trace file -> sha256 (attempts no longer running)
+    tsv: dict[str, bytes] = field(default_factory=dict)
+    completed: dict[str, dict[str, Any]] = field(default_factory=dict)  # condition id -> its record
+    first_unfinished: str | None = None
+    resumes: int = 0
+    exists: bool = False
+
+
+@dataclass
+class Check:
+    problems: list[str]
+    lost_samples: int | None  # samples of the interrupted condition not on disk (None: no condition running)
+    interrupted: str | None  # the stem of the attempt running at the kill
+    snapshot: Snapshot
+    status: str | None  # session status in session.json (None: no session)
+
+
+def _events_of(events: list[dict[str, str]], cid: str, attempt: int) -> list[str]:
+    return [e["type"] for e in events if e["condition"] == cid and e["attempt"] == str(attempt)]
+
+
+def check_session(
+    sdir: Path,
+    exp: Expectation,
+    prev: Snapshot,
+    state: dict[str, float] | None,
+    kill_target: str | None,
+    final: bool = False,
+) -> Check:
+    """Check one session folder after a kill (or, ``final``, after the run to the end); see the module doc."""
+    from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
+    from experiment.storage.timeseries import read_timeseries
+
+    problems: list[str] = []
+    snap = Snapshot()
+    if not sdir.exists():
+        if prev.exists:
+            problems.append(f"{sdir}: session folder vanished")
+        return Check(problems, None, None, snap, None)
+    snap.exists = True
+    sj = sdir / "session.json"
+    if not sj.exists():
+        left = sorted(p.name for p in sdir.iterdir())
+        problems.append(f"{sj}: missing in an existing session folder (holds {left}); neither run nor --resume works")
+        return Check(problems, None, None, snap, None)
+    try:
+        meta = json.loads(sj.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        problems.append(f"{sj}: does not parse ({exc})")
+        return Check(problems, None, None, snap, None)
+    try:
+        events = read_tsv(sdir / "events.tsv", EVENT_COLUMNS)
+        ratings = read_tsv(sdir / "ratings.tsv", RATING_COLUMNS)
+    except UserError as exc:
+        problems.append(str(exc))
+        return Check(problems, None, None, snap, meta.get("status"))
+    if meta.get("order") != exp.order:
+        problems.append(f"{sj}: order {meta.get('order')} is not the drawn order {exp.order}")
+    status = meta.get("status")
+    conds = {c["id"]: c for c in meta.get("conditions", [])}
+    if sorted(conds) != sorted(exp.order):
+        problems.append(f"{sj}: conditions {sorted(conds)} differ from the protocol's {sorted(exp.order)}")
+        return Check(problems, None, None, snap, status)
+    if final and status != "completed":
+        problems.append(f"{sj}: status {status!r} after the run to the end (expected completed)")
+    running = [cid for cid, c in conds.items() if c["status"] == "running"]
+    if status in ("completed", "aborted", "faulted") and running:
+        problems.append(f"{sj}: session {status} with condition(s) {running} still running")
+    if len(running) > 1:
+        problems.append(f"{sj}: more than one condition running: {running}")
+
+    lost: int | None = None
+    interrupted: str | None = None
+    for cid in exp.order:
+        c = conds[cid]
+        where = f"{sj}: condition {cid}"
+        if c.get("index") != exp.index[cid]:
+            problems.append(f"{where}: index {c.get('index')} != {exp.index[cid]}")
+        atts = c.get("attempts", [])
+        if [a.get("attempt") for a in atts] != list(range(1, len(atts) + 1)):
+            problems.append(f"{where}: attempts not numbered 1..n: {[a.get('attempt') for a in atts]}")
+        st = c["status"]
+        if final and st != "completed":
+            problems.append(f"{where}: {st} after the run to the end")
+        if st == "pending":
+            if atts or list(sdir.glob(f"cond-{exp.index[cid]:02d}_*")):
+                problems.append(f"{where}: pending but has attempts or trace files")
+            if any(r["condition"] == cid for r in ratings):
+                problems.append(f"{where}: pending but has ratings")
+            continue
+        if not atts:
+            problems.append(f"{where}: {st} without any attempt")
+            continue
+        for a in atts:  # every attempt's own status agrees with the files
+            stem = sdir / a["stem"]
+            has_trace = stem.with_suffix(".json").exists()
+            if a["status"] == "running" or not has_trace:
+                continue
+            snap.frozen[a["stem"] + ".f64"] = (
+                sha256_file(stem.with_suffix(".f64")) if stem.with_suffix(".f64").exists() else ""
+            )
+            snap.frozen[a["stem"] + ".json"] = sha256_file(stem.with_suffix(".json"))
+        if st == "completed":
+            ca = c.get("completed_attempt")
+            if not isinstance(ca, int) or not 1 <= ca <= len(atts) or atts[ca - 1]["status"] != "completed":
+                problems.append(f"{where}: completed_attempt {ca!r} is not a completed attempt")
+                continue
+            a = atts[ca - 1]
+            try:
+                df = read_timeseries(sdir / a["stem"])
+            except UserError as exc:
+                problems.append(f"{where}: {exc}")
+                continue
+            timing = a.get("timing", {})
+            n = len(df)
+            if n != timing.get("rows") or n != timing.get("ticks"):
+                problems.append(f"{where}: trace has {n} rows, session.json says {timing.get('rows')}")
+            elif n < 2 or not int(df["tick"].iloc[-2]) < exp.last_tick[cid] <= int(df["tick"].iloc[-1]):
+                # the first tick at t >= duration ends it (a stall right then skips past the nominal last tick)
+                ticks = df["tick"].iloc[-2:].astype(int).tolist()
+                problems.append(f"{where}: last ticks {ticks}, expected the end at {exp.last_tick[cid]} (duration)")
+            elif n + int(timing.get("skipped", 0)) != int(df["tick"].iloc[-1]) + 1:
+                problems.append(
+                    f"{where}: rows {n} + skipped deadlines {timing.get('skipped')} != {int(df['tick'].iloc[-1]) + 1}"
+                )
+            elif not np.all(np.diff(df["tick"].to_numpy()) >= 1):
+                problems.append(f"{where}: tick column not increasing")
+            kinds = _events_of(events, cid, ca)
+            for k, want in (("condition_start", 1), ("pulse", exp.n_pulses), ("questionnaire_start", 1)):
+                if kinds.count(k) != want:
+                    problems.append(f"{where}: attempt {ca} has {kinds.count(k)} {k} events, expected {want}")
+            if kinds.count("condition_end") != 1 or kinds.count("questionnaire_end") != 1:
+                problems.append(f"{where}: attempt {ca} events incomplete: {kinds}")
+            got = [r for r in ratings if r["condition"] == cid and r["attempt"] == str(ca)]
+            if [(r["instrument"], r["item"], float(r["value"])) for r in got] != [
+                ("exp1_force_rating", "force", exp.ratings[cid])
+            ]:
+                problems.append(f"{where}: ratings of attempt {ca}: {[(r['item'], r['value']) for r in got]}")
+            snap.completed[cid] = {"completed_attempt": ca, "attempt": {k: a.get(k) for k in ("stem", "timing")}}
+        elif st == "running":
+            a = atts[-1]
+            if a["status"] != "running":
+                problems.append(f"{where}: running but its last attempt is {a['status']}")
+            stem = sdir / a["stem"]
+            interrupted = a["stem"]
+            if stem.with_suffix(".json").exists():
+                try:
+                    df = read_timeseries(stem)
+                except UserError as exc:
+                    problems.append(f"{where}: interrupted trace unreadable: {exc}")
+                    continue
+                last = int(df["tick"].iloc[-1]) if len(df) else -1
+                if len(df) and not np.all(np.diff(df["tick"].to_numpy()) >= 1):
+                    problems.append(f"{where}: interrupted trace's tick column not increasing")
+            elif stem.with_suffix(".f64").exists():
+                problems.append(f"{where}: {stem.name}.f64 without its column dictionary")
+                continue
+            else:
+                last, df = -1, None
+            if state is not None and state["running"] == 1.0 and int(state["condition"]) == exp.index[cid]:
+                lost = max(0, int(state["tick"]) - last)
+                if kill_target == "protocol" and df is not None and len(df) and last < exp.last_tick[cid]:
+                    row = df.iloc[-1]  # the orphaned RT process failed closed: its last tick sent zero force
+                    if not (row["cmdx"] == 0.0 and row["cmdy"] == 0.0 and int(row["fault"]) == FAULT_PARENT_LOST):
+                        problems.append(
+                            f"{where}: last recorded row after the protocol process died: cmd "
+                            f"({row['cmdx']:.3g}, {row['cmdy']:.3g}) N, fault {int(row['fault'])} (expected 0, 0, "
+                            f"{FAULT_PARENT_LOST})"
+                        )
+            elif state is not None and state["running"] == 1.0 and int(state["condition"]) != exp.index[cid]:
+                pass  # the RT process was still on a previous condition's tick: nothing of this one recorded
+            if lost is not None and lost > MAX_LOST_SAMPLES:
+                problems.append(f"{where}: {lost} samples lost (> {MAX_LOST_SAMPLES})")
+        elif st in ("interrupted", "aborted", "faulted"):
+            if atts[-1]["status"] != st:
+                problems.append(f"{where}: {st} but its last attempt is {atts[-1]['status']}")
+        elif st == "skipped":
+            problems.append(f"{where}: skipped (no stop rule can fire with the harness's answers)")
+        # a condition once completed stays completed with the same attempt and timing
+        if cid in prev.completed and snap.completed.get(cid) != prev.completed[cid]:
+            problems.append(f"{where}: completed record changed since the previous check")
+    # files recorded before are never rewritten; TSVs only grow
+    for name, digest in prev.frozen.items():
+        p = sdir / name
+        now = sha256_file(p) if p.exists() else None
+        if digest and now != digest:
+            problems.append(f"{p}: rewritten or removed after it was recorded")
+    for name in ("events.tsv", "ratings.tsv"):
+        data = (sdir / name).read_bytes()
+        snap.tsv[name] = data
+        if name in prev.tsv and not data.startswith(prev.tsv[name]):
+            problems.append(f"{sdir / name}: earlier rows changed (not append-only)")
+    # the resume continued at the first unfinished condition (of the previous check)
+    resumes = [i for i, e in enumerate(events) if e["type"] == "session_resume"]
+    snap.resumes = len(resumes)
+    if prev.exists and len(resumes) > prev.resumes:
+        first = next((e for e in events[resumes[prev.resumes] :] if e["type"] == "condition_start"), None)
+        if first is not None and prev.first_unfinished is not None and first["condition"] != prev.first_unfinished:
+            problems.append(
+                f"{sdir / 'events.tsv'}: the resume started condition {first['condition']}, "
+                f"expected the first unfinished one {prev.first_unfinished}"
+            )
+        details = json.loads(events[resumes[prev.resumes]]["details"])
+        want = exp.order.index(prev.first_unfinished) + 1 if prev.first_unfinished else None
+        if details.get("next_condition") != want:
+            problems.append(f"{sdir / 'events.tsv'}: session_resume next_condition {details} (expected {want})")
+    snap.first_unfinished = next(
+        (cid for cid in exp.order if conds[cid]["status"] not in ("completed", "skipped")), None
+    )
+    return Check(problems, lost, interrupted, snap, status)
+
+
+def check_analysis(data: Path, pid: str, final: bool, exp: Expectation) -> list[str]:
+    """The analysis reads the tree; after the run to the end ``pid`` has every scripted rating."""
+    from analysis.load import load_sessions
+
+    try:
+        study = load_sessions(data, EXPERIMENT, include_pilot=False)
+    except UserError as exc:
+        return [f"analysis.load.load_sessions: {exc}"]
+    if not final:
+        return []
+    df = study.ratings[study.ratings["participant"] == pid]
+    got = {str(r["condition"]): float(r["force"]) for _, r in df.iterrows() if not math.isnan(r["force"])}
+    if got != exp.ratings:
+        return [f"analysis.load.load_sessions: {pid} ratings {got}, expected {exp.ratings}"]
+    return []
+
+
+# ------------------------------------------------------------------------------------------------ harness
+@dataclass
+class KillRecord:
+    n: int
+    participant: str
+    resume: bool
+    target: str  # group | protocol
+    at_s: float  # after the process start
+    phase: str  # where the kill landed: startup | condition <stem> | between conditions
+    status: str | None
+    lost_samples: int | None
+    problems: list[str]
+
+    @property
+    def survived(self) -> bool:
+        return not self.problems
+
+
+@dataclass
+class HarnessReport:
+    kills: list[KillRecord] = field(default_factory=list)
+    sessions: int = 0
+    sessions_completed: int = 0
+    final_problems: list[str] = field(default_factory=list)
+    finished_before_kill: int = 0
+    wall_s: float = 0.0
+    calibration: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def tried(self) -> int:
+        return len(self.kills)
+
+    @property
+    def survived(self) -> int:
+        return sum(k.survived for k in self.kills)
+
+    @property
+    def max_lost(self) -> int:
+        return max((k.lost_samples for k in self.kills if k.lost_samples is not None), default=0)
+
+    @property
+    def mid_condition(self) -> int:
+        return sum(k.lost_samples is not None for k in self.kills)
+
+    @property
+    def ok(self) -> bool:
+        return self.survived == self.tried and not self.final_problems
+
+    def summary(self) -> str:
+        lost = [k.lost_samples for k in self.kills if k.lost_samples is not None]
+        by = {t: [k for k in self.kills if k.target == t] for t in ("group", "protocol")}
+        return (
+            f"kills survived {self.survived}/{self.tried} "
+            f"(group {sum(k.survived for k in by['group'])}/{len(by['group'])}, "
+            f"protocol {sum(k.survived for k in by['protocol'])}/{len(by['protocol'])}); "
+            f"{self.mid_condition} during a condition, samples lost at most {self.max_lost} "
+            f"(mean {np.mean(lost) if lost else 0:.0f}); sessions resumed to the end complete "
+            f"{self.sessions_completed}/{self.sessions}; wall {self.wall_s:.0f} s"
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "tried": self.tried,
+            "survived": self.survived,
+            "max_lost_samples": self.max_lost,
+            "mid_condition": self.mid_condition,
+            "sessions": self.sessions,
+            "sessions_completed": self.sessions_completed,
+            "final_problems": self.final_problems,
+            "finished_before_kill": self.finished_before_kill,
+            "wall_s": self.wall_s,
+            "calibration": self.calibration,
+            "kills": [asdict(k) for k in self.kills],
+        }
+
+
+def _phase(state: dict[str, float] | None, chk: Check, proc: PhriProcess) -> str:
+    if proc.rt_pid is None:
+        return "startup"
+    if chk.lost_samples is not None and chk.interrupted:
+        return f"condition {chk.interrupted}"
+    if chk.interrupted:
+        return f"condition {chk.interrupted} (before its first tick)"
+    return "between conditions" if chk.status == "running" else f"session {chk.status or 'not created'}"
+
+
+def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> HarnessReport:
+    """Kill ``cfg.kills`` seeded ``phri run`` sessions and check each (module docstring); returns the figures."""
+    if cfg.kills < 1:
+        raise UserError(f"--kills: must be >= 1, got {cfg.kills}")
+    if cfg.mode not in ("group", "protocol", "mixed"):
+        raise UserError(f"--mode: must be group, protocol or mixed, got {cfg.mode!r}")
+    rng = random.Random(cfg.seed)
+    tmp = None
+    if cfg.workdir is None:
+        tmp = Path(tempfile.mkdtemp(prefix="phri-crash-"))
+        workdir = tmp
+    else:
+        workdir = Path(cfg.workdir)
+        if (workdir / "data").exists():
+            raise UserError(f"{workdir / 'data'}: exists; the harness needs a fresh work folder")
+    inp = write_inputs(workdir, cfg)
+    env = child_env()
+    report = HarnessReport()
+    t_start = time.monotonic()
+    try:
+        # calibration: one uninterrupted session (a bystander whose files must never change afterwards)
+        proc = PhriProcess(phri_run_argv(inp, "P99", False, cfg.python), env, inp.logs / "P99.log", cfg.timeout_s)
+        rc = proc.proc.wait(cfg.timeout_s)
+        proc.wait_all()
+        total = time.monotonic() - proc.t0
+        up = (proc.rt_up_at or proc.t0) - proc.t0
+        if rc != 0:
+            raise RuntimeError(f"calibration run failed (exit {rc}); see {proc.log_path}")
+        bad = check_session(
+            inp.data / "sub-P99" / EXPERIMENT, expectation(inp.protocol, "P99"), Snapshot(), None, None, True
+        )
+        if bad.problems:
+            raise RuntimeError(f"calibration session is not complete: {bad.problems}")
+        report.calibration = {"start_up_s": up, "total_s": total}
+        log(f"calibration: RT up after {up:.1f} s, session done after {total:.1f} s")
+        pnum = 0
+        while len(report.kills) < cfg.kills:
+            pnum += 1
+            pid = f"P{pnum:02d}"
+            _run_session(cfg, inp, env, rng, pid, report, log, up, total - up)
+        report.wall_s = time.monotonic() - t_start
+    finally:
+        if tmp is not None and not cfg.keep:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return report
+
+
+def _run_session(
+    cfg: HarnessConfig,
+    inp: Inputs,
+    env: dict[str, str],
+    rng: random.Random,
+    pid: str,
+    report: HarnessReport,
+    log: Callable[[str], None],
+    up_s: float,
+    body_s: float,
+) -> None:
+    """Kill one participant's session up to ``per_session`` times, then resume it to the end and check it."""
+    sdir = inp.data / f"sub-{pid}" / EXPERIMENT
+    exp = expectation(inp.protocol, pid)
+    prev = Snapshot()
+    report.sessions += 1
+    kills_here = 0
+    while kills_here < cfg.per_session and len(report.kills) < cfg.kills:
+        resume = (sdir / "session.json").exists()
+        if sdir.exists() and not resume:
+            break  # left unusable by a kill: already reported
+        before = tree_fingerprint(inp.data, sdir)
+        unfinished = len(exp.order) if not resume else max(1, len(_unfinished(sdir)))
+        target = cfg.mode if cfg.mode != "mixed" else rng.choice(("group", "protocol"))
+        startup = rng.random() < cfg.startup_fraction
+        proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+        if startup:
+            at = rng.uniform(0.0, up_s)
+            _sleep_until(proc, proc.t0 + at)
+        else:
+            span = body_s * unfinished / len(exp.order)
+            delay = rng.uniform(0.0, span)
+            end = time.monotonic() + cfg.timeout_s
+            while proc.rt_up_at is None and proc.proc.poll() is None and time.monotonic() < end:
+                time.sleep(0.005)
+            _sleep_until(proc, (proc.rt_up_at or time.monotonic()) + delay)
+        if proc.proc.poll() is not None:  # ended on its own before the kill moment
+            proc.wait_all()
+            report.finished_before_kill += 1
+            rc = proc.proc.returncode
+            chk = check_session(sdir, exp, prev, None, None, final=(rc == 0))
+            extra = check_analysis(inp.data, pid, rc == 0, exp)
+            if rc != 0 or chk.problems or extra:
+                report.final_problems += [f"{pid}: run ended with exit {rc} before its kill", *chk.problems, *extra]
+            log(f"{pid}: run ended (exit {rc}) before the kill moment; {'ok' if not chk.problems else chk.problems}")
+            if rc == 0:
+                report.sessions_completed += 0 if chk.problems or extra else 1
+                return
+            prev = chk.snapshot
+            continue
+        at_s = time.monotonic() - proc.t0
+        pre = proc.shared_state()  # the RT loop's last published tick at the kill
+        proc.kill(target)
+        problems = proc.wait_all()
+        # group: the loop died with the kill, its final tick is in the block; protocol: the orphaned loop goes on
+        # recording until it notices (then publishes idle), so everything up to the tick at the kill must be on disk
+        state = proc.shared_state() if target == "group" else pre
+        proc.cleanup()
+        kills_here += 1
+        after = tree_fingerprint(inp.data, sdir)
+        problems += compare_outside(before, after, inp.data, pid)
+        chk = check_session(sdir, exp, prev, state, target)
+        problems += chk.problems
+        problems += check_analysis(inp.data, pid, False, exp) if chk.status is not None else []
+        rec = KillRecord(
+            len(report.kills) + 1, pid, resume, target, round(at_s, 3), _phase(state, chk, proc), chk.status,
+            chk.lost_samples, problems,
+        )  # fmt: skip
+        report.kills.append(rec)
+        lost = "-" if rec.lost_samples is None else str(rec.lost_samples)
+        log(
+            f"kill {rec.n:3d} {pid} {'resume' if resume else 'fresh '} {target:8s} at {at_s:5.2f} s  "
+            f"{rec.phase:40s} lost {lost:>4s}  {'ok' if rec.survived else 'FAIL: ' + '; '.join(problems)}"
+        )
+        prev = chk.snapshot
+    # the run to the end
+    if not (sdir / "session.json").exists():
+        if sdir.exists():
+            report.final_problems.append(f"{sdir}: cannot be resumed (no session.json)")
+            return
+        resume = False
+    else:
+        resume = True
+    before = tree_fingerprint(inp.data, sdir)
+    proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+    try:
+        rc = proc.proc.wait(cfg.timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill("group")
+        rc = -1
+    problems = proc.wait_all()
+    proc.cleanup()
+    problems += compare_outside(before, tree_fingerprint(inp.data, sdir), inp.data, pid)
+    if rc != 0:
+        problems.append(f"{pid}: the run to the end exited {rc} (see {proc.log_path})")
+    chk = check_session(sdir, exp, prev, None, None, final=True)
+    problems += chk.problems + check_analysis(inp.data, pid, True, exp)
+    report.final_problems += problems
+    report.sessions_completed += 0 if problems else 1
+    log(f"{pid}: {'resumed' if resume else 'run'} to the end: {'complete' if not problems else problems}")
+
+
+def _unfinished(sdir: Path) -> list[str]:
+    try:
+        meta = json.loads((sdir / "session.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return []
+    return [c["id"] for c in meta.get("conditions", []) if c.get("status") not in ("completed", "skipped")]
+
+
+def _sleep_until(proc: PhriProcess, t: float) -> None:
+    while time.monotonic() < t and proc.proc.poll() is None:
+        time.sleep(min(0.005, max(0.0, t - time.monotonic())))
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--kills", type=int, default=20, metavar="N", help="SIGKILLs to deliver (default 20)")
+    parser.add_argument("--seed", type=int, default=1, metavar="S", help="seed of the kill moments and targets")
+    parser.add_argument(
+        "--mode",
+        choices=("mixed", "group", "protocol"),
+        default="mixed",
+        help="kill the whole process group, the protocol process only, or either (seeded; default)",
+    )
+    parser.add_argument("--per-session", type=int, default=4, metavar="K", help="kills per session (default 4)")
+    parser.add_argument("--pulses", type=int, default=2, help="pulses per condition of the harness protocol")
+    parser.add_argument("--workdir", type=Path, help="keep the study tree and logs here (a new folder)")
+    parser.add_argument("--report", type=Path, metavar="FILE", help="write the figures and every kill as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.per_session < 1:
+        raise UserError(f"--per-session: must be >= 1, got {args.per_session}")
+    if args.pulses < 1:
+        raise UserError(f"--pulses: must be >= 1, got {args.pulses}")
+    if args.report is not None and args.report.exists():
+        raise UserError(f"{args.report}: exists; refusing to overwrite")
+    cfg = HarnessConfig(
+        kills=args.kills,
+        seed=args.seed,
+        workdir=args.workdir,
+        keep=args.workdir is not None,
+        mode=args.mode,
+        per_session=args.per_session,
+        n_pulses=args.pulses,
+    )
+    report = run_harness(cfg, log=lambda s: print(s, flush=True))
+    print(report.summary())
+    for p in report.final_problems:
+        print(f"FINAL: {p}")
+    if args.report is not None:
+        args.report.write_text(json.dumps(report.as_dict(), indent=2) + "\n", encoding="utf-8")
+    return 0 if report.ok else 1
