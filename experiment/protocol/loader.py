@@ -164,7 +164,7 @@ def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol
         raise UserError(f"{path}:1: (top level): a protocol must be a mapping, got {type(raw).__name__}")
     if raw.get("schema") != SCHEMA:
         _raise_at(path, text, ("schema",), f"must be {SCHEMA!r}, got {raw.get('schema')!r}")
-    if raw.get("task") not in TASKS:
+    if not isinstance(raw.get("task"), str) or raw["task"] not in TASKS:
         _raise_at(path, text, ("task",), f"must be one of {sorted(TASKS)}, got {raw.get('task')!r}")
     exp = raw.get("experiment")
     want = EXPERIMENT_TASK.get(exp) if isinstance(exp, str) else None  # a non-string is refused by the schema
