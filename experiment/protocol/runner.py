@@ -553,7 +553,13 @@ class SessionRunner:
         }
         if self.sim is not None:
             extra["simulated_participant"] = {"seed": self.sim.seed, **self.sim.params.as_dict()}
-        self.session = Session.create(self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), extra=extra)
+        # the listed conditions with their resolved peak force (Exp 2: force_scale x the identified force), which the
+        # analysis and the figures read (docs/data-layout.md)
+        key = "force_N" if p.task == "targets" else "peak_N"
+        conditions = [{**c.model_dump(exclude_none=True), "id": c.id, key: p.peak_force_N(c.id)} for c in p.conditions]
+        self.session = Session.create(
+            self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), conditions=conditions, extra=extra
+        )
         if self.virtual:
             self.session.clock = self.clock  # type: ignore[method-assign]  # session time = simulated time
         return draws
