@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiment.rt.recorder import TRACE_COLUMNS
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
@@ -203,7 +204,8 @@ def test_resume_after_sigkill_continues_at_the_interrupted_condition(files: dict
     sdir = files["data"] / "sub-P03" / "exp1"
     try:
         wait_for(lambda: session(files, "P03")["conditions"][1]["status"] == "running")
-        wait_for(lambda: (sdir / "cond-02_2.f64").stat().st_size > 0)  # at least one 1 s block is on disk
+        wait_for(lambda: (sdir / "cond-02_2.f64").stat().st_size > 0)  # at least one block is on disk
+        on_disk_at_kill = (sdir / "cond-02_2.f64").stat().st_size // (8 * len(TRACE_COLUMNS))
         proc.kill()
         proc.wait(10)
     finally:
@@ -214,7 +216,7 @@ def test_resume_after_sigkill_continues_at_the_interrupted_condition(files: dict
     assert [c["status"] for c in meta["conditions"]] == ["completed", "running", "pending"]
     time.sleep(0.5)  # the orphaned RT process notices the lost parent, zeroes the force and flushes
     first = read_timeseries(sdir / "cond-02_2")
-    assert len(first) >= 1000
+    assert len(first) >= max(on_disk_at_kill, 1)  # nothing already on disk is lost; the orphan flushes the rest
     kept = (sdir / "cond-02_2.f64").read_bytes()
     c1 = (sdir / "cond-01_1.f64").read_bytes()
 
