@@ -75,6 +75,8 @@ def format_loc(loc: Sequence[str | int], skip: Sequence[str] = ()) -> str:
             continue
         if part in skip or "[" in part or "(" in part:
             continue
+        if not part.isprintable():  # a key with a newline or control character stays on one visible line
+            part = ascii(part)
         out += f".{part}" if out else part
     return out or "(top level)"
 
