@@ -37,6 +37,7 @@ RATINGS_ROWS = [
 FUZZ = settings(
     max_examples=int(os.environ.get("PHRI_FUZZ_EXAMPLES", "120")),
     deadline=None,
+    database=None,  # no .hypothesis/ folder written into the checkout
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     derandomize=os.environ.get("PHRI_FUZZ_RANDOM", "0") != "1",  # CI: the same examples every run
 )
