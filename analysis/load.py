@@ -151,7 +151,7 @@ def read_ratings_csv(path: str | Path) -> Study:
             if missing:
                 parts.append("missing column(s) " + ", ".join(missing))
             if unknown:
-                parts.append("unknown column(s) " + ", ".join(unknown))
+                parts.append("unknown column(s) " + ", ".join(ascii(u) if not u.isprintable() else u for u in unknown))
             if dup:
                 parts.append("duplicated column(s) " + ", ".join(dup))
             raise UserError(f"{where(path, 1, 'header')}: " + "; ".join(parts))
@@ -160,8 +160,9 @@ def read_ratings_csv(path: str | Path) -> Study:
         seen: dict[tuple[str, str], int] = {}
         sequence_of: dict[str, tuple[str, int]] = {}
         try:
+            end = reader.line_num
             for row in reader:
-                line = reader.line_num
+                line, end = end + 1, reader.line_num  # the line the row starts on (a quoted cell may span lines)
                 if not row or all(not c.strip() for c in row):
                     continue
                 if len(row) != len(header):
@@ -172,7 +173,7 @@ def read_ratings_csv(path: str | Path) -> Study:
 
                 p = cell("participant")
                 if not PARTICIPANT_RE.match(p):
-                    raise UserError(f"{where(path, line, 'participant')}: {p!r} is not a participant id (P01..)")
+                    raise UserError(f"{where(path, line, 'participant')}: {ascii(p)} is not a participant id (P01..)")
                 c = cell("condition")
                 if c not in EXP2_FORCES_N:
                     raise UserError(f"{where(path, line, 'condition')}: {c!r} is not one of {', '.join(conds)}")
