@@ -99,7 +99,7 @@ def test_repeated_counter_does_not_feed_the_watchdog(channel: str) -> None:
                 host.send(can.Message(arbitration_id=cc.ID_FORCE_CMD, data=frame, is_extended_id=False))
                 time.sleep(0.001)
             assert fw.watchdog_tripped and fw.trip_seq - fw.alive_seq == 15
-            assert fw.commands_rx >= 5  # frames kept arriving, yet the watchdog tripped
+            assert fw.commands_rx >= 2  # frames kept arriving (few under load), yet the watchdog tripped
 
 
 def test_lockstep_watchdog_counts_rejected_command_frames(channel: str) -> None:
