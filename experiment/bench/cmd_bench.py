@@ -9,6 +9,8 @@ BENCHES = {
     "controller": ("experiment.bench.controller", "per-tick GPC latency against cvxpy and the closed form"),
     "loop": ("experiment.bench.loop", "the 1 kHz real-time loop against an empty loop, and virtual time"),
     "rate": ("experiment.bench.mpc_rate", "closed-loop study behind the experiments' MPC period"),
+    "faults": ("experiment.bench.faults", "fault matrix on the device path: time to zero force per fault"),
+    "crash": ("experiment.bench.crash", "seeded SIGKILLs of headless sessions: data survived / samples lost"),
 }
 
 
