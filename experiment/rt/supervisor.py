@@ -6,11 +6,12 @@
 * **Monitors** (:meth:`Supervisor.check_sample`, :meth:`check_controller`, :meth:`check_timing`): velocity and
   workspace limits, device fault flags, stale sensor (``STALE`` flag or a sample counter that does not advance)
   counted as *consecutive* lost status frames (libfranka's rule: tolerate a few in a row, fault on
-  ``max_lost_frames``), stuck sensor (force and position bit-identical for ``stuck_ticks`` ticks: a live sensor
-  always shows noise), controller fallback for ``max_fallbacks`` consecutive ticks or any controller exception,
-  and the deadline overrun policy: a tick that starts more than ``overrun_s`` late is an overrun; overruns fill a
-  leaky bucket that drains one every ``overrun_decay_s``; more than ``max_overruns`` in the bucket, or a single
-  stall longer than ``max_stall_s``, is a fault.
+  ``max_lost_frames``), stuck sensor (both force channels bit-identical for ``stuck_ticks`` ticks: a live F/T
+  sensor always shows noise, while a resting encoder may legitimately repeat, so position alone is no sign),
+  controller fallback for ``max_fallbacks`` consecutive MPC solves or any controller exception, and the deadline
+  overrun policy: a tick that starts more than ``overrun_s`` late is an overrun; overruns fill a leaky bucket
+  that drains one every ``overrun_decay_s``; more than ``max_overruns`` in the bucket, or a single stall longer
+  than ``max_stall_s``, is a fault.
 * **Latch**: the first fault (or ``estop()``) latches; while latched, :meth:`limit` returns zero force, so the
   command of the tick in which the fault was seen is already zero. Only :meth:`reset` clears it, and the caller
   must reset the controller with it (``LoopCore.reset()`` does both) so that nothing jumps.
@@ -62,8 +63,8 @@ class SupervisorConfig:
     velocity_limit_mps: float = 1.5  # per axis (m/s)
     workspace_margin_m: float = 0.01  # beyond the device workspace half-range (m)
     max_lost_frames: int = 20  # consecutive stale/lost status frames tolerated
-    stuck_ticks: int | None = 200  # identical force+position readings in a row = stuck sensor (None: off)
-    max_fallbacks: int = 50  # consecutive controller fallback ticks tolerated
+    stuck_ticks: int | None = 200  # identical force readings (both axes) in a row = stuck sensor (None: off)
+    max_fallbacks: int = 50  # consecutive MPC solves that fell back, tolerated (hold ticks do not count)
     overrun_s: float = 0.002  # a tick starting later than this is an overrun (s)
     max_overruns: int = 25  # overruns tolerated in the leaky bucket
     overrun_decay_s: float = 0.5  # one overrun drains from the bucket every this many seconds
@@ -196,10 +197,11 @@ class Supervisor:
         if not (math.isfinite(p0 + p1 + v0 + v1 + f0 + f1)):
             self.trip(Fault.NONFINITE, "non-finite sample", t)
             return self.fault
-        # stuck sensor: every channel bit-identical to the previous fresh frame
+        # stuck sensor: both force channels bit-identical to the previous fresh frame (a frozen F/T sensor with a
+        # live encoder is as dangerous as a frozen device: the controller would act on a phantom human force)
         if self._lost == 0 and self.cfg.stuck_ticks is not None:
             lv = self._last_vals
-            if lv[0] == f0 and lv[1] == f1 and lv[2] == p0 and lv[3] == p1:
+            if lv[0] == f0 and lv[1] == f1:
                 self._stuck += 1
                 if self._stuck >= self.cfg.stuck_ticks:
                     self.trip(Fault.STUCK_SENSOR, f"sensor values unchanged for {self._stuck} ticks", t)
@@ -216,14 +218,16 @@ class Supervisor:
         return self.fault
 
     def check_controller(self, solver: int, event: str = "", t: float = 0.0) -> int:
-        """Count consecutive controller fallbacks (``solver == -1``); too many latch a fault."""
+        """Count consecutive MPC solves that fell back (``solver == -1``); too many latch a fault. Only a successful
+        solve (``solver > 0``) clears the count: the multi-rate MPC's hold ticks in between (``solver == 0``) leave
+        it, otherwise a solver that always fails would never be caught."""
         if solver == -1:
             if event.startswith("controller exception"):  # the chain caught its own exception
                 self.trip(Fault.CONTROLLER_EXCEPTION, event, t)
             self._fallbacks += 1
             if self._fallbacks >= self.cfg.max_fallbacks:
                 self.trip(Fault.CONTROLLER_FALLBACK, f"{self._fallbacks} consecutive controller fallbacks ({event})", t)
-        else:
+        elif solver > 0:
             self._fallbacks = 0
         return self.fault
 
