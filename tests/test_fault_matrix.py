@@ -42,10 +42,12 @@ def test_row_passes(matrix, key):
 def test_zero_force_within_one_tick_of_detection(matrix):
     fault_rows = [r for r in matrix.values() if r.expect is not None]
     assert len(fault_rows) >= 15
+    heard = {k for k, row in zip(ROW_KEYS, faults.ROWS, strict=True) if not row.watchdog}
     for r in fault_rows:
         assert r.got == r.expect and r.cause, r
         assert r.zero_cmd_ticks == 0, r  # the detecting tick itself sends zero
-        assert r.applied_ms_detect is not None and r.applied_ms_detect <= 2.0, r
+        if r.key in heard:  # else the device cannot hear the zero: the watchdog test below
+            assert r.applied_ms_detect is not None and r.applied_ms_detect <= 2.0, r
     lockstep = [r for r in fault_rows if r.backend == "can/lockstep"]
     assert lockstep and all(r.applied_ms_detect == 0.0 for r in lockstep)  # the very period of the detecting tick
 

@@ -956,7 +956,7 @@ def _rt_config(channel: str, log: ForceLog, seed: int) -> Any:
         emulator={"channel": channel, "mode": "realtime", "sim": sim, "watchdog_periods": WATCHDOG_PERIODS},
         chain={"mpc": {"budget_us": 5000.0}},
         supervisor=dict(_LENIENT_TIMING),
-        realtime=False,
+        realtime=True,  # as deployed: SCHED_FIFO, pinning, GIL switch interval (a reported fallback if refused)
     )
 
 
@@ -1018,6 +1018,16 @@ class _FaultWatcher:
         return self.t
 
 
+def _pre_fault(state: Any) -> str:
+    """A fault the RT process latched before the injection (a VM stall tripping the watchdog): the row is re-run."""
+    from experiment.rt.supervisor import Fault
+
+    snap = state.snapshot()
+    if snap and snap["fault"] != 0:
+        return f"{Fault(int(snap['fault'])).name} (before the injection)"
+    return ""
+
+
 def _process_row_common(
     res: Result, row: Row, stem: Path, log: ForceLog, t_kill: float, t_detect: float | None
 ) -> None:
@@ -1077,6 +1087,7 @@ def _run_protocol_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         state = SharedState(state_name)  # the shared state stays readable: this process's tracker owns it
         time.sleep(0.2)
         watcher = _FaultWatcher(state)
+        pre = _pre_fault(state)
         t_kill = time.perf_counter()
         os.kill(proto.pid, signal.SIGKILL)
         proto.join(10)
@@ -1089,6 +1100,8 @@ def _run_protocol_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         state.close()
         with contextlib.suppress(FileNotFoundError):
             state.shm.unlink()  # the dead protocol process cannot
+        if pre:
+            res.notes.append(pre)
         _process_row_common(res, row, stem, log, t_kill, t_detect)
         res.after = "end"
         res.after_ok = exited
@@ -1130,6 +1143,9 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         _wait_running(rt)
         time.sleep(0.2)
         watcher = _FaultWatcher(rt.state)
+        pre = _pre_fault(rt.state)
+        if pre:
+            res.notes.append(pre)
         t_kill = time.perf_counter()
         os.kill(rt.pid, signal.SIGTERM)
         fault = rt.wait_for("fault", 20)[1]
@@ -1182,6 +1198,7 @@ def run_matrix(
         for k in chosen:
             row = by_key[k]
             t0 = time.perf_counter()
+            first = ""
             for attempt in range(retries + 1):
                 if row.kind == "loop" or row.kind == "host_gone":
                     res = _run_loop_row(row, seed + attempt, end)
@@ -1192,8 +1209,15 @@ def run_matrix(
                 else:
                     res = _run_rt_signal(row, seed + attempt, end, Path(tmp))
                 res.retries = attempt
-                if not any("before the injection" in n for n in res.notes):
+                if attempt:
+                    res.notes.append(f"attempt 1: {first}")
+                pre = any("before the injection" in n for n in res.notes)
+                # process rows: the emulated device shares the RT process (python-can's virtual bus is per process)
+                # and a VM stall of its thread can latch another fault first; re-run once, shown in the notes
+                if not pre and (res.ok or not row.kind.startswith("rt_") or attempt >= 1):
                     break
+                if attempt == 0:
+                    first = f"{res.got}: {'; '.join(res.notes)}"
             res.wall_s = time.perf_counter() - t0
             out.append(res)
             if progress is not None:
