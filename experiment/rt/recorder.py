@@ -59,6 +59,10 @@ N_COLS = len(TRACE_COLUMNS)
 _STOP = None  # writer-thread sentinel
 
 
+class RecorderError(RuntimeError):
+    """The writer thread could not write the trace (disk full, read-only, I/O error)."""
+
+
 class Recorder:
     """Records one condition's trace to ``<stem>.f64/.json`` (refuses to overwrite; see TimeseriesWriter).
 
@@ -88,7 +92,8 @@ class Recorder:
         self.row = np.zeros(N_COLS)
         self.rows = 0  # rows committed so far
         self.overflow_blocks = 0
-        self.error: BaseException | None = None  # a writer-thread failure, re-raised by close()
+        self.error: BaseException | None = None  # a writer-thread failure: raised by the next commit(), or close()
+        self._reported = False
         self._memory: list[np.ndarray] | None = None
         self._writer: TimeseriesWriter | None = None
         if stem is None:
@@ -110,6 +115,9 @@ class Recorder:
         """Copy :attr:`row` into the current block; hand the block to the writer when it is full or when it spans
         ``block_rows`` ticks of time (column ``tick``): after a stall the clock skips deadlines, and a block counted
         in rows alone would then hold more than 1 s of the condition (found by ``phri bench crash``: 1.027 s lost)."""
+        if self.error is not None and not self._reported:
+            self._reported = True  # raised once, into the loop, which fails closed (zero force) and reports it
+            raise RecorderError(f"{self.path}: recording failed ({self.error!r})") from self.error
         block = self._block
         block[self._i] = self.row
         self._i += 1
@@ -151,8 +159,9 @@ class Recorder:
         self._thread.join(timeout)
         if self._writer is not None:
             self._writer.close()
-        if self.error is not None:
-            raise RuntimeError(f"recorder writer failed: {self.error!r}") from self.error
+        if self.error is not None and not self._reported:
+            self._reported = True
+            raise RecorderError(f"recorder writer failed: {self.error!r}") from self.error
 
     def _run_writer(self) -> None:
         # threads inherit SCHED_FIFO from the loop thread: stay real-time (an ordinary thread preempted while it

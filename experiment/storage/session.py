@@ -16,13 +16,14 @@ ratings row carries its ``attempt``; ``conditions[*].completed_attempt`` in sess
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import io
 import json
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,19 @@ def _read_json(path: Path) -> dict[str, Any]:
     return obj
 
 
+@contextlib.contextmanager
+def writing(path: Path) -> Iterator[None]:
+    """Turn an OS error while writing under ``path`` (read-only folder, disk full, quota) into a one-line
+    UserError naming the file; what was recorded before stays as it is (appends and atomic replaces only)."""
+    try:
+        yield
+    except UserError:
+        raise
+    except OSError as exc:
+        name = exc.filename or path
+        raise UserError(f"{name}: cannot write ({exc.strerror or exc}); data recorded so far are kept") from exc
+
+
 def _cell(v: object) -> str:
     if v is None:
         return ""
@@ -122,30 +136,49 @@ class TsvAppender:
 
     def __init__(self, path: Path, columns: Sequence[str], create: bool) -> None:
         self.path, self.columns = path, tuple(columns)
-        if create:
-            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
-            os.write(self._fd, ("\t".join(self.columns) + "\n").encode())
-            os.fsync(self._fd)
-        else:
-            self.rows = len(read_tsv(path, self.columns))
-            self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        self._fd = -1
+        with writing(path):
+            if create:  # header written to a temporary file, then linked in: never an empty or half header
+                tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+                try:
+                    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                    try:
+                        os.write(fd, ("\t".join(self.columns) + "\n").encode())
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
+                    os.link(tmp, path)  # fails if path exists (like O_EXCL)
+                finally:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(tmp)
+                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+            else:
+                self.rows = len(read_tsv(path, self.columns))
+                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         self.rows = 0 if create else self.rows
 
     def append(self, values: Sequence[object]) -> None:
         if len(values) != len(self.columns):
             raise ValueError(f"{self.path}: {len(values)} values for {len(self.columns)} columns")
-        line = "\t".join(_cell(v) for v in values) + "\n"
-        os.write(self._fd, line.encode("utf-8"))
+        line = ("\t".join(_cell(v) for v in values) + "\n").encode("utf-8")
+        with writing(self.path):
+            n = os.write(self._fd, line)
+            if n != len(line):  # disk full part-way: the row is torn; refuse to go on (read_tsv reports it)
+                raise OSError(28, "No space left on device (short write)", str(self.path))
         self.rows += 1
 
     def sync(self) -> None:
-        os.fsync(self._fd)
+        with writing(self.path):
+            os.fsync(self._fd)
 
     def close(self) -> None:
         if self._fd >= 0:
-            os.fsync(self._fd)
-            os.close(self._fd)
-            self._fd = -1
+            fd, self._fd = self._fd, -1
+            try:
+                with writing(self.path):
+                    os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 class StudyTree:
@@ -168,8 +201,9 @@ class StudyTree:
         elif create:
             if root.exists() and not root.is_dir():
                 raise UserError(f"{root}: not a directory")
-            root.mkdir(parents=True, exist_ok=True)
-            write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()})
+            with writing(root):
+                root.mkdir(parents=True, exist_ok=True)
+                write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()})
         else:
             raise UserError(f"{root}: not a study tree (no dataset.json)")
         self.root = root.resolve()
@@ -208,7 +242,8 @@ class StudyTree:
         try:
             app.append((participant, self.pilot, _now()))
         finally:
-            app.close()
+            with contextlib.suppress(UserError):
+                app.close()
 
     def session_dir(self, participant: str, experiment: str) -> Path:
         """``<tree>/sub-<participant>/<experiment>`` (validated names, inside the tree)."""
@@ -287,12 +322,47 @@ class Session:
             raise ValueError(f"draws order {order} is not a permutation of the conditions {ids}")
         if d.exists():
             raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)")
-        d.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            d.mkdir()
-        except FileExistsError as exc:
-            raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)") from exc
+        with writing(d):
+            d.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                d.mkdir()
+            except FileExistsError as exc:
+                raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)") from exc
         tree.inside(f"sub-{participant}", experiment)  # re-check after creation (symlink race)
+        try:
+            return cls._create_in(
+                d, tree, participant, experiment, protocol_copy, protocol_sha256, draws, order, listed, extra
+            )
+        except BaseException:
+            cls._remove_unstarted(d)
+            raise
+
+    @staticmethod
+    def _remove_unstarted(d: Path) -> None:
+        """Undo a ``create`` that failed (disk full, read-only) before its first condition: only the files it
+        made itself (session.json, empty TSVs, lock, temporaries) are removed, then the folder, so that the
+        participant can be started again; anything else in the folder keeps it as it is."""
+        mine = {"session.json", "events.tsv", "ratings.tsv", ".lock"}
+        with contextlib.suppress(OSError):
+            for p in d.iterdir():
+                if p.name in mine or p.name.endswith(".tmp"):
+                    p.unlink()
+            d.rmdir()
+
+    @classmethod
+    def _create_in(
+        cls,
+        d: Path,
+        tree: StudyTree,
+        participant: str,
+        experiment: str,
+        protocol_copy: str,
+        protocol_sha256: str,
+        draws: Mapping[str, Any],
+        order: list[str],
+        listed: list[dict[str, Any]],
+        extra: Mapping[str, Any] | None,
+    ) -> Session:
         tree.add_participant(participant)
         for c in listed:
             c.update(index=order.index(c["id"]) + 1, status="pending", completed_attempt=None, attempts=[])
@@ -466,10 +536,12 @@ class Session:
 
     def _save(self) -> None:
         self.meta["updated"] = _now()
-        write_json_atomic(self.json_path, self.meta)
+        with writing(self.json_path):
+            write_json_atomic(self.json_path, self.meta)
 
     def _lock(self) -> None:
-        fd = os.open(self.dir / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        with writing(self.dir / ".lock"):
+            fd = os.open(self.dir / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError as exc:
