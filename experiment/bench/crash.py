@@ -714,6 +714,8 @@ def _run_session(
     report.sessions += 1
     kills_here = 0
     while kills_here < cfg.per_session and len(report.kills) < cfg.kills:
+        if _status(sdir) == "completed":  # killed after the session closed: nothing left to resume
+            break
         resume = (sdir / "session.json").exists()
         if sdir.exists() and not resume:
             break  # left unusable by a kill: already reported
@@ -772,6 +774,13 @@ def _run_session(
         )
         prev = chk.snapshot
     # the run to the end
+    if _status(sdir) == "completed":
+        chk = check_session(sdir, exp, prev, None, None, final=True)
+        problems = chk.problems + check_analysis(inp.data, pid, True, exp)
+        report.final_problems += problems
+        report.sessions_completed += 0 if problems else 1
+        log(f"{pid}: completed before its last kill: {'complete' if not problems else problems}")
+        return
     if not (sdir / "session.json").exists():
         if sdir.exists():
             report.final_problems.append(f"{sdir}: cannot be resumed (no session.json)")
@@ -796,6 +805,13 @@ def _run_session(
     report.final_problems += problems
     report.sessions_completed += 0 if problems else 1
     log(f"{pid}: {'resumed' if resume else 'run'} to the end: {'complete' if not problems else problems}")
+
+
+def _status(sdir: Path) -> str | None:
+    try:
+        return json.loads((sdir / "session.json").read_text(encoding="utf-8")).get("status")
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def _unfinished(sdir: Path) -> list[str]:
