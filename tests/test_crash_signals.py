@@ -20,10 +20,6 @@ from experiment.storage.session import EVENT_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
 FAULT_ESTOP, FAULT_SIGNAL = 1, 12  # experiment.rt.supervisor.Fault
-KNOWN_GROUP_BUG = (
-    "known bug (report): a signal to the whole group makes the RT process exit with a command unread, the pipe "
-    "reads ECONNRESET in RTProcess.messages() and the session ends 'faulted' with a traceback"
-)
 
 
 def start(tmp_path: Path, pid: str = "P01") -> tuple[PhriProcess, Path]:
@@ -74,8 +70,6 @@ def test_signal_during_a_condition_aborts_cleanly(tmp_path: Path, sig: signal.Si
     assert c1["status"] != "running"
     kinds = [e["type"] for e in read_tsv(sdir / "events.tsv", EVENT_COLUMNS)]
     assert kinds[-1] == "session_end" and "fault" in kinds
-    if target == "group" and meta["status"] == "faulted" and "ConnectionResetError" in str(meta["reason"]):
-        pytest.xfail(KNOWN_GROUP_BUG)
     # the contract: aborted with the signal as the reason, exit 128 + signum, one line on stderr
     assert rc == 128 + sig, "\n".join(proc.lines[-20:])
     assert meta["status"] == "aborted" and sig.name in meta["reason"], meta["reason"]

@@ -389,8 +389,10 @@ class RTExecutor:
                         done = m[1]
                     elif kind == "loop_exception":
                         sink.runner.session.event("loop_exception", condition_id=sink.cid, details={"tb": m[1][-500:]})
-                    elif kind in ("crash", "exit"):
+                    elif kind in ("crash", "exit") and done is None:
                         raise RTError(f"RT process ended during condition {sink.cid}: {m[1:]}")
+                    # an "exit" after "done": it reported the condition, then ended (its own SIGINT/SIGTERM, e.g. a
+                    # Ctrl-C to the whole process group); the signal is handled below
                 if done is not None:
                     break
                 k = key()
@@ -412,6 +414,8 @@ class RTExecutor:
                         sink.runner.session.event("display_died", condition_id=sink.cid, details=e)
                     self.display.events.clear()
                 self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults)
+        if stop_cause is None and sink.poll() is not None:  # signalled while the RT process ended the condition
+            stop_cause = sink.poll()
         for e in done.get("events", []):
             sink.fault(e["t"], e["code"], _fault_name(e["code"]), e["cause"])
         if stop_cause is not None:

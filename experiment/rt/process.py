@@ -511,7 +511,7 @@ class RTProcess:
                 out.append(self.conn.recv())
             while self.conn.poll():
                 out.append(self.conn.recv())
-        except EOFError:
+        except (EOFError, OSError):  # EOF, or ECONNRESET when the RT process exited with a command unread
             pass
         return out
 
