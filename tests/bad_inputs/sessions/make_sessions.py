@@ -180,14 +180,28 @@ CASES: dict[str, Case] = {
     "session_json_truncated": ("exp2", _bytes(S1, lambda b: b[: len(b) // 2]), ANALYZE, S1, -1, "-", "cut"),
     "session_json_empty": ("exp2", _bytes(S1, lambda b: b""), ANALYZE, S1, 1, "-", "zero bytes"),
     "session_json_list": ("exp2", _bytes(S1, lambda b: b"[1, 2]\n"), ANALYZE, S1, 1, "-", "not an object"),
-    "session_json_latin1": ("exp2", _bytes(S1, lambda b: b.replace(b'"P01"', b'"P01\xe9"', 1)), ANALYZE, S1, -1,
-                            "encoding", "a Latin-1 byte"),  # fmt: skip
+    "session_json_latin1": (
+        "exp2",
+        _bytes(S1, lambda b: b.replace(b'"P01"', b'"P01\xe9"', 1)),
+        ANALYZE,
+        S1,
+        -1,
+        "encoding",
+        "a Latin-1 byte",
+    ),  # fmt: skip
     "session_json_nul": ("exp2", _bytes(S1, lambda b: b"\x00" * len(b)), ANALYZE, S1, 1, "-", "zeroed by a crash"),
     "session_participant_lies": ("exp2", _set(S1, "participant", "P02"), ANALYZE, S1, None, "participant", "P02"),
     "session_experiment_lies": ("exp2", _set(S1, "experiment", "exp1"), ANALYZE, S1, None, "experiment", "exp1"),
     "session_conditions_not_list": ("exp2", _set(S1, "conditions", "abcd"), ANALYZE, S1, None, "conditions", "str"),
-    "session_conditions_differ": ("exp2", _edit_json(S2, lambda d: d["conditions"].reverse()), ANALYZE, S2, None,
-                                  "conditions", "another condition list"),  # fmt: skip
+    "session_conditions_differ": (
+        "exp2",
+        _edit_json(S2, lambda d: d["conditions"].reverse()),
+        ANALYZE,
+        S2,
+        None,
+        "conditions",
+        "another condition list",
+    ),  # fmt: skip
     "session_order_missing": ("exp2", _drop(S1, "order"), ANALYZE, S1, None, "order", "no order key"),
     "session_pilot_in_real_tree": ("exp2", _set(S1, "pilot", True), ANALYZE, S1, None, "pilot", "pilot session"),
     "dataset_json_corrupt": ("exp2", _bytes("dataset.json", lambda b: b"{"), ANALYZE, "dataset.json", 1, "-", "{"),
@@ -196,52 +210,150 @@ CASES: dict[str, Case] = {
     "ratings_torn_last_row": ("exp2", _bytes(R1, lambda b: b[:-7]), ANALYZE, R1, -1, "-", "crash mid-write"),
     "ratings_extra_field": ("exp2", _tsv_line(R1, 2, lambda s: s + "\tx"), ANALYZE, R1, 2, "-", "12 fields"),
     "ratings_short_row": ("exp2", _tsv_line(R1, 3, lambda s: s.rsplit("\t", 3)[0]), ANALYZE, R1, 3, "-", "8 fields"),
-    "ratings_header_renamed": ("exp2", _tsv_line(R1, 1, lambda s: s.replace("value", "answer")), ANALYZE, R1, 1,
-                               "header", "value column renamed"),  # fmt: skip
+    "ratings_header_renamed": (
+        "exp2",
+        _tsv_line(R1, 1, lambda s: s.replace("value", "answer")),
+        ANALYZE,
+        R1,
+        1,
+        "header",
+        "value column renamed",
+    ),  # fmt: skip
     "ratings_participant_lies": ("exp2", _tsv_cell(R1, 2, "participant", "P02"), ANALYZE, R1, 2, "participant", ""),
     "ratings_experiment_lies": ("exp2", _tsv_cell(R1, 2, "experiment", "exp1"), ANALYZE, R1, 2, "experiment", ""),
     "ratings_unknown_condition": ("exp2", _tsv_cell(R1, 2, "condition", "e"), ANALYZE, R1, 2, "condition", "e"),
-    "ratings_unknown_instrument": ("exp2", _tsv_cell(R1, 2, "instrument", "nasa_tlx"), ANALYZE, R1, 2, "instrument",
-                                   "not administered"),  # fmt: skip
+    "ratings_unknown_instrument": (
+        "exp2",
+        _tsv_cell(R1, 2, "instrument", "nasa_tlx"),
+        ANALYZE,
+        R1,
+        2,
+        "instrument",
+        "not administered",
+    ),  # fmt: skip
     "ratings_unknown_item": ("exp2", _tsv_cell(R1, 2, "item", "happy_sad"), ANALYZE, R1, 2, "item", "no such item"),
     "ratings_duplicated_cell": ("exp2", _dup_line(R1, 2), ANALYZE, R1, -1, "item", "line 2 again at the end"),
     "ratings_value_out_of_range": ("exp2", _tsv_cell(R1, 2, "value", "9.0"), ANALYZE, R1, 2, "value", "9 of 1..5"),
     "ratings_value_text": ("exp2", _tsv_cell(R1, 2, "value", "calm"), ANALYZE, R1, 2, "value", "a word"),
-    "ratings_not_utf8": ("exp2", _bytes(R1, lambda b: b.replace(b"\tgodspeed_v\t", b"\tgodspeed_v\xe9\t", 1)),
-                         ANALYZE, R1, 2, "encoding", "a Latin-1 byte"),  # fmt: skip
+    "ratings_not_utf8": (
+        "exp2",
+        _bytes(R1, lambda b: b.replace(b"\tgodspeed_v\t", b"\tgodspeed_v\xe9\t", 1)),
+        ANALYZE,
+        R1,
+        2,
+        "encoding",
+        "a Latin-1 byte",
+    ),  # fmt: skip
     # -- phri run --resume validates session.json, events.tsv, ratings.tsv and participants.tsv before anything
     "resume_format_tag": ("exp2", _set(S2, "format", "phri-session/0"), RESUME, S2, None, "format", "old tag"),
     "resume_status_unknown": ("exp2", _set(S2, "status", "paused"), RESUME, S2, None, "status", "no such status"),
-    "resume_order_not_permutation": ("exp2", _edit_json(S2, lambda d: d["order"].pop()), RESUME, S2, None, "order",
-                                     "a condition lost from the order"),  # fmt: skip
-    "resume_condition_status": ("exp2", _edit_json(S2, lambda d: d["conditions"][1].update(status="??")), RESUME, S2,
-                                None, "conditions[1]", "bad condition status"),  # fmt: skip
+    "resume_order_not_permutation": (
+        "exp2",
+        _edit_json(S2, lambda d: d["order"].pop()),
+        RESUME,
+        S2,
+        None,
+        "order",
+        "a condition lost from the order",
+    ),  # fmt: skip
+    "resume_condition_status": (
+        "exp2",
+        _edit_json(S2, lambda d: d["conditions"][1].update(status="??")),
+        RESUME,
+        S2,
+        None,
+        "conditions[1]",
+        "bad condition status",
+    ),  # fmt: skip
     "resume_missing_key": ("exp2", _drop(S2, "protocol_sha256"), RESUME, S2, None, "protocol_sha256", "no hash"),
     "resume_session_json_truncated": ("exp2", _bytes(S2, lambda b: b[:100]), RESUME, S2, -1, "-", "cut"),
     "resume_events_torn": ("exp2", _bytes(E2, lambda b: b[:-5]), RESUME, E2, -1, "-", "crash mid-write"),
-    "resume_events_header": ("exp2", _tsv_line(E2, 1, lambda s: s.replace("onset_s", "onset")), RESUME, E2, 1,
-                             "header", "renamed column"),  # fmt: skip
+    "resume_events_header": (
+        "exp2",
+        _tsv_line(E2, 1, lambda s: s.replace("onset_s", "onset")),
+        RESUME,
+        E2,
+        1,
+        "header",
+        "renamed column",
+    ),  # fmt: skip
     "resume_events_extra_field": ("exp2", _tsv_line(E2, 2, lambda s: s + "\t1"), RESUME, E2, 2, "-", "9 fields"),
     "resume_events_not_utf8": ("exp2", _append(E2, b"\xff\xfe\n"), RESUME, E2, -1, "-", "junk bytes"),
-    "resume_ratings_short": ("exp2", _append("sub-P02/exp2/ratings.tsv", b"P02\texp2\n"), RESUME,
-                             "sub-P02/exp2/ratings.tsv", -1, "-", "2 of 11 fields"),  # fmt: skip
-    "resume_participants_bad_id": ("exp2", _tsv_cell("participants.tsv", 2, "participant_id", "P0\u04401"), RESUME,
-                                   "participants.tsv", 2, "participant_id", "look-alike id"),  # fmt: skip
-    "resume_dataset_format": ("exp2", _set("dataset.json", "format", "bids/1"), RESUME, "dataset.json", None,
-                              "format", "not phri-data/1"),  # fmt: skip
-    "resume_dataset_pilot": ("exp2", _set("dataset.json", "pilot", True), RESUME, "dataset.json", None, "pilot",
-                             "a pilot tree opened as real"),  # fmt: skip
+    "resume_ratings_short": (
+        "exp2",
+        _append("sub-P02/exp2/ratings.tsv", b"P02\texp2\n"),
+        RESUME,
+        "sub-P02/exp2/ratings.tsv",
+        -1,
+        "-",
+        "2 of 11 fields",
+    ),  # fmt: skip
+    "resume_participants_bad_id": (
+        "exp2",
+        _tsv_cell("participants.tsv", 2, "participant_id", "P0\u04401"),
+        RESUME,
+        "participants.tsv",
+        2,
+        "participant_id",
+        "look-alike id",
+    ),  # fmt: skip
+    "resume_dataset_format": (
+        "exp2",
+        _set("dataset.json", "format", "bids/1"),
+        RESUME,
+        "dataset.json",
+        None,
+        "format",
+        "not phri-data/1",
+    ),  # fmt: skip
+    "resume_dataset_pilot": (
+        "exp2",
+        _set("dataset.json", "pilot", True),
+        RESUME,
+        "dataset.json",
+        None,
+        "pilot",
+        "a pilot tree opened as real",
+    ),  # fmt: skip
     # -- phri identify reads the 1 kHz traces: column dictionaries that lie, corrupt or missing
     "trace_json_corrupt": ("exp1", _trace_bytes(lambda b: b[:50]), IDENTIFY, T1, -1, "-", "cut"),
     "trace_json_format": ("exp1", _trace_json(lambda d: d.update(format="csv")), IDENTIFY, T1, None, "format", ""),
-    "trace_json_fewer_columns": ("exp1", _trace_json(lambda d: d.update(columns=d["columns"][:20])), IDENTIFY,
-                                 T1.replace(".json", ".f64"), None, "columns", "says 20 columns, rows have 33"),
-    "trace_json_swapped_columns": ("exp1", _trace_json(lambda d: d["columns"].insert(0, d["columns"].pop(5))),
-                                   IDENTIFY, T1, None, "columns", "t moved"),  # fmt: skip
-    "trace_json_duplicate_name": ("exp1", _trace_json(lambda d: d["columns"][3].update(name="t")), IDENTIFY, T1, None,
-                                  "columns", "two columns named t"),  # fmt: skip
-    "trace_json_columns_strings": ("exp1", _trace_json(lambda d: d.update(columns=["t", "tick"])), IDENTIFY, T1, None,
-                                   "columns", "names without objects"),  # fmt: skip
+    "trace_json_fewer_columns": (
+        "exp1",
+        _trace_json(lambda d: d.update(columns=d["columns"][:20])),
+        IDENTIFY,
+        T1.replace(".json", ".f64"),
+        None,
+        "columns",
+        "says 20 columns, rows have 33",
+    ),
+    "trace_json_swapped_columns": (
+        "exp1",
+        _trace_json(lambda d: d["columns"].insert(0, d["columns"].pop(5))),
+        IDENTIFY,
+        T1,
+        None,
+        "columns",
+        "t moved",
+    ),  # fmt: skip
+    "trace_json_duplicate_name": (
+        "exp1",
+        _trace_json(lambda d: d["columns"][3].update(name="t")),
+        IDENTIFY,
+        T1,
+        None,
+        "columns",
+        "two columns named t",
+    ),  # fmt: skip
+    "trace_json_columns_strings": (
+        "exp1",
+        _trace_json(lambda d: d.update(columns=["t", "tick"])),
+        IDENTIFY,
+        T1,
+        None,
+        "columns",
+        "names without objects",
+    ),  # fmt: skip
     "trace_json_dtype": ("exp1", _trace_json(lambda d: d.update(dtype=">f4")), IDENTIFY, T1, None, "dtype", "f4"),
     "trace_json_list": ("exp1", _trace_bytes(lambda b: b"[]\n"), IDENTIFY, T1, None, "format", "a JSON list"),
 }
