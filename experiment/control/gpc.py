@@ -429,7 +429,7 @@ class AxisGPC:
         if P.backend == "osqp":
             s = self._osqp
             s.update(q=self.f, l=self.lb, u=self.ub)
-            res = s.solve()
+            res = s.solve(raise_error=False)  # a failed solve is a status here, handled by the fallback
             ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
             return ok, res.x, int(res.info.iter)
         Nc = P.Nc
