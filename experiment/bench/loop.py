@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-KEYS = ("ticks", "frac_late_0p5ms", "frac_late_1ms", "solve_p99_us")
+KEYS = ("ticks", "frac_late_0p5ms", "frac_late_1ms", "solve_p99_us", "frac_ticks_late_0p5ms", "skipped")
 
 
 class BenchHuman:
@@ -94,6 +94,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _row(name: str, s: dict[str, Any]) -> str:
     return (
         f"{name:<9} {s['ticks']:>7d} {s.get('skipped', 0):>6d} {100 * s['frac_late_0p5ms']:>8.3f} "
+        f"{100 * s.get('frac_ticks_late_0p5ms', 0.0):>8.3f} "
         f"{100 * s['frac_late_1ms']:>8.3f} {s['late_p99_ms']:>8.2f} {s['late_max_ms']:>8.1f} "
         f"{s['solve_p50_us']:>7.0f} {s['solve_p99_us']:>7.0f} {s['busy_p99_us']:>7.0f} {s['cpu_per_tick_us']:>7.1f}"
     )
@@ -152,10 +153,13 @@ def main(args: argparse.Namespace) -> int:
     vt = virtual_time_factor(vt_seconds)
     print()
     print(
-        f"{'run':<9} {'ticks':>7} {'skip':>6} {'>0.5ms%':>8} {'>1ms%':>8} {'late99':>8} {'latemax':>8} "
+        f"{'run':<9} {'ticks':>7} {'skip':>6} {'>0.5ms%':>8} {'tick>0.5':>8} {'>1ms%':>8} {'late99':>8} {'latemax':>8} "
         f"{'solve50':>7} {'solve99':>7} {'busy99':>7} {'cpu/tk':>7}"
     )
-    print(f"{'':<9} {'':>7} {'':>6} {'':>8} {'':>8} {'ms':>8} {'ms':>8} {'us':>7} {'us':>7} {'us':>7} {'us':>7}")
+    print(
+        f"{'':<9} {'':>7} {'':>6} {'':>8} {'%':>8} {'':>8} {'ms':>8} {'ms':>8} {'us':>7} {'us':>7} {'us':>7} {'us':>7}"
+    )
+    print("(>0.5ms% counts every skipped deadline of a stall as late; tick>0.5 counts the ticks that ran)")
     print(_row("baseline", base))
     print(_row("full", full))
     if with_display is not None:

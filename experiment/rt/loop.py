@@ -129,6 +129,8 @@ class TimingStats:
             "skipped": self.skipped,
             "frac_late_0p5ms": frac(self.late_0p5),
             "frac_late_1ms": frac(self.late_1),
+            # the same over the ticks that ran (a stall counts once, as the one late tick that follows it)
+            "frac_ticks_late_0p5ms": self.late_0p5 / self.ticks if self.ticks else 0.0,
             "overruns": self.overruns,
             "late_p50_ms": self._pct(self.late_h, 0.5, 1e-2),
             "late_p99_ms": self._pct(self.late_h, 0.99, 1e-2),

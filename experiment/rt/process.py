@@ -219,14 +219,12 @@ class _RTServer:
         if getattr(dev, "bus", None) is None:
             return
         end = time.monotonic() + max_s
-        while time.monotonic() < end:
-            t0 = time.perf_counter()
-            try:
-                dev.read()
-            except Exception:  # noqa: BLE001 - a read failure here is seen again by the supervisor when ticking
-                return
-            if time.perf_counter() - t0 < 0.002:
-                return
+        try:  # stale frames are worthless: drop them straight from the bus (~5 us each), then read a fresh sample
+            while time.monotonic() < end and dev.bus.recv(timeout=0.0) is not None:
+                pass
+            dev.read()
+        except Exception:  # noqa: BLE001 - a bus failure here is seen again by the supervisor when ticking
+            return
 
     def _heartbeat(self) -> None:
         self._drain_device(0.005)
