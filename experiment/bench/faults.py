@@ -1186,7 +1186,8 @@ def run_matrix(
     """Run the rows ``keys`` (default: all of :data:`ROWS`) and return their results in order.
 
     ``end=True``: rows that latch a fault end the condition cleanly instead of resetting and continuing.
-    ``retries``: how often a row is re-run when an unrelated fault latched before its injection.
+    ``retries``: how often a row is re-run when an unrelated fault latched before its injection; a failed
+    process or real-time row is also re-run once (VM stalls), its first attempt kept in the notes.
     """
     by_key = {r.key: r for r in ROWS}
     chosen = list(keys) if keys is not None else list(ROW_KEYS)
@@ -1212,9 +1213,11 @@ def run_matrix(
                 if attempt:
                     res.notes.append(f"attempt 1: {first}")
                 pre = any("before the injection" in n for n in res.notes)
-                # process rows: the emulated device shares the RT process (python-can's virtual bus is per process)
-                # and a VM stall of its thread can latch another fault first; re-run once, shown in the notes
-                if not pre and (res.ok or not row.kind.startswith("rt_") or attempt >= 1):
+                # process rows and real-time rows: the emulated device is a thread beside the loop (python-can's
+                # virtual bus is per process) and a VM stall of either (this VM stalls up to ~100 ms) can latch
+                # another fault or delay the zero by a stall; re-run once, the first attempt shown in the notes
+                timed = row.kind.startswith("rt_") or row.mode == "realtime"
+                if not pre and (res.ok or not timed or attempt >= 1):
                     break
                 if attempt == 0:
                     first = f"{res.got}: {'; '.join(res.notes)}"
