@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import yaml
 
 from experiment.control.chain import ChainConfig, ControlChain
 from experiment.control.gpc import FALLBACK, GPCParams
 from experiment.control.plant import AxisParams, AxisPlant
 from experiment.errors import UserError
+from experiment.protocol.yamlpos import read_yaml
 
 SCENARIO_KEYS = {
     "name", "description", "duration_s", "plant", "discretisation", "noise_std", "controller", "reference",
@@ -46,20 +46,8 @@ SCENARIO_KEYS = {
 
 def load_scenario(path: Path) -> dict[str, Any]:
     """Read and validate a scenario file; UserError ``FILE:LINE: field: message`` for anything wrong."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not UTF-8 text") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read scenario ({exc.strerror})") from exc
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid YAML: {problem}") from None
-    if not isinstance(d, dict):
-        raise UserError(f"{path}:1: (top level): a scenario must be a mapping")
+    text, d = read_yaml(path, "scenario")
+    assert isinstance(d, dict)
     _validate_scenario(d, path, text)
     return d
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from experiment.devices.base import Device, DeviceSpec, Sample, Status
-from experiment.devices.sim import HandleSim
+from experiment.devices.base import DeviceSpec, Sample
+from experiment.devices.sim import SimDevice
 from experiment.errors import UserError
 from experiment.storage.timeseries import read_timeseries
 
@@ -54,8 +54,8 @@ def _load(trace: Path | str | pd.DataFrame) -> pd.DataFrame:
     return read_timeseries(trace)
 
 
-class ReplayDevice(Device):
-    """Device that replays a recorded trace's human force (optionally positions) into the simulated handle."""
+class ReplayDevice(SimDevice):
+    """The sim device with a recorded trace's human force (optionally positions) as its human."""
 
     def __init__(
         self,
@@ -75,55 +75,30 @@ class ReplayDevice(Device):
             raise UserError(f"{where}: columns: missing {', '.join(missing)} (needed by the replay device)")
         if len(df) == 0:
             raise UserError(f"{where}: trace has no rows to replay")
-        self.spec = spec or DeviceSpec(name="replay")
+        spec = spec or DeviceSpec(name="replay")
         if not sensor_noise:
             physics.setdefault("force_noise_N", 0.0)
             physics.setdefault("pos_noise_m", 0.0)
             physics.setdefault("vel_noise_mps", 0.0)
-        self.human_trace = TraceHuman(df[["fx", "fy"]].to_numpy(), self.spec.period_s, hold_last)
-        self.sim = HandleSim(
-            human=self.human_trace, dt=self.spec.period_s, max_force_N=self.spec.max_force_N, seed=seed, **physics
-        )
+        self.human_trace = TraceHuman(df[["fx", "fy"]].to_numpy(), spec.period_s, hold_last)
+        super().__init__(human=self.human_trace, seed=seed, spec=spec, **physics)
         self.rows = len(df)
         self._pv = df[["px", "py", "vx", "vy"]].to_numpy(dtype=float) if positions else None
         self.positions = positions
-        self._sample = Sample()
-        self.enabled = False
-        self.opened = False
 
     @property
     def finished(self) -> bool:
         """True once every recorded row has been replayed."""
         return self.human_trace.k >= self.rows
 
-    def open(self) -> None:
-        self.opened = True
-
-    def enable(self) -> None:
-        if not self.opened:
-            raise RuntimeError("open() the device before enable()")
-        self.enabled = True
-
-    def disable(self) -> None:
-        self.enabled = False
-
-    def close(self) -> None:
-        self.enabled = False
-        self.opened = False
-
     def read(self) -> Sample:
-        s = self._sample
-        self.sim.sample(s)
+        s = super().read()
         if self._pv is not None:
             k = min(self.human_trace.k, self.rows - 1)
             row = self._pv[k]
             s.p[0], s.p[1], s.v[0], s.v[1] = row[0], row[1], row[2], row[3]
-        s.status = int(Status.ENABLED) if self.enabled else 0
         return s
 
     def command(self, fx: float, fy: float) -> None:
-        if self.enabled:
-            self.sim.advance(fx, fy)
-        else:
-            self.sim.advance(0.0, 0.0)
+        super().command(fx, fy)
         self.human_trace.k += 1

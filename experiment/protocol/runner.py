@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from experiment.errors import UserError
 from experiment.protocol.console import ESTOP_KEYS, Console
@@ -45,6 +44,7 @@ from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.runsheet import build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.summary import json_safe, summarize_trace
+from experiment.protocol.yamlpos import read_yaml
 from experiment.rt.process import ConditionSpec, RTError, build_task
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
@@ -123,17 +123,8 @@ class ScriptedAnswers:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        try:
-            text = self.path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise UserError(f"{self.path}: cannot read answers file ({exc.strerror})") from exc
-        try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            raise UserError(f"{self.path}:{mark.line + 1 if mark else 1}: invalid YAML/JSON") from exc
-        if not isinstance(doc, dict):
-            raise UserError(f"{self.path}:1: (top level): expected a mapping")
+        text, doc = read_yaml(self.path, "answers file")
+        assert isinstance(doc, dict)
         if doc.get("format") != ANSWERS_FORMAT:
             raise UserError(f"{self.path}: format: must be {ANSWERS_FORMAT!r}, got {doc.get('format')!r}")
         unknown = set(doc) - {"format", "default", "conditions", "participants"}
