@@ -263,3 +263,19 @@ def test_sigint_aborts_with_zero_force_and_flushed_data(files: dict[str, Path]) 
     assert c1["attempts"][0]["summary"]["final_command_N"] == 0.0
     kinds = [e["type"] for e in read_tsv(sdir / "events.tsv", EVENT_COLUMNS)]
     assert kinds[-1] == "session_end" and "fault" in kinds
+
+
+@pytest.mark.parametrize("driver", ["dummy", None])
+def test_run_uses_the_display_process_when_a_display_is_available(files: dict[str, Path], driver) -> None:
+    """With a display (SDL's dummy driver here) `phri run` starts the participant display process; without one it
+    falls back to the terminal. Either way the session completes."""
+    proto = files["protocol"].with_name("exp1_display.yaml")
+    proto.write_text(EXP1.format(pilot="false", n=1).replace("display: {enabled: false}", "display: {enabled: true}"))
+    files["display"] = proto
+    args = [a for a in phri_args(files, "P05", "display") if a != "--no-display"]
+    env = {**ENV, **({"SDL_VIDEODRIVER": driver} if driver else {})}
+    r = subprocess.run(args, env=env, cwd=ROOT, capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr
+    meta = session(files, "P05")
+    assert meta["status"] == "completed"
+    assert meta["display"] is (driver is not None)
