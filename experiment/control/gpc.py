@@ -430,7 +430,7 @@ class AxisGPC:
             s = self._osqp
             s.update(q=self.f, l=self.lb, u=self.ub)
             res = s.solve(raise_error=False)  # a failed solve is a status here, handled by the fallback
-            ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
+            ok = res.info.status_val == 1  # "solved" only: an inaccurate ADMM iterate is not a safe answer
             return ok, res.x, int(res.info.iter)
         Nc = P.Nc
         z = self._z_cf

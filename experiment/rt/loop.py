@@ -228,7 +228,11 @@ class LoopCore:
             summary["rows"] = self.recorder.rows
             summary["overflow_blocks"] = self.recorder.overflow_blocks
             rec, self.recorder = self.recorder, None
-            rec.close()
+            try:
+                rec.close()
+            except Exception as exc:  # noqa: BLE001 - e.g. disk full: reported, never blocks the end of the condition
+                summary["recorder_error"] = f"{type(exc).__name__}: {exc}"
+                self.events.append((self.t, int(Fault.LOOP_EXCEPTION), f"recorder: {exc}"))
         self.task = None
         self.condition = -1
         return summary
