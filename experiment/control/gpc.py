@@ -362,8 +362,10 @@ class AxisGPC:
             np.dot(self._M5, xi, out=self._tmp)
             np.add(self._C, self._tmp, out=self._buf)
             self.f[: self.params.Nc] += self.G @ r
-        np.maximum(self._ub_u, self._relax_up, out=self._ub_u)
-        np.minimum(self._lb_u, self._relax_lo, out=self._lb_u)
+        P = self.params
+        if u_prev > P.u_max or u_prev < P.u_min:  # only then can the du limits not reach the box in one step
+            np.maximum(self._ub_u, self._relax_up, out=self._ub_u)
+            np.minimum(self._lb_u, self._relax_lo, out=self._lb_u)
 
     def solve(self, p: float, v: float, u_prev: float, f_h: float, r: float | np.ndarray) -> int:
         """One GPC solve from the measured state; ``r`` is the reference (m) over j = 1..N, or a float held
