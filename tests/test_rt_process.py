@@ -24,16 +24,6 @@ class SteadyPush:
         out[1] = -2.0
 
 
-def wait_running(rt: RTProcess, ticks: int = 200, timeout: float = 20.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        s = rt.state.snapshot()
-        if s and s["running"] == 1.0 and s["tick"] >= ticks:
-            return
-        time.sleep(0.01)
-    raise AssertionError("condition did not start")
-
-
 def check_fail_closed(stem, code: Fault) -> np.ndarray:
     a = read_timeseries(stem).to_numpy()
     f = a[:, COL["fault"]]
@@ -56,7 +46,7 @@ def test_sigint_to_rt_process_fails_closed(tmp_path, cfg):
     try:
         stem = str(tmp_path / "cond-01_a")
         rt.start_condition(ConditionSpec(condition=0, trace=stem, human=SteadyPush(), limits={"force_N": 12.5}))
-        wait_running(rt)
+        rt.wait_running()
         os.kill(rt.pid, signal.SIGINT)
         fault = rt.wait_for("fault", 10)[1]
         assert fault["code"] == Fault.SIGNAL and "SIGINT" in fault["cause"]
@@ -77,7 +67,7 @@ def test_estop_reset_and_stop_over_the_pipe(tmp_path, cfg):
         assert rt.ping() == {"running": False, "fault": 0}
         stem = str(tmp_path / "cond-02_b")
         rt.start_condition(ConditionSpec(condition=1, trace=stem, human=SteadyPush(), limits={"force_N": 12.5}))
-        wait_running(rt)
+        rt.wait_running()
         with pytest.raises(RTError, match="already running"):
             rt.start_condition(ConditionSpec(condition=2))
         rt.estop("button")
@@ -108,7 +98,7 @@ def test_protocol_process_death_fails_closed(tmp_path, cfg):
     stem = str(tmp_path / "cond-03_c")
     try:
         rt.start_condition(ConditionSpec(condition=2, trace=stem, human=SteadyPush()))
-        wait_running(rt)
+        rt.wait_running()
         rt.conn.close()  # what the child sees when the protocol process dies: EOF on the pipe
         rt.proc.join(20)
         assert rt.proc.exitcode == 0

@@ -960,16 +960,6 @@ def _rt_config(channel: str, log: ForceLog, seed: int) -> Any:
     )
 
 
-def _wait_running(rt: Any, ticks: int = WARM, timeout: float = 60.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        s = rt.state.snapshot()
-        if s and s["running"] == 1.0 and s["tick"] >= ticks:
-            return
-        time.sleep(0.01)
-    raise RuntimeError("condition did not start")
-
-
 def _protocol_standin(cfg: Any, spec: Any, q: Any) -> None:
     """A protocol process: starts the RT process and a condition, reports the RT pid, then waits to be killed."""
     from experiment.rt.process import RTProcess
@@ -977,7 +967,7 @@ def _protocol_standin(cfg: Any, spec: Any, q: Any) -> None:
     rt = RTProcess(cfg)
     rt.start(timeout=120)
     rt.start_condition(spec)
-    _wait_running(rt)
+    rt.wait_running(WARM, timeout=60.0)
     q.put((rt.pid, rt.state.name))
     while True:
         time.sleep(1.0)
@@ -1140,7 +1130,7 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
             condition=0, name=row.key, trace=str(stem), human=SpringHuman(), limits={"force_N": FORCE_N}
         )
         rt.start_condition(spec)
-        _wait_running(rt)
+        rt.wait_running(WARM, timeout=60.0)
         time.sleep(0.2)
         watcher = _FaultWatcher(rt.state)
         pre = _pre_fault(rt.state)

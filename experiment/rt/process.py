@@ -513,6 +513,16 @@ class RTProcess:
             pass
         return out
 
+    def wait_running(self, ticks: int = 200, timeout: float = 20.0) -> None:
+        """Wait until the shared state shows a running condition past ``ticks``; RTError after ``timeout`` s."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.state.snapshot() if self.state is not None else None
+            if s and s["running"] == 1.0 and s["tick"] >= ticks:
+                return
+            time.sleep(0.01)
+        raise RTError(f"condition did not start running within {timeout:g} s")
+
     def wait_for(self, kind: str, timeout: float = 60.0) -> tuple:
         """Wait for the next message of ``kind`` (e.g. ``"done"``, ``"fault"``); others stay in ``inbox``."""
         for i, m in enumerate(self.inbox):
