@@ -57,7 +57,10 @@ def test_detection_latencies_are_the_configured_policies(matrix):
     # (+1: the frames of the period already on the bus when the fault is injected)
     assert matrix["lost-30"].detect_ticks == matrix["lost-perm"].detect_ticks == 20
     assert matrix["corrupt-30"].detect_ticks == matrix["range-30"].detect_ticks == 20
-    assert matrix["stuck-all"].detect_ticks == matrix["stuck-force"].detect_ticks == 201
+    # the stuck monitor counts fresh frames: a tick whose frame was late (the emulator thread stalled past the
+    # lockstep read timeout) is not counted, and the matrix says how many there were
+    for k in ("stuck-all", "stuck-force"):
+        assert matrix[k].detect_ticks - matrix[k].stale_ticks == 201, matrix[k]
     for k in ("solver-fail", "solver-raise", "solver-timeout"):
         assert 481 <= matrix[k].detect_ticks <= 500, matrix[k]
     assert matrix["controller-exc"].detect_ticks == 0 and matrix["recv-error"].detect_ticks == 0
@@ -91,12 +94,32 @@ def test_printed_matrix(matrix):
     lines = text.splitlines()
     assert lines[0].startswith("| fault | backend | detected by |") and "ms inject->zero applied" in lines[0]
     assert len([ln for ln in lines if ln.startswith("| ") and ln.endswith("PASS |")]) == len(ROW_KEYS)
-    assert lines[-1].startswith(f"{len(ROW_KEYS)}/{len(ROW_KEYS)} rows passed")
+    assert any(ln.startswith(f"{len(ROW_KEYS)}/{len(ROW_KEYS)} rows passed") for ln in lines[-3:])
+    assert lines[-1].startswith("in-process real-time rows at SCHED_FIFO: ")
 
 
 def test_end_mode_ends_the_condition_cleanly():
     (r,) = run_matrix(["lost-perm"], end=True)
     assert r.ok and r.after == "end" and r.after_ok, format_matrix([r])
+
+
+def test_frames_lost_during_a_stuck_sensor_are_counted_not_hidden():
+    # a frozen F/T sensor whose first 3 status frames after the freeze are also lost: the monitor counts fresh
+    # frames only, so it latches 3 ticks later, and the matrix reports those 3 ticks instead of a bare "204"
+    import dataclasses
+
+    def stuck_and_drop(c):
+        c.fw.faults.stuck = "force"
+        c.fw.faults.drop(3)
+
+    base = next(r for r in faults.ROWS if r.key == "stuck-force")
+    row = dataclasses.replace(base, inject=stuck_and_drop)
+    r = faults._run_loop_row(row, seed=3, end=True)
+    assert r.ok and r.got == "STUCK_SENSOR", format_matrix([r])
+    assert r.stale_ticks == 3 and r.detect_ticks == 204, r
+    assert "3 tick(s) without a fresh frame" in " ".join(r.notes)
+    strict = dataclasses.replace(row, fresh_ticks=False)  # without the allowance the same run is late
+    assert not faults._verdict(strict, dataclasses.replace(r, notes=[]))
 
 
 def test_unknown_row_is_a_user_error():

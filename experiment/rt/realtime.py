@@ -109,6 +109,25 @@ def drop_realtime() -> None:
 
 
 @contextlib.contextmanager
+def fifo_priority(priority: int = 50) -> Iterator[bool]:
+    """``SCHED_FIFO`` at ``priority`` for the calling *thread* (Linux schedules threads; threads it starts inherit
+    the policy) for the block, if the system permits; yields whether it was applied and restores the old policy."""
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        applied = False
+    else:
+        applied = True
+    try:
+        yield applied
+    finally:
+        if applied:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, old_policy, old_param)
+
+
+@contextlib.contextmanager
 def gc_pause() -> Iterator[None]:
     """Disable the cyclic collector for the block (a condition), then collect and re-freeze between conditions."""
     was = gc.isenabled()

@@ -124,6 +124,11 @@ class Supervisor:
     def latched(self) -> bool:
         return self.fault != Fault.NONE
 
+    @property
+    def lost_in_row(self) -> int:
+        """Consecutive ticks without a fresh status frame so far (0 after a fresh one)."""
+        return self._lost
+
     def trip(self, code: Fault | int, cause: str, t: float = 0.0) -> None:
         """Latch ``code`` (the first fault wins; later ones are still logged as events)."""
         self.events.append((float(t), int(code), cause))
