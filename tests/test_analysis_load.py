@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import time
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from analysis_fixtures import FIXTURE_CSV, exp2_tree_from_csv
 
-from analysis.exp2 import analyze_study, write_results
+from analysis.exp2 import analyze_study
 from analysis.load import load_sessions, read_ratings_csv
 from experiment.cli import main
 from experiment.errors import UserError
@@ -162,11 +162,14 @@ def test_cli_analyze(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert err.count("\n") == 0 and err.startswith(f"phri analyze: error: {bad}:66: condition:")
 
 
-def test_analysis_of_a_16_participant_tree_is_fast(tmp_path: Path) -> None:
+def test_bench_analysis_times_a_16_participant_tree_against_its_io_baseline(tmp_path: Path, capsys) -> None:
+    # the figure (issue 5: < 5 s) comes from the benchmark, not from a timed test: here only that it runs the
+    # whole analysis of the tree and prints the median beside its same-run baseline
     tree = exp2_tree_from_csv(tmp_path / "data")
-    t0 = time.perf_counter()
-    res = analyze_study(load_sessions(tree))
-    write_results(res, tmp_path / "out")
-    elapsed = time.perf_counter() - t0
-    print(f"analysis of a 16-participant tree (load, ANOVA, tables, Fig. 9): {elapsed:.2f} s")
-    assert elapsed < 5.0
+    assert main(["bench", "analysis", str(tree), "--repeat", "2"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("  repeat ") == 2
+    m = re.search(r"analysis of a 16-participant tree .*: median ([0-9.]+) s, first ([0-9.]+) s \(target < 5 s: ", out)
+    assert m and float(m[1]) > 0 and "x the I/O floor" in out, out
+    assert main(["bench", "analysis", str(tmp_path / "nope")]) == 2
+    assert "no such study tree" in capsys.readouterr().err

@@ -287,3 +287,79 @@ def test_analysis_reads_the_tree(tmp_path: Path) -> None:
         s.close("completed")
     study = load.load_sessions(tmp_path, "exp2")
     assert len(study.ratings) == 8 and set(study.ratings["participant"]) == {"P01", "P02"}
+
+
+# -- a start killed before session.json: recognised, reported, started again ---------------------------------------
+def _killed_start(root: Path) -> Path:
+    """Really SIGKILL a process in ``Session.create`` just before it writes session.json (the TSVs and the lock
+    are made, the folder is there): the state a power cut or kill -9 at that instant leaves."""
+    code = f"""
+import os, signal, sys
+sys.path.insert(0, {str(ROOT / "tests")!r})
+from experiment.storage import session as S
+from experiment.protocol.loader import load_protocol
+from experiment.protocol.ordering import draw
+P = load_protocol({str(ROOT / "protocols" / "exp2.yaml")!r})
+S.Session._save = lambda self: os.kill(os.getpid(), signal.SIGKILL)
+S.Session.create(S.StudyTree({str(root)!r}, pilot=False), "P03", "exp2", P.text, P.sha256, draw(P, "P03").to_dict())
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGKILL, r.stderr
+    return root / "sub-P03" / "exp2"
+
+
+def test_a_start_killed_before_session_json_is_started_again_and_says_so(tmp_path: Path) -> None:
+    d = _killed_start(tmp_path)
+    assert sorted(p.name for p in d.iterdir()) == [".lock", "events.tsv", "ratings.tsv"]
+    tree = StudyTree(tmp_path, pilot=False)
+    with pytest.raises(UserError, match=r"session\.json: missing -- the session's start was interrupted"):
+        Session.resume(tree, "P03", "exp2")
+    s = _create(tree)
+    ev = read_tsv(d / "events.tsv", EVENT_COLUMNS)
+    assert [e["type"] for e in ev] == ["session_start", "start_recovered"]
+    assert json.loads(ev[1]["details"]) == {"left_by_an_interrupted_start": [".lock", "events.tsv", "ratings.tsv"]}
+    s.release()
+    assert Session.open(tree, "P03", "exp2").status == "running"
+
+
+@pytest.mark.parametrize("left", [[], [".lock"], [".lock", ".events.tsv.123.tmp"]])
+def test_an_empty_interrupted_start_folder_is_reused(tmp_path: Path, left: list[str]) -> None:
+    d = tmp_path / "sub-P03" / "exp2"
+    d.mkdir(parents=True)
+    for n in left:
+        (d / n).write_bytes(b"")
+    s = _create(StudyTree(tmp_path, pilot=False))
+    assert s.json_path.is_file() and not list(d.glob("*.tmp"))
+
+
+@pytest.mark.parametrize(
+    "name, content",
+    [
+        ("notes.txt", b"anything not made by a start"),
+        ("cond01_F1_a1.tsv", b"t\tpx\n0\t0\n"),
+        ("events.tsv", ("\t".join(EVENT_COLUMNS) + "\n" + "\t".join(["0"] * len(EVENT_COLUMNS)) + "\n").encode()),
+        ("ratings.tsv", b"not a ratings header\n"),
+    ],
+)
+def test_a_folder_without_session_json_but_with_data_is_kept(tmp_path: Path, name: str, content: bytes) -> None:
+    d = tmp_path / "sub-P03" / "exp2"
+    d.mkdir(parents=True)
+    (d / name).write_bytes(content)
+    with pytest.raises(UserError, match="session exists; refusing to overwrite"):
+        _create(StudyTree(tmp_path, pilot=False))
+    assert sorted(p.name for p in d.iterdir()) == [name] and (d / name).read_bytes() == content
+
+
+def test_an_interrupted_start_being_retried_elsewhere_is_left_alone(tmp_path: Path) -> None:
+    import fcntl
+
+    d = _killed_start(tmp_path)
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    fd = os.open(d / ".lock", os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # another process holds it (a separate open file description)
+    try:
+        with pytest.raises(UserError, match="session is open in another process"):
+            _create(StudyTree(tmp_path, pilot=False))
+    finally:
+        os.close(fd)
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before

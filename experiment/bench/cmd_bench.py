@@ -1,4 +1,4 @@
-"""``phri bench controller | loop``: the benchmarks whose figures the README and the issues quote."""
+"""``phri bench <name>``: the benchmarks whose figures the README and the issues quote."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ BENCHES = {
     "rate": ("experiment.bench.mpc_rate", "closed-loop study behind the experiments' MPC period"),
     "faults": ("experiment.bench.faults", "fault matrix on the device path: time to zero force per fault"),
     "crash": ("experiment.bench.crash", "seeded SIGKILLs of headless sessions: data survived / samples lost"),
+    "analysis": ("experiment.bench.analysis", "wall time of the Exp. 2 analysis of a session tree"),
 }
 
 

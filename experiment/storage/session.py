@@ -252,6 +252,18 @@ class StudyTree:
         return self.inside(f"sub-{participant}", experiment)
 
 
+def _acquire_lock(d: Path) -> int:
+    """An exclusive ``flock`` on ``d/.lock`` (released by the kernel when the process dies); UserError if held."""
+    with writing(d / ".lock"):
+        fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as exc:
+        os.close(fd)
+        raise UserError(f"{d}: session is open in another process") from exc
+    return fd
+
+
 def timing_stats(late_s: np.ndarray, period_s: float = 0.001) -> dict[str, float]:
     """Per-condition loop timing: tick count, mean/p99/max lateness (s) and overruns (ticks later than a period)."""
     late = np.asarray(late_s, dtype=float)
@@ -320,34 +332,89 @@ class Session:
         order = [str(c) for c in draws["order"]]
         if sorted(order) != sorted(ids):
             raise ValueError(f"draws order {order} is not a permutation of the conditions {ids}")
+        exists = f"{d}: session exists; refusing to overwrite (use --resume to continue it)"
+        leftover: list[str] | None = None
         if d.exists():
-            raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)")
-        with writing(d):
-            d.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                d.mkdir()
-            except FileExistsError as exc:
-                raise UserError(f"{d}: session exists; refusing to overwrite (use --resume to continue it)") from exc
+            leftover = cls._unstarted_leftover(d)
+            if leftover is None:
+                raise UserError(exists)
+        else:
+            with writing(d):
+                d.parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    d.mkdir()
+                except FileExistsError as exc:
+                    raise UserError(exists) from exc
         tree.inside(f"sub-{participant}", experiment)  # re-check after creation (symlink race)
         try:
+            fd = _acquire_lock(d)  # another process creating or running it: refused, nothing touched
+        except UserError:
+            if leftover is None:  # the folder is ours (just made, empty): leave no trace
+                with contextlib.suppress(OSError):
+                    d.rmdir()
+            raise
+        try:
+            if leftover is not None:
+                leftover = cls._unstarted_leftover(d)  # again, under the lock
+                if leftover is None:
+                    raise UserError(exists)
+                cls._remove_unstarted(d, keep_dir=True)
             return cls._create_in(
-                d, tree, participant, experiment, protocol_copy, protocol_sha256, draws, order, listed, extra
+                d,
+                tree,
+                participant,
+                experiment,
+                protocol_copy,
+                protocol_sha256,
+                draws,
+                order,
+                listed,
+                extra,
+                fd,
+                leftover,
             )
         except BaseException:
-            cls._remove_unstarted(d)
+            cls._remove_unstarted(d)  # we hold the lock: only our own files go
+            os.close(fd)
             raise
 
     @staticmethod
-    def _remove_unstarted(d: Path) -> None:
+    def _unstarted_leftover(d: Path) -> list[str] | None:
+        """The names in a session folder left by a start that was killed before it finished (no session.json --
+        written last, so nothing was run -- and only empty files of the start itself); None if it holds anything
+        else, which makes it a session to keep."""
+        if not d.is_dir() or d.is_symlink():
+            return None
+        try:
+            names = sorted(p.name for p in d.iterdir())
+        except OSError:
+            return None
+        if "session.json" in names:
+            return None
+        for n in names:
+            if n.endswith(".tmp") or n == ".lock":
+                continue
+            if n not in ("events.tsv", "ratings.tsv"):
+                return None
+            try:
+                if read_tsv(d / n, EVENT_COLUMNS if n == "events.tsv" else RATING_COLUMNS):
+                    return None
+            except UserError:
+                return None
+        return names
+
+    @staticmethod
+    def _remove_unstarted(d: Path, keep_dir: bool = False) -> None:
         """Undo a ``create`` that failed (disk full, read-only) before its first condition: only the files it
-        made itself (session.json, empty TSVs, lock, temporaries) are removed, then the folder, so that the
-        participant can be started again; anything else in the folder keeps it as it is."""
-        mine = {"session.json", "events.tsv", "ratings.tsv", ".lock"}
+        made itself (session.json, empty TSVs, temporaries; the lock unless ``keep_dir``) are removed, then the
+        folder, so that the participant can be started again; anything else in the folder keeps it as it is."""
+        mine = {"session.json", "events.tsv", "ratings.tsv"} | (set() if keep_dir else {".lock"})
         with contextlib.suppress(OSError):
             for p in d.iterdir():
                 if p.name in mine or p.name.endswith(".tmp"):
                     p.unlink()
-            d.rmdir()
+            if not keep_dir:
+                d.rmdir()
 
     @classmethod
     def _create_in(
@@ -362,6 +429,8 @@ class Session:
         order: list[str],
         listed: list[dict[str, Any]],
         extra: Mapping[str, Any] | None,
+        lock_fd: int,
+        leftover: list[str] | None,
     ) -> Session:
         tree.add_participant(participant)
         for c in listed:
@@ -387,12 +456,16 @@ class Session:
             **dict(extra or {}),
         }
         s = cls(tree, d, meta, writable=True)
-        s._lock()
-        s._save()
+        s._lock_fd = lock_fd
+        # the TSVs first, session.json last: a start killed before it completes leaves no session.json, which
+        # the next start recognises (``_unstarted_leftover``) and cleans up, saying so in events.tsv
         s._events = TsvAppender(d / "events.tsv", EVENT_COLUMNS, create=True)
         s._ratings = TsvAppender(d / "ratings.tsv", RATING_COLUMNS, create=True)
+        s._save()
         fsync_dir(d)
         s.event("session_start", duration_s=0.0, details={"order": order})
+        if leftover is not None:
+            s.event("start_recovered", details={"left_by_an_interrupted_start": leftover})
         return s
 
     @classmethod
@@ -401,6 +474,11 @@ class Session:
         d = tree.session_dir(participant, experiment)
         if not d.is_dir():
             raise UserError(f"{d}: no such session")
+        if cls._unstarted_leftover(d) is not None:
+            raise UserError(
+                f"{d / 'session.json'}: missing -- the session's start was interrupted before anything ran; "
+                "start it again without --resume"
+            )
         meta = _read_json(d / "session.json")
         cls._validate(d / "session.json", meta, tree, participant, experiment)
         read_tsv(d / "events.tsv", EVENT_COLUMNS)
@@ -540,14 +618,7 @@ class Session:
             write_json_atomic(self.json_path, self.meta)
 
     def _lock(self) -> None:
-        with writing(self.dir / ".lock"):
-            fd = os.open(self.dir / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as exc:
-            os.close(fd)
-            raise UserError(f"{self.dir}: session is open in another process") from exc
-        self._lock_fd = fd
+        self._lock_fd = _acquire_lock(self.dir)
 
     def start_condition(self, condition_id: str, onset_s: float | None = None) -> Path:
         """Mark ``condition_id`` running (a new attempt); returns the trace stem to record into."""
