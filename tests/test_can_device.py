@@ -228,12 +228,13 @@ def test_heartbeat_loss_sets_fault(channel: str) -> None:
                 s = _step(dev, fw)
                 if s.status & Status.FAULT and faulted_at is None:
                     faulted_at = k
+                    assert s.status & Status.HEARTBEAT  # says why
             assert faulted_at is not None and 15 <= faulted_at <= 26
             assert dev.stats.heartbeat_losses == 1 and not dev.heartbeat_ok
             fw.faults.heartbeat = True
             for _ in range(10):
                 s = _step(dev, fw)
-            assert dev.heartbeat_ok and not s.status & Status.FAULT
+            assert dev.heartbeat_ok and not s.status & (Status.FAULT | Status.HEARTBEAT)
 
 
 def test_host_bus_errors_never_raise(channel: str) -> None:

@@ -341,7 +341,7 @@ ROWS: tuple[Row, ...] = (
         "lockstep",
         _set_fault("heartbeat"),
         "DEVICE_FAULT",
-        "device reports fault",
+        "device reports heartbeat lost",
         "host heartbeat timeout (50)",
         52,
     ),

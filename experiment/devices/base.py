@@ -28,6 +28,7 @@ class Status(IntFlag):
     STALE = 8  # no new status frame arrived this period (the sample repeats the last one)
     RANGE = 16  # a frame carried an out-of-range value and was rejected
     BUS_ERROR = 32
+    HEARTBEAT = 64  # the device's heartbeat is overdue (set together with FAULT)
 
 
 @dataclass(frozen=True)

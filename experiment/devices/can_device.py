@@ -205,6 +205,8 @@ class CanDevice(Device):
             flags |= Status.ENABLED
         if self.device_state == cc.STATE_ERROR or self._hb_lost:
             flags |= Status.FAULT
+        if self._hb_lost:
+            flags |= Status.HEARTBEAT
         if self.device_watchdog:
             flags |= Status.WATCHDOG
         s.status = int(flags)

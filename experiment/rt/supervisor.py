@@ -185,7 +185,12 @@ class Supervisor:
         """Check one device sample; returns the latched fault code (0 if none)."""
         st = int(s.status)
         if st & _DEVICE_FAULT_FLAGS:
-            what = "watchdog" if st & int(Status.WATCHDOG) else "fault"
+            if st & int(Status.WATCHDOG):
+                what = "watchdog"
+            elif st & int(Status.HEARTBEAT):
+                what = "heartbeat lost"
+            else:
+                what = "fault"
             self.trip(Fault.DEVICE_FAULT, f"device reports {what} (status={st})", t)
         elif st & int(Status.BUS_ERROR):
             self.trip(Fault.BUS_ERROR, f"device reports a bus error (status={st})", t)
