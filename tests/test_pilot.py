@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -34,6 +35,10 @@ def phri(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+def _sims(stderr: str) -> list[str]:
+    return re.findall(r"^pilot: P0\d completed \(\d/4, sim (\d+) s\)$", stderr, flags=re.M)
+
+
 @pytest.fixture(scope="module")
 def pilot_tree(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
     tmp = tmp_path_factory.mktemp("pilot")
@@ -46,7 +51,11 @@ def test_pilot_runs_and_marks_every_file_pilot(pilot_tree: tuple[Path, subproces
     tree, r = pilot_tree
     assert r.returncode == 0, r.stderr
     assert "4/4 pilot sessions completed" in r.stdout and "x real time" in r.stdout
-    assert "pilot: 100%" in r.stderr  # the tqdm bar
+    # stderr is a pipe here: one plain line per participant instead of the terminal's progress bar
+    assert [ln for ln in r.stderr.splitlines() if ln.startswith("pilot: ")] == [
+        f"pilot: P0{i} completed ({i}/4, sim {s} s)" for i, s in zip(range(1, 5), _sims(r.stderr), strict=True)
+    ]
+    assert "\r" not in r.stderr
     assert json.loads((tree / "dataset.json").read_text())["pilot"] is True
     for row in read_tsv(tree / "participants.tsv", ("participant_id", "pilot", "created")):
         assert row["pilot"] == "1"

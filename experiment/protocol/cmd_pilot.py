@@ -62,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
     console = Console(out=io.StringIO(), interactive=False)  # per-condition lines are not shown (tqdm is)
     signals = Signals().install()
     n_cond = len(proto.conditions)
-    bar = tqdm(total=len(pids) * n_cond, unit="cond", file=sys.stderr, desc="pilot", dynamic_ncols=True)
+    # a progress bar on a terminal; in a log or a pipe (CI, `phri demo > log`) one plain line per participant
+    tty = sys.stderr.isatty()
+    bar = tqdm(
+        total=len(pids) * n_cond, unit="cond", file=sys.stderr, desc="pilot", dynamic_ncols=True, disable=not tty
+    )
     sim_total, t0 = 0.0, time.perf_counter()
     statuses: dict[str, str] = {}
     try:
@@ -91,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
             statuses[pid] = status
             bar.update(pid_index_end(bar.n, done_before, n_cond))
             bar.set_postfix_str(f"{pid} {status} sim {sim_total:.0f} s")
+            if not tty:
+                print(f"pilot: {pid} {status} ({len(statuses)}/{len(pids)}, sim {sim_total:.0f} s)", file=sys.stderr)
             if status == "aborted":
                 break
     finally:
