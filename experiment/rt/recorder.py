@@ -3,9 +3,11 @@
 The trace columns and their order are the contract of ``docs/data-layout.md`` (the analysis relies on them) and are
 defined once here, in :data:`TRACE_COLUMNS`. The loop writes the values of a tick into :attr:`Recorder.row` (a
 preallocated ``(n_cols,)`` float64 array; use :data:`COL` for the indices) and calls :meth:`Recorder.commit`,
-which copies the row into the current block of a preallocated ring of blocks (``block_rows`` rows each, 1 s at
-1 kHz; a block is also handed off once it spans ``block_rows`` ticks, so that it never holds more than 1 s). A full
-block is handed to a writer thread through a queue (one small tuple a second); the thread appends it to the
+which copies the row into the current block of a preallocated ring of blocks (``block_rows`` rows each, 0.5 s at
+1 kHz; a block is also handed off once it spans ``block_rows`` ticks of time). A SIGKILL just after a hand-off
+loses the handed block, not yet written, *and* the current one: half-second blocks keep that sum within the
+storage contract's 1 s (1 s blocks allowed up to 2 s in that instant). A full block is handed to a writer thread
+through a queue (one small tuple per block); the thread appends it to the
 :class:`~experiment.storage.timeseries.TimeseriesWriter` (file I/O releases the GIL), and ``sync()`` / ``close()``
 fsync at condition boundaries. Nothing is allocated per tick. If the writer falls behind by the whole
 ring, a new block is allocated (counted in ``overflow_blocks``) rather than dropping data or blocking the loop.
@@ -75,7 +77,7 @@ class Recorder:
         stem: Path | str | None,
         meta: dict | None = None,
         rate_hz: float = 1000.0,
-        block_rows: int = 1000,
+        block_rows: int = 500,
         ring: int = 8,
     ) -> None:
         if block_rows < 1 or ring < 2:
