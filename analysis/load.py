@@ -21,6 +21,7 @@ import pandas as pd
 
 from experiment.errors import UserError, where
 from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.storage.session import unstarted_leftover
 
 PARTICIPANT_RE = re.compile(r"^P[0-9]{2,4}$")
 
@@ -329,7 +330,9 @@ def _read_ratings_tsv(
 
 
 def session_dirs(data: Path, experiment: str) -> list[Path]:
-    """``<tree>/sub-*/<experiment>/`` folders holding a session.json, sorted by participant."""
+    """``<tree>/sub-*/<experiment>/`` folders holding a session.json, sorted by participant. A folder left by a
+    start that was killed before anything ran (``experiment.storage.session.unstarted_leftover``) is skipped;
+    any other folder without session.json is a UserError (a participant is never dropped silently)."""
     if not data.is_dir():
         raise UserError(f"{data}: not a directory (expected a study tree with sub-P*/ folders)")
     out = []
@@ -338,8 +341,11 @@ def session_dirs(data: Path, experiment: str) -> list[Path]:
             continue
         if not PARTICIPANT_RE.match(sub.name[4:]):
             raise UserError(f"{sub}: folder name is not sub-<participant id>")
-        if (sub / experiment / "session.json").exists():
-            out.append(sub / experiment)
+        d = sub / experiment
+        if (d / "session.json").exists():
+            out.append(d)
+        elif d.is_dir() and unstarted_leftover(d) is None:  # data without its session.json: never skipped silently
+            raise UserError(f"{d / 'session.json'}: missing, but the folder holds recorded files; left untouched")
     return out
 
 

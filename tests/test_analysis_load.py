@@ -14,6 +14,7 @@ from analysis.exp2 import analyze_study
 from analysis.load import load_sessions, read_ratings_csv
 from experiment.cli import main
 from experiment.errors import UserError
+from experiment.storage.session import EVENT_COLUMNS
 
 LINES = FIXTURE_CSV.read_text().splitlines()
 
@@ -125,6 +126,22 @@ def test_tree_errors(tmp_path: Path) -> None:
         load_sessions(tree)
     with pytest.raises(UserError, match="no sub-"):
         load_sessions(tmp_path / "data", experiment="exp1")
+
+
+def test_a_session_folder_without_session_json_is_never_dropped_silently(tmp_path: Path) -> None:
+    tree = exp2_tree_from_csv(tmp_path / "data")
+    n = load_sessions(tree).ratings["participant"].nunique()
+    left = tree / "sub-P99" / "exp2"  # a start killed before anything ran: lock and header-only TSVs
+    left.mkdir(parents=True)
+    (left / ".lock").write_bytes(b"")
+    (left / "events.tsv").write_text("\t".join(EVENT_COLUMNS) + "\n")
+    assert load_sessions(tree).ratings["participant"].nunique() == n  # nothing ran there: skipped
+    sj = tree / "sub-P02" / "exp2" / "session.json"
+    before = sj.read_bytes()
+    sj.unlink()  # a participant's recorded session that lost its session.json
+    with pytest.raises(UserError, match=rf"{sj}: missing, but the folder holds recorded files; left untouched"):
+        load_sessions(tree)
+    assert not sj.exists() and before
 
 
 def test_aborted_session_listed_and_used_where_complete(tmp_path: Path) -> None:

@@ -252,6 +252,31 @@ class StudyTree:
         return self.inside(f"sub-{participant}", experiment)
 
 
+def unstarted_leftover(d: Path) -> list[str] | None:
+    """The names in a session folder left by a start that was killed before it finished (no session.json --
+    written last, so nothing was run -- and only empty files of the start itself); None if it holds anything
+    else, which makes it a session to keep."""
+    if not d.is_dir() or d.is_symlink():
+        return None
+    try:
+        names = sorted(p.name for p in d.iterdir())
+    except OSError:
+        return None
+    if "session.json" in names:
+        return None
+    for n in names:
+        if n.endswith(".tmp") or n == ".lock":
+            continue
+        if n not in ("events.tsv", "ratings.tsv"):
+            return None
+        try:
+            if read_tsv(d / n, EVENT_COLUMNS if n == "events.tsv" else RATING_COLUMNS):
+                return None
+        except UserError:
+            return None
+    return names
+
+
 def _acquire_lock(d: Path) -> int:
     """An exclusive ``flock`` on ``d/.lock`` (released by the kernel when the process dies); UserError if held."""
     with writing(d / ".lock"):
@@ -335,7 +360,7 @@ class Session:
         exists = f"{d}: session exists; refusing to overwrite (use --resume to continue it)"
         leftover: list[str] | None = None
         if d.exists():
-            leftover = cls._unstarted_leftover(d)
+            leftover = unstarted_leftover(d)
             if leftover is None:
                 raise UserError(exists)
         else:
@@ -355,7 +380,7 @@ class Session:
             raise
         try:
             if leftover is not None:
-                leftover = cls._unstarted_leftover(d)  # again, under the lock
+                leftover = unstarted_leftover(d)  # again, under the lock
                 if leftover is None:
                     raise UserError(exists)
                 cls._remove_unstarted(d, keep_dir=True)
@@ -377,31 +402,6 @@ class Session:
             cls._remove_unstarted(d)  # we hold the lock: only our own files go
             os.close(fd)
             raise
-
-    @staticmethod
-    def _unstarted_leftover(d: Path) -> list[str] | None:
-        """The names in a session folder left by a start that was killed before it finished (no session.json --
-        written last, so nothing was run -- and only empty files of the start itself); None if it holds anything
-        else, which makes it a session to keep."""
-        if not d.is_dir() or d.is_symlink():
-            return None
-        try:
-            names = sorted(p.name for p in d.iterdir())
-        except OSError:
-            return None
-        if "session.json" in names:
-            return None
-        for n in names:
-            if n.endswith(".tmp") or n == ".lock":
-                continue
-            if n not in ("events.tsv", "ratings.tsv"):
-                return None
-            try:
-                if read_tsv(d / n, EVENT_COLUMNS if n == "events.tsv" else RATING_COLUMNS):
-                    return None
-            except UserError:
-                return None
-        return names
 
     @staticmethod
     def _remove_unstarted(d: Path, keep_dir: bool = False) -> None:
@@ -458,7 +458,7 @@ class Session:
         s = cls(tree, d, meta, writable=True)
         s._lock_fd = lock_fd
         # the TSVs first, session.json last: a start killed before it completes leaves no session.json, which
-        # the next start recognises (``_unstarted_leftover``) and cleans up, saying so in events.tsv
+        # the next start recognises (``unstarted_leftover``) and cleans up, saying so in events.tsv
         s._events = TsvAppender(d / "events.tsv", EVENT_COLUMNS, create=True)
         s._ratings = TsvAppender(d / "ratings.tsv", RATING_COLUMNS, create=True)
         s._save()
@@ -474,7 +474,7 @@ class Session:
         d = tree.session_dir(participant, experiment)
         if not d.is_dir():
             raise UserError(f"{d}: no such session")
-        if cls._unstarted_leftover(d) is not None:
+        if unstarted_leftover(d) is not None:
             raise UserError(
                 f"{d / 'session.json'}: missing -- the session's start was interrupted before anything ran; "
                 "start it again without --resume"
