@@ -17,7 +17,7 @@ from experiment.devices.can_device import CanDevice, DeviceFault
 from experiment.devices.firmware import FaultyBus, FirmwareEmulator
 from experiment.devices.sim import SimDevice
 from experiment.errors import UserError
-from experiment.rt.realtime import fifo_priority
+from experiment.rt.realtime import rt_section
 
 _counter = itertools.count()
 
@@ -347,7 +347,8 @@ def test_python_can_configuration_resolution(channel: str, monkeypatch: pytest.M
 def test_realtime_emulator_end_to_end(channel: str) -> None:
     """Real-time clocking: a host loop at ~1 kHz reads fresh samples and its forces are applied. Host and
     emulator threads at SCHED_FIFO where permitted, as in the RT process (a busy CI neighbour starves them)."""
-    with fifo_priority(), FirmwareEmulator(channel, mode="realtime", watchdog_periods=200) as fw:
+    with rt_section() as rt, FirmwareEmulator(channel, mode="realtime", watchdog_periods=200) as fw:
+        rt.beside(fw._thread)  # noqa: SLF001 - as the RT process places it
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.0008) as dev:
             dev.enable()
             fresh = 0

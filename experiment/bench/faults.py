@@ -254,6 +254,7 @@ class Row:
     # the monitor counts fresh frames only: a tick without one (a lockstep read timeout while this VM stalls the
     # emulator thread) does not count, so the bound is max_detect_ticks + those ticks
     fresh_ticks: bool = False
+    fw_watchdog: int = WATCHDOG_PERIODS  # the emulated firmware's watchdog (periods) in this row
     faulty_bus: bool = False
     chain: dict[str, Any] = field(default_factory=dict)
     sup: dict[str, Any] = field(default_factory=dict)
@@ -450,6 +451,10 @@ ROWS: tuple[Row, ...] = (
         "deadline overruns",
         "overrun bucket (25)",
         200,
+        # the row is about the overrun bucket: a VM stall before the injection must not trip the stall monitor
+        # or the firmware watchdog first (both have their own rows: stall, host-gone)
+        sup={"max_stall_s": 0.5},
+        fw_watchdog=200,
     ),
     Row(
         "stall",
@@ -539,7 +544,7 @@ def _build(row: Row, seed: int) -> Ctx:
     channel = f"phri-faults-{os.getpid()}-{next(_uid)}-{uuid.uuid4().hex[:6]}"
     log = ForceLog(60_000)
     sim = LoggingHandleSim(log, human=SpringHuman(), dt=PERIOD_S, seed=seed)
-    fw = FirmwareEmulator(channel, mode=row.mode, sim=sim, watchdog_periods=WATCHDOG_PERIODS).start()
+    fw = FirmwareEmulator(channel, mode=row.mode, sim=sim, watchdog_periods=row.fw_watchdog).start()
     lockstep = row.mode == "lockstep"
     # lockstep: the wait for the device's answer bounds only a dropped frame's cost (virtual time, no deadline)
     kw: dict[str, Any] = {"read_timeout_s": 0.05 if lockstep else 0.0005}
@@ -679,7 +684,7 @@ def _first_zero_run(x: np.ndarray) -> int | None:
     return i if i < x.size else None
 
 
-def _run_loop_row(row: Row, seed: int, end: bool) -> Result:
+def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result:
     from experiment.rt.clock import RealClock, VirtualClock
     from experiment.rt.loop import run
     from experiment.rt.recorder import COL, Recorder
@@ -687,6 +692,8 @@ def _run_loop_row(row: Row, seed: int, end: bool) -> Result:
 
     res = Result(row.key, row.fault, f"can/{row.mode}", row.detected_by, row.expect)
     ctx = _build(row, seed)
+    if section is not None:  # a real-time row: the emulator thread beside the loop, as in the RT process
+        section.beside(ctx.fw._thread)  # noqa: SLF001
     try:
         core = ctx.core
         rec = Recorder(None)
@@ -1195,10 +1202,11 @@ def run_matrix(
     ``retries``: how often a row is re-run when an unrelated fault latched before its injection, or when a
     process or real-time row failed (a VM stall or a busy neighbour can latch another fault or delay the zero);
     the first failed attempt is kept in the notes, and each re-run waits ``0.5 s x attempt`` first so that a
-    noisy spell of the machine can pass. In-process real-time rows run the loop thread and the emulator thread
-    at ``SCHED_FIFO`` where the system permits (as the RT process does), :attr:`Result.fifo`.
+    noisy spell of the machine can pass. In-process real-time rows run as the RT process runs its loop
+    (:func:`experiment.rt.realtime.rt_section`: loop and emulator threads at ``SCHED_FIFO`` where the system
+    permits, :attr:`Result.fifo`; the collector off; a 200 us GIL switch interval).
     """
-    from experiment.rt.realtime import fifo_priority
+    from experiment.rt.realtime import rt_section
 
     by_key = {r.key: r for r in ROWS}
     chosen = list(keys) if keys is not None else list(ROW_KEYS)
@@ -1215,10 +1223,10 @@ def run_matrix(
                 if attempt:
                     time.sleep(0.5 * attempt)
                 if row.kind == "loop" or row.kind == "host_gone":
-                    fifo = fifo_priority() if row.mode == "realtime" else contextlib.nullcontext(False)
-                    with fifo as applied:
-                        res = _run_loop_row(row, seed + attempt, end)
-                    res.fifo = bool(applied)
+                    rt = rt_section() if row.mode == "realtime" else contextlib.nullcontext(None)
+                    with rt as section:
+                        res = _run_loop_row(row, seed + attempt, end, section)
+                    res.fifo = bool(section is not None and section.fifo)
                 elif row.kind == "display":
                     res = _run_display_row(row, seed + attempt, end)
                 elif row.kind == "rt_parent":

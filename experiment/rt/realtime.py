@@ -23,6 +23,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -125,6 +126,61 @@ def fifo_priority(priority: int = 50) -> Iterator[bool]:
         if applied:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, old_policy, old_param)
+
+
+@dataclass
+class RtSection:
+    """What :func:`rt_section` applied: ``fifo`` (SCHED_FIFO for the calling thread), ``cpu`` (the CPU it is
+    pinned to, None if not), ``others`` (the CPUs left for helper threads)."""
+
+    fifo: bool
+    priority: int
+    cpu: int | None
+    others: set[int]
+
+    def beside(self, thread: Any) -> None:
+        """Place a helper thread that stands in for hardware (the emulated device) as the RT process does: just
+        below the loop's priority and off the loop's CPU (preempted there by the loop while holding the GIL, it
+        would block the loop). Best effort: what the system refuses is left as it is."""
+        tid = getattr(thread, "native_id", None)
+        if tid is None:
+            return
+        if self.fifo:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, self.priority - 1)))
+        if self.others:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, self.others)
+
+
+@contextlib.contextmanager
+def rt_section(priority: int = 50, switch_interval_s: float = 2e-4) -> Iterator[RtSection]:
+    """A real-time section *inside* an ordinary process (the fault matrix's in-process rows, device tests): what
+    the RT process does for its loop, scoped to the block and undone after -- :func:`fifo_priority` for the
+    calling thread (and the threads it starts), pinned to the last allowed CPU, the cyclic collector off (after
+    one collection; a full collection of a big test-process heap takes 0.1-0.5 s), and a short GIL switch
+    interval so that a second Python thread hands the GIL over within ``switch_interval_s``. Put a helper
+    thread started inside with :meth:`RtSection.beside`."""
+    gc.collect()
+    gc_was = gc.isenabled()
+    gc.disable()
+    old_si = sys.getswitchinterval()
+    sys.setswitchinterval(switch_interval_s)
+    allowed = os.sched_getaffinity(0)
+    cpu: int | None = None
+    if len(allowed) > 1:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {max(allowed)})
+            cpu = max(allowed)
+    try:
+        with fifo_priority(priority) as applied:
+            yield RtSection(applied, priority, cpu, set(allowed) - {cpu} if cpu is not None else set())
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, allowed)
+        sys.setswitchinterval(old_si)
+        if gc_was:
+            gc.enable()
 
 
 @contextlib.contextmanager
