@@ -175,17 +175,12 @@ class _RTServer:
     def _emulator_priority(self, rep: Any) -> None:
         """The emulated device stands in for hardware: run its thread just below the loop (SCHED_FIFO), so that
         it is not preempted by ordinary processes while it holds the GIL the loop needs (priority inversion)."""
+        from experiment.rt.realtime import place_beside
+
         thread = getattr(self.emulator, "_thread", None)
-        tid = getattr(thread, "native_id", None)
         try:
-            if tid is None:
-                raise OSError("no emulator thread id")
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, self.cfg.priority - 1)))
-            rep.applied.append(f"emulator thread SCHED_FIFO priority {max(1, self.cfg.priority - 1)}")
-            others = os.sched_getaffinity(tid) - os.sched_getaffinity(0)
-            if others:  # off the loop's CPU: preempted there by the loop while holding the GIL, it would block it
-                os.sched_setaffinity(tid, others)
-                rep.applied.append(f"emulator thread on CPU {','.join(map(str, sorted(others)))}")
+            others = os.sched_getaffinity(getattr(thread, "native_id", 0) or 0) - os.sched_getaffinity(0)
+            rep.applied.extend(place_beside(thread, self.cfg.priority, others))
         except (OSError, AttributeError) as exc:
             rep.failed.append(f"emulator thread priority ({exc})")
         sys.setswitchinterval(self.cfg.switch_interval_s)

@@ -139,18 +139,27 @@ class RtSection:
     others: set[int]
 
     def beside(self, thread: Any) -> None:
-        """Place a helper thread that stands in for hardware (the emulated device) as the RT process does: just
-        below the loop's priority and off the loop's CPU (preempted there by the loop while holding the GIL, it
-        would block the loop). Best effort: what the system refuses is left as it is."""
-        tid = getattr(thread, "native_id", None)
-        if tid is None:
-            return
-        if self.fifo:
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(max(1, self.priority - 1)))
-        if self.others:
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(tid, self.others)
+        """:func:`place_beside` for a helper thread started in the section; what the system refuses is left."""
+        with contextlib.suppress(OSError):
+            place_beside(thread, self.priority if self.fifo else None, self.others)
+
+
+def place_beside(thread: Any, loop_priority: int | None, cpus: set[int]) -> list[str]:
+    """Place a helper thread that stands in for hardware (the emulated device) beside the loop: SCHED_FIFO just
+    below ``loop_priority`` (None: leave its policy) and on ``cpus``, off the loop's CPU (preempted there by the
+    loop while holding the GIL, it would block the loop). Returns what was applied; OSError if refused."""
+    tid = getattr(thread, "native_id", None)
+    if tid is None:
+        raise OSError("no thread id")
+    done = []
+    if loop_priority is not None:
+        prio = max(1, loop_priority - 1)
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+        done.append(f"emulator thread SCHED_FIFO priority {prio}")
+    if cpus:
+        os.sched_setaffinity(tid, cpus)
+        done.append(f"emulator thread on CPU {','.join(map(str, sorted(cpus)))}")
+    return done
 
 
 @contextlib.contextmanager
