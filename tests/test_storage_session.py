@@ -363,3 +363,19 @@ def test_an_interrupted_start_being_retried_elsewhere_is_left_alone(tmp_path: Pa
     finally:
         os.close(fd)
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before
+
+
+def test_a_leftover_that_became_a_session_before_the_lock_is_left_alone(tmp_path: Path, monkeypatch) -> None:
+    # the first look saw an interrupted start, but another start finished it before this one got the lock:
+    # the second look (under the lock) sees real data and nothing may be removed
+    from experiment.storage import session as S
+
+    tree = StudyTree(tmp_path, pilot=False)
+    _create(tree).release()
+    d = tmp_path / "sub-P03" / "exp2"
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    looks = iter([[".lock"], None])
+    monkeypatch.setattr(S, "unstarted_leftover", lambda _d: next(looks))
+    with pytest.raises(UserError, match="session exists; refusing to overwrite"):
+        _create(tree)
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before

@@ -378,12 +378,16 @@ class Session:
                 with contextlib.suppress(OSError):
                     d.rmdir()
             raise
-        try:
-            if leftover is not None:
-                leftover = unstarted_leftover(d)  # again, under the lock
+        if leftover is not None:
+            try:
+                leftover = unstarted_leftover(d)  # again, under the lock: another start may have finished since
                 if leftover is None:
-                    raise UserError(exists)
+                    raise UserError(exists)  # real data now: touch nothing
                 cls._remove_unstarted(d, keep_dir=True)
+            except BaseException:
+                os.close(fd)
+                raise
+        try:
             return cls._create_in(
                 d,
                 tree,
