@@ -179,8 +179,9 @@ class _RTServer:
 
         thread = getattr(self.emulator, "_thread", None)
         try:
-            others = os.sched_getaffinity(getattr(thread, "native_id", 0) or 0) - os.sched_getaffinity(0)
-            rep.applied.extend(place_beside(thread, self.cfg.priority, others))
+            tid = getattr(thread, "native_id", None)
+            others = os.sched_getaffinity(tid) - os.sched_getaffinity(0) if tid is not None else set()
+            rep.applied.extend(place_beside(thread, self.cfg.priority, others))  # raises without a thread id
         except (OSError, AttributeError) as exc:
             rep.failed.append(f"emulator thread priority ({exc})")
         sys.setswitchinterval(self.cfg.switch_interval_s)

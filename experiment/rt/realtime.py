@@ -130,12 +130,11 @@ def fifo_priority(priority: int = 50) -> Iterator[bool]:
 
 @dataclass
 class RtSection:
-    """What :func:`rt_section` applied: ``fifo`` (SCHED_FIFO for the calling thread), ``cpu`` (the CPU it is
-    pinned to, None if not), ``others`` (the CPUs left for helper threads)."""
+    """What :func:`rt_section` applied: ``fifo`` (SCHED_FIFO at ``priority`` for the calling thread) and
+    ``others``, the CPUs left for helper threads once the calling thread is pinned (empty if it is not)."""
 
     fifo: bool
     priority: int
-    cpu: int | None
     others: set[int]
 
     def beside(self, thread: Any) -> None:
@@ -176,14 +175,14 @@ def rt_section(priority: int = 50, switch_interval_s: float = 2e-4) -> Iterator[
     old_si = sys.getswitchinterval()
     sys.setswitchinterval(switch_interval_s)
     allowed = os.sched_getaffinity(0)
-    cpu: int | None = None
+    others: set[int] = set()
     if len(allowed) > 1:
         with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {max(allowed)})
-            cpu = max(allowed)
+            others = set(allowed) - {max(allowed)}
     try:
         with fifo_priority(priority) as applied:
-            yield RtSection(applied, priority, cpu, set(allowed) - {cpu} if cpu is not None else set())
+            yield RtSection(applied, priority, others)
     finally:
         with contextlib.suppress(OSError):
             os.sched_setaffinity(0, allowed)
