@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from analysis_fixtures import FIXTURE_CSV, exp2_tree_from_csv
+from analysis_fixtures import FIXTURE_CSV, exp2_tree_from_csv, needs_shared
 
 from analysis.exp2 import analyze_study
 from analysis.load import load_sessions, read_ratings_csv
@@ -16,7 +16,9 @@ from experiment.cli import main
 from experiment.errors import UserError
 from experiment.storage.session import EVENT_COLUMNS
 
-LINES = FIXTURE_CSV.read_text().splitlines()
+pytestmark = needs_shared
+
+LINES = FIXTURE_CSV.read_text().splitlines() if FIXTURE_CSV.exists() else []
 
 
 def _csv(tmp_path: Path, lines: list[str]) -> Path:

@@ -14,6 +14,9 @@ from analysis import paper_notes
 PAPER = paper_notes.SHARED / "paper" / "000_78bb6786ad9790d0.txt"
 
 
+@pytest.mark.skipif(
+    not paper_notes.FIXTURE.exists(), reason=f"{paper_notes.FIXTURE} absent (../shared beside the clone)"
+)
 def test_notes_file_is_current() -> None:
     doc = Path(paper_notes.REPO / "docs" / "table2-notes.md").read_text(encoding="utf-8")
     assert doc == paper_notes.notes()

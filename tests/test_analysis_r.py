@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from analysis_fixtures import FIXTURE_CSV
+from analysis_fixtures import FIXTURE_CSV, needs_shared
 
 from analysis.exp2 import analyze_study
 from analysis.load import read_ratings_csv
 
-pytestmark = pytest.mark.skipif(shutil.which("Rscript") is None, reason="Rscript not installed")
+pytestmark = [needs_shared, pytest.mark.skipif(shutil.which("Rscript") is None, reason="Rscript not installed")]
 
 R_SCRIPT = r"""
 args <- commandArgs(trailingOnly = TRUE)

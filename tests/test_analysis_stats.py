@@ -9,7 +9,7 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 import pytest
-from analysis_fixtures import EXPECTED_MD, FIXTURE_CSV
+from analysis_fixtures import EXPECTED_MD, FIXTURE_CSV, needs_shared
 from scipy import stats
 from statsmodels.stats.anova import AnovaRM
 from statsmodels.stats.multitest import multipletests
@@ -19,6 +19,8 @@ from analysis.load import read_ratings_csv
 from analysis.rm_anova import planned_comparisons, rm_anova
 from analysis.tables import format_F, format_p
 from experiment.errors import UserError
+
+pytestmark = needs_shared
 
 MEASURES = ["anxious_relaxed", "agitated_calm", "quiescent_surprised", "perceived_safety", "comfort"]
 LABELS = ["Anxious-Relaxed", "Agitated-Calm", "Quiescent-Surprised", "Perceived Safety", "Comfort"]
