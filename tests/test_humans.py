@@ -13,6 +13,7 @@ from experiment.errors import UserError
 from experiment.humans.arm import DelayLine, MotorNoise, saturate
 from experiment.humans.exp1 import Exp1Human
 from experiment.humans.exp2 import Exp2Human, min_jerk
+from experiment.humans.experience import summarize_exp1, summarize_exp2
 from experiment.humans.population import PARAMETER_NAMES, draw_participant, participant_rng
 from experiment.humans.responses import (
     ResponseConfig,
@@ -20,8 +21,6 @@ from experiment.humans.responses import (
     respond_exp1,
     respond_exp2,
     simulated_participant,
-    summarize_exp1,
-    summarize_exp2,
 )
 from experiment.tasks.exp1 import PulseTask
 from experiment.tasks.exp2 import TargetTask

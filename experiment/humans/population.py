@@ -82,13 +82,33 @@ PARAMETER_NAMES: tuple[str, ...] = tuple(
 )
 
 
-def draw_participant(seed: int, participant_id: str, overrides: Mapping[str, float] | None = None) -> Participant:
-    """Draw the individual parameters of ``participant_id`` under the study ``seed``.
+#: Named populations: each names the distributions of the questionnaire response-model parameters (the motor
+#: parameters, which the closed loop uses, are common to all of them, so a closed-loop cache serves every
+#: population). ``paper``: calibrated to the paper's Exp 1 rating split and Exp 2 means and effect sizes.
+POPULATIONS: tuple[str, ...] = ("paper",)
+DEFAULT_POPULATION = "paper"
+
+
+def check_population(name: str) -> str:
+    """``name`` if it is a known population, else ValueError listing them."""
+    if name not in POPULATIONS:
+        raise ValueError(f"unknown population {name!r} (one of {', '.join(POPULATIONS)})")
+    return name
+
+
+def draw_participant(
+    seed: int,
+    participant_id: str,
+    overrides: Mapping[str, float] | None = None,
+    population: str = DEFAULT_POPULATION,
+) -> Participant:
+    """Draw the individual parameters of ``participant_id`` under the study ``seed`` from ``population``.
 
     The draw order is fixed (changing it changes every participant): arm, motor control, strength, reaching,
     noise, then the response-model parameters. ``overrides`` fixes named parameters for everyone (e.g.
     ``{"strength_N": 30.0}``) after the draw, so the other parameters stay the same.
     """
+    check_population(population)
     part = _draw(seed, participant_id)
     if overrides:
         for name, val in overrides.items():

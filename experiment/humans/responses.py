@@ -38,14 +38,14 @@ a lost sheet). All draws come from the ``rng`` the caller passes, in a fixed ord
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from experiment.errors import UserError
-from experiment.humans.population import Participant, draw_participant
+from experiment.humans.population import DEFAULT_POPULATION, Participant, check_population, draw_participant
 
 Answers = dict[str, dict[str, float | int | None]]
 
@@ -65,57 +65,6 @@ class ResponseConfig:
             val = getattr(self, name)
             if not 0.0 <= val <= 1.0:
                 raise ValueError(f"{name}: must be in 0..1, got {val}")
-
-
-def _peak_and_rms(p: np.ndarray, f: np.ndarray) -> tuple[float, float, float]:
-    p = np.asarray(p, dtype=float).reshape(-1, 2)
-    f = np.asarray(f, dtype=float).reshape(-1, 2)
-    if len(p) == 0 or len(f) == 0:
-        raise ValueError("summary of an empty trace")
-    r = np.hypot(p[:, 0], p[:, 1])
-    return float(np.hypot(f[:, 0], f[:, 1]).max()), float(np.sqrt(np.mean(r**2))), float(r.max())
-
-
-def summarize_exp1(p: np.ndarray, f: np.ndarray) -> dict[str, float]:
-    """Summary of an Exp 1 condition from the trace: ``p`` (N, 2) handle position (m), ``f`` (N, 2) measured
-    interaction force (N). Keys: ``peak_force_N`` (max |f|), ``rms_error_m`` (RMS distance from the centre),
-    ``peak_disturbance_m`` (max distance from the centre)."""
-    peak, rms, pmax = _peak_and_rms(p, f)
-    return {"peak_force_N": peak, "rms_error_m": rms, "peak_disturbance_m": pmax}
-
-
-def summarize_exp2(
-    p: np.ndarray,
-    f: np.ndarray,
-    events: Iterable[tuple[float, float, str, Mapping]],
-    u_robot: np.ndarray | None = None,
-) -> dict[str, float]:
-    """Summary of an Exp 2 condition: trace as in :func:`summarize_exp1`, the task's events
-    ``(onset_s, duration_s, type, details)`` and ``u_robot`` (N, 2), the robot's force (MPC output ``u_safe``,
-    trace columns ``usx, usy``; N). Keys: ``peak_force_N``, ``resist_force_N`` (largest per-axis |u_robot|,
-    as the per-axis limit bounds it; NaN without it), ``rms_error_m``, ``hits``, ``misses``,
-    ``mean_time_to_hit_s`` (NaN without hits)."""
-    peak, rms, _ = _peak_and_rms(p, f)
-    resist = math.nan
-    if u_robot is not None:
-        u = np.asarray(u_robot, dtype=float).reshape(-1, 2)
-        resist = float(np.abs(u).max()) if len(u) else math.nan
-    hits = misses = 0
-    tth: list[float] = []
-    for _onset, duration, kind, _details in events:
-        if kind == "hit":
-            hits += 1
-            tth.append(float(duration))
-        elif kind == "miss":
-            misses += 1
-    return {
-        "peak_force_N": peak,
-        "resist_force_N": resist,
-        "rms_error_m": rms,
-        "hits": hits,
-        "misses": misses,
-        "mean_time_to_hit_s": float(np.mean(tth)) if tth else math.nan,
-    }
 
 
 def _need(summary: Mapping[str, Any], key: str) -> float:
@@ -177,24 +126,37 @@ def respond_exp1(
 
 
 def simulated_participant(
-    settings: Mapping[str, Any], seed: int, participant_id: str, where: str = ""
+    settings: Mapping[str, Any], seed: int, participant_id: str, where: str = "", population: str | None = None
 ) -> tuple[Participant, ResponseConfig]:
     """A protocol's ``simulated_participant`` block -> (drawn participant, response config).
 
-    Keys are :class:`ResponseConfig` fields (missing-answer probabilities) or participant parameters to fix
-    for everyone (:data:`experiment.humans.population.PARAMETER_NAMES`); a bad key or value raises
-    :class:`UserError` prefixed with ``where``.
+    Keys are ``population`` (a name of :data:`experiment.humans.population.POPULATIONS`, default
+    :data:`~experiment.humans.population.DEFAULT_POPULATION`; the ``population`` argument wins),
+    :class:`ResponseConfig` fields (missing-answer probabilities; default the population's) or participant
+    parameters to fix for everyone (:data:`experiment.humans.population.PARAMETER_NAMES`); a bad key or value
+    raises :class:`UserError` prefixed with ``where``.
     """
     prefix = f"{where}: simulated_participant." if where else "simulated_participant."
     cfg_keys = {"missing_item_prob", "missing_comfort_prob", "missing_force_prob"}
-    cfg = {k: v for k, v in settings.items() if k in cfg_keys}
-    rest = {k: v for k, v in settings.items() if k not in cfg_keys}
+    pop = population if population is not None else settings.get("population", DEFAULT_POPULATION)
     try:
-        config = ResponseConfig(**{k: float(v) for k, v in cfg.items()})
+        check_population(pop)
+    except ValueError as exc:
+        raise UserError(f"{prefix}population: {exc}") from None
+    cfg = {k: v for k, v in settings.items() if k in cfg_keys}
+    rest = {k: v for k, v in settings.items() if k not in cfg_keys and k != "population"}
+    try:
+        config = replace(population_config(pop), **{k: float(v) for k, v in cfg.items()})
     except (TypeError, ValueError) as exc:
         raise UserError(f"{prefix}{exc}") from None
     try:
-        part = draw_participant(seed, participant_id, rest)
+        part = draw_participant(seed, participant_id, rest, population=pop)
     except ValueError as exc:
         raise UserError(f"{prefix}{exc}") from None
     return part, config
+
+
+def population_config(population: str) -> ResponseConfig:
+    """The missing-answer probabilities of a named population."""
+    check_population(population)
+    return ResponseConfig()

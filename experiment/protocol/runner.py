@@ -513,6 +513,7 @@ class SessionRunner:
         self.vt = 0.0  # virtual session time (s), pilot only
         self.running_cid: str | None = None
         self.on_condition: Callable[[str, str], None] | None = None  # (condition id, status) after each one
+        self.experiences: dict[str, dict[str, Any]] = {}  # simulated participant: what the responses answered from
 
     # -- helpers ---------------------------------------------------------------------------------------------
     def clock(self) -> float:
@@ -747,21 +748,17 @@ class SessionRunner:
         return out
 
     def _model_answers(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        from experiment.humans.experience import condition_experience
         from experiment.humans.population import participant_rng
         from experiment.humans.responses import respond_exp1, respond_exp2
 
         sp = self.sim
         assert sp is not None
-        from experiment.humans import responses
-
         rng = participant_rng(sp.seed, self.pid, self.p.experiment, cd.condition, "responses")
-        df, events = self._trace, self._events
-        pos, force = df[["px", "py"]].to_numpy(), df[["fx", "fy"]].to_numpy()
-        if isinstance(self.p, PulsesProtocol):  # the response model's own summary of the same trace, on top
-            rs = responses.summarize_exp1(pos, force)
-            return respond_exp1({**summary, **rs}, sp.params, rng, sp.config)
-        rs = responses.summarize_exp2(pos, force, events, u_robot=df[["usx", "usy"]].to_numpy())
-        return respond_exp2({**summary, **rs}, sp.params, rng, sp.config)
+        exp = condition_experience(self.p.experiment, summary, self._trace, self._events)
+        self.experiences[cd.condition] = exp
+        respond = respond_exp1 if isinstance(self.p, PulsesProtocol) else respond_exp2
+        return respond(exp, sp.params, rng, sp.config)
 
     def _ask(self, inst: Instrument, pres: Presentation) -> list[Answer]:
         from experiment.ui.terminal import ask_terminal
