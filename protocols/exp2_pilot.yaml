@@ -20,11 +20,13 @@ device:
   sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
   can: {interface: socketcan, channel: can0, bitrate: 1000000}
 
-# GPC-MPC of Sec. III with the model of Eq. (4)-(5) discretised at 1 ms (Sec. V.B), Table I weights.
-# The MPC runs every 10 ms (experiment.control.chain.EXPERIMENT_MPC); per condition the loader's
-# `controller_for` sets u_min/u_max = -/+ peak force and v/a bounds from `constraints`.
+# GPC-MPC of Sec. III with the model of Eq. (4)-(5) (Table I's M, D, K, N, Nc, Nm, lambda), solved every 10 ms
+# on a model discretised at the MPC period (the paper: 1 ms; at 1 ms Table I's N = 30 spans only 30 ms, see
+# docs/controller.md), q = 1e4 for positions in metres. du limit 20 N per 10 ms step = the paper's 2 N per 1 ms
+# (2000 N/s). Per condition the loader's `controller_for` sets u_min/u_max = -/+ peak force and the v/a bounds
+# from `constraints`.
 controller:
-  mpc: {dt: 0.01, N: 30, Nc: 20, Nm: 2, lam: 0.3, q: 10000.0, du_min: -2.0, du_max: 2.0, y_min: -0.1, y_max: 0.1}
+  mpc: {dt: 0.01, N: 30, Nc: 20, Nm: 2, lam: 0.3, q: 10000.0, du_min: -20.0, du_max: 20.0, y_min: -0.1, y_max: 0.1}
   admittance: {enabled: true}
 
 # The identified limits of Experiment 1 (Sec. V.B): 12.5 N, 0.6 m/s, 0.3 m/s^2.

@@ -15,6 +15,9 @@ from experiment.control.chain import EXPERIMENT_MPC
 from experiment.control.gpc import FALLBACK, SOLVED, SOLVED_CLIPPED, AxisGPC, GPCParams, prediction_matrices
 from experiment.control.plant import AxisParams, AxisPlant, discretise
 
+#: Table I's du limit (2 N per MPC step): the tests below check behaviour *at* the du limit
+DU_2N = {"du_min": -2.0, "du_max": 2.0}
+
 
 def rollout(P: GPCParams, p, v, u_prev, f_h, dU):
     """Brute force: simulate the plant with u_{k+j} = u_prev + sum(dU[:j+1]) (dU = 0 after Nc)."""
@@ -107,7 +110,7 @@ def test_hard_input_bounds_hold_exactly_under_random_references_and_pushes(refs,
 
 def test_soft_rows_keep_the_qp_feasible_where_hard_outputs_are_infeasible():
     # the human pushes 30 N against |u| <= 5 N: no admissible u keeps y <= 0.01 m over the horizon
-    P = GPCParams.from_dict({**EXPERIMENT_MPC, "u_min": -5, "u_max": 5, "y_min": -0.01, "y_max": 0.01})
+    P = GPCParams.from_dict({**EXPERIMENT_MPC, **DU_2N, "u_min": -5, "u_max": 5, "y_min": -0.01, "y_max": 0.01})
     g = AxisGPC(P)
     st_ = g.solve(0.009, 0.2, 0.0, 30.0, 0.0)
     assert st_ in (SOLVED, SOLVED_CLIPPED)
@@ -121,7 +124,7 @@ def test_soft_rows_keep_the_qp_feasible_where_hard_outputs_are_infeasible():
 
 
 def test_fallback_on_exception_non_convergence_and_budget_then_recovers(monkeypatch):
-    P = GPCParams.from_dict({**EXPERIMENT_MPC})
+    P = GPCParams.from_dict({**EXPERIMENT_MPC, **DU_2N})
     g = AxisGPC(P)
 
     def boom():
@@ -167,7 +170,7 @@ def test_preview_reference_array_equals_held_float():
 
 
 def test_set_limits_tightens_the_force_bound_and_stays_feasible_from_outside():
-    P = GPCParams.from_dict(EXPERIMENT_MPC)
+    P = GPCParams.from_dict({**EXPERIMENT_MPC, **DU_2N})
     g = AxisGPC(P)
     g.set_limits(u_max=6.25)
     assert g.params.u_min == -6.25

@@ -28,7 +28,8 @@ from experiment.control.plant import AxisParams
 from experiment.control.position import PositionGains, PositionLoop
 
 # The experiments' MPC: Table I model and weights at a 10 ms MPC period, q chosen so that centimetre errors
-# matter against lambda^2 du^2 (see docs/controller.md); limits are set per condition.
+# matter against lambda^2 du^2 (see docs/controller.md); limits are set per condition. The du limit keeps the
+# paper's force *rate*: Table I's 2 N per step at the paper's 1 ms is 2000 N/s, i.e. 20 N per 10 ms MPC step.
 EXPERIMENT_MPC: dict[str, Any] = {
     "dt": 0.01,
     "N": 30,
@@ -36,8 +37,8 @@ EXPERIMENT_MPC: dict[str, Any] = {
     "Nm": 2,
     "lam": 0.3,
     "q": 1.0e4,
-    "du_min": -2.0,
-    "du_max": 2.0,
+    "du_min": -20.0,
+    "du_max": 20.0,
     "u_min": -12.5,
     "u_max": 12.5,
     "y_min": -0.1,
