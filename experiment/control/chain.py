@@ -12,6 +12,13 @@ spans only 30 ms and the controller barely acts; the experiment protocols use ``
 
 With ``admittance.enabled = false`` the chain is the paper's Sec. IV setting: u_c = u_safe drives the plant directly
 (used by ``phri simulate``).
+
+Experiment 1 ("we predefine the force exerted by the device"): the task's pulse force ``u_override`` is what the
+device exerts on the handle. With ``pulse_drive = "motor"`` (the default) it bypasses the admittance and the
+position loop: ``u_c = u_override`` goes to the independent limiter and the motor unchanged, so the motor force on
+the handle is the commanded pulse (docs/tasks-and-humans.md shows a trace). ``pulse_drive = "admittance"`` feeds
+it to the admittance as a virtual force instead (then the handle force is whatever the position loop needs to
+follow the 40 kg virtual mass, about half the pulse against a holding hand).
 """
 
 from __future__ import annotations
@@ -48,6 +55,9 @@ EXPERIMENT_MPC: dict[str, Any] = {
 }
 
 
+PULSE_DRIVES = ("motor", "admittance")
+
+
 @dataclass(frozen=True)
 class ChainConfig:
     """Parameters of the whole chain. ``mpc_axes`` are per-axis overrides of ``mpc`` (two decoupled axes)."""
@@ -59,13 +69,19 @@ class ChainConfig:
     admittance_enabled: bool = True
     admittance: tuple[AxisParams, AxisParams] = (AxisParams(), AxisParams())
     position: PositionGains = PositionGains()
+    pulse_drive: str = "motor"  # Exp 1 pulses: "motor" (u_c = pulse) or "admittance" (pulse as a virtual force)
+
+    def __post_init__(self) -> None:
+        if self.pulse_drive not in PULSE_DRIVES:
+            raise ValueError(f"pulse_drive must be one of {', '.join(PULSE_DRIVES)}, got {self.pulse_drive!r}")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> ChainConfig:
         """From a protocol mapping: ``{mpc: {...}, mpc_axes: [{...}, {...}], mpc_enabled, estimator,
-        admittance: {enabled, M, D, K} or {enabled, x: {M, D, K}, y: {...}}, position: {kp, kd, ...}}``."""
+        admittance: {enabled, M, D, K} or {enabled, x: {M, D, K}, y: {...}}, position: {kp, kd, ...},
+        pulse_drive}``."""
         d = dict(d or {})
-        allowed = {"mpc", "mpc_axes", "mpc_enabled", "estimator", "admittance", "position"}
+        allowed = {"mpc", "mpc_axes", "mpc_enabled", "estimator", "admittance", "position", "pulse_drive"}
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"unknown controller key(s): {', '.join(sorted(unknown))}")
@@ -76,7 +92,7 @@ class ChainConfig:
             if not (isinstance(axes, list | tuple) and len(axes) == 2):
                 raise ValueError("mpc_axes must be a list of two mappings (x, y)")
             kw["mpc_axes"] = (dict(axes[0] or {}), dict(axes[1] or {}))
-        for key in ("mpc_enabled", "estimator"):
+        for key in ("mpc_enabled", "estimator", "pulse_drive"):
             if key in d:
                 kw[key] = d[key]
         adm = dict(d.get("admittance") or {})
@@ -212,6 +228,10 @@ class ControlChain:
         if u_override is not None:
             o.u_safe[:] = u_override
             self.estimator.take_mean()
+            if cfg.pulse_drive == "motor":  # the pulse is the motor force on the handle (Exp 1)
+                o.p_d[:] = p
+                o.u_c[:] = u_override
+                return
         elif cfg.mpc_enabled and self.tick % self.mpc_every == 0:
             fh_mean = self.estimator.take_mean()
             worst, slack, us = SOLVED, 0.0, 0.0

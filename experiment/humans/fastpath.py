@@ -64,57 +64,66 @@ CACHE_PARTICIPANTS = 40  # closed-loop participants in a default cache
 CACHE_SEED = 900001  # seed of the cached closed-loop participants (distinct from the demo's pilot seeds)
 DEFAULT_FOLDER = Path("out/fastpath")
 FORMAT = "phri-fastpath/1"
-#: The code the cached summaries depend on (relative to the package root ``experiment``); its source is hashed
-#: into the key so a changed loop, controller, task or human model never reuses stale summaries.
+#: The code the cached summaries depend on (relative to the package ``experiment``): its source is hashed into the
+#: key so a changed loop, controller, task or human model never reuses stale summaries. Common part, then per
+#: experiment.
 CLOSED_LOOP_CODE = (
-    "control",
-    "tasks",
+    "control/admittance.py",
+    "control/chain.py",
+    "control/estimator.py",
+    "control/gpc.py",
+    "control/plant.py",
+    "control/position.py",
+    "tasks/base.py",
     "devices/sim.py",
     "devices/base.py",
     "rt/loop.py",
     "rt/supervisor.py",
     "rt/recorder.py",
     "humans/arm.py",
-    "humans/exp1.py",
-    "humans/exp2.py",
     "humans/experience.py",
     "protocol/ordering.py",
     "protocol/summary.py",
 )
+EXPERIMENT_CODE = {"exp1": ("tasks/exp1.py", "humans/exp1.py"), "exp2": ("tasks/exp2.py", "humans/exp2.py")}
+#: Participant parameters each experiment's closed loop uses (the rest only enter the response model).
+MOTOR_PARAMETERS = {
+    "exp1": (
+        "arm_stiffness_N_per_m",
+        "arm_damping_Ns_per_m",
+        "reaction_delay_s",
+        "correction_kp_N_per_m",
+        "correction_kd_Ns_per_m",
+        "strength_N",
+        "force_noise_N",
+    ),
+    "exp2": (
+        "reaction_delay_s",
+        "strength_N",
+        "reach_kp_N_per_m",
+        "reach_kd_Ns_per_m",
+        "movement_time_s",
+        "effort_rate_per_s",
+        "force_noise_N",
+    ),
+}
 _PKG = Path(__file__).resolve().parents[1]
 
 
-def code_hash() -> str:
-    """SHA-256 of the source of :data:`CLOSED_LOOP_CODE` plus the motor parameters of a probe participant (so a
-    changed motor-parameter draw in :mod:`experiment.humans.population` invalidates the cache too)."""
+def code_hash(experiment: str) -> str:
+    """SHA-256 of the source of :data:`CLOSED_LOOP_CODE` and the experiment's :data:`EXPERIMENT_CODE`, plus the
+    experiment's motor parameters of probe participants (so a changed motor-parameter draw in
+    :mod:`experiment.humans.population` invalidates the cache too)."""
     from experiment.humans.population import draw_participant
 
     h = hashlib.sha256()
-    for rel in CLOSED_LOOP_CODE:
-        p = _PKG / rel
-        files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
-        for f in files:
-            h.update(str(f.relative_to(_PKG)).encode())
-            h.update(f.read_bytes())
-    probe = draw_participant(1, "P01").as_dict()
-    h.update(json.dumps({k: probe[k] for k in MOTOR_PARAMETERS}, sort_keys=True).encode())
+    for rel in (*CLOSED_LOOP_CODE, *EXPERIMENT_CODE[experiment]):
+        h.update(rel.encode())
+        h.update((_PKG / rel).read_bytes())
+    for pid in ("P01", "P02", "P03"):
+        probe = draw_participant(1, pid).as_dict()
+        h.update(json.dumps({k: probe[k] for k in MOTOR_PARAMETERS[experiment]}, sort_keys=True).encode())
     return h.hexdigest()
-
-
-#: Participant parameters the closed loop uses (the rest only enter the response model).
-MOTOR_PARAMETERS = (
-    "arm_stiffness_N_per_m",
-    "arm_damping_Ns_per_m",
-    "reaction_delay_s",
-    "correction_kp_N_per_m",
-    "correction_kd_Ns_per_m",
-    "strength_N",
-    "reach_kp_N_per_m",
-    "reach_kd_Ns_per_m",
-    "movement_time_s",
-    "effort_rate_per_s",
-    "force_noise_N",
-)
 
 
 def load_with_overrides(protocol_path: str | Path, overrides: Sequence[str] = ()) -> Any:
@@ -154,7 +163,7 @@ def cache_key(protocol_path: str | Path, overrides: Sequence[str] = ()) -> str:
         "constraints": None if cons is None else cons.model_dump(),
         "controller": {c.id: _chain(proto, c.id) for c in proto.conditions},
         "overrides": list(overrides),
-        "code": code_hash(),
+        "code": code_hash(proto.experiment),
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
