@@ -13,7 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rule",
         help="rule: key=value,... or a YAML file; keys max_rating (2), min_fraction (0.5), "
-        "statistic (mean|median|max), axis (x|y|max)",
+        "statistic (paper = of the participant-averaged traces, the default | mean|median|max of the "
+        "per-participant peaks), axis (x = horizontal, the default | y | max)",
     )
     parser.add_argument("--include-pilot", action="store_true", help="use pilot data (refused otherwise)")
     parser.add_argument("--fig", type=Path, help="write Fig. 8 to this stem (.png + .pdf); default beside --out")

@@ -12,10 +12,22 @@ Per participant x condition, from the 1 kHz trace (``docs/data-layout.md``):
   would amplify sensor noise by ``1/dt``;
 * ``rating``: the ``exp1_force_rating`` answer (1 weak, 2 normal, 3 high, 4 too high).
 
-The rule (configurable, :data:`DEFAULT_RULE`): a condition is *comfortable* when at least ``min_fraction`` of
-the participants who rated it gave a rating <= ``max_rating``; the identified limits are the ``statistic`` (mean,
-median or max over participants) of the per-participant peaks of the highest comfortable condition (by peak
-force), on ``axis`` (``x``, ``y`` or ``max`` = the larger of the two axes per participant).
+The rule (configurable, :data:`DEFAULT_RULE`), the paper's (Sec. V.B): a condition is *comfortable* when at
+least ``min_fraction`` of the participants who rated it gave a rating <= ``max_rating`` (2 = normal), i.e. when
+not most of them rated it high or worse; conditions are walked in order of peak force and the chosen one is the
+last comfortable condition before the first that is not (the paper: 64 % rated condition 2 high, so condition 1
+is reported). If the lowest condition is already not comfortable, nothing is identified (an error).
+
+The identified limits (``statistic``):
+
+* ``paper`` (default): as the paper computes them from Fig. 8, ``max(|F_max|, |F_min|)`` of the
+  *participant-averaged* force trace of the chosen condition on ``axis`` (default ``x``, the horizontal axis;
+  ``y``, or ``max`` = the larger of the two axes' values), and the same of the averaged velocity trace and of the
+  acceleration of the averaged velocity (filtered as above). Traces are averaged sample by sample on the common
+  1 kHz grid from the condition's start up to the shortest trace, so the statistic keeps the pulses' shape only
+  when every participant had the same schedule (``protocols/exp1.yaml``'s periodic pulses);
+* ``mean``, ``median``, ``max``: that statistic over participants of the per-participant peaks on ``axis``
+  (``max`` = the larger of the two axes per participant).
 """
 
 from __future__ import annotations
@@ -40,8 +52,9 @@ FORMAT = "phri-constraints/1"
 ACC_CUTOFF_HZ = 10.0
 ACC_FILTER_ORDER = 2
 CENTER_M = (0.0, 0.0)
-DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "mean", "axis": "max"}
-STATISTICS = ("mean", "median", "max")
+DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "paper", "axis": "x"}
+STATISTICS = ("paper", "mean", "median", "max")
+AVERAGE_DT_S = 0.001  # grid of the participant-averaged traces of the paper statistic (s)
 AXES = ("x", "y", "max")
 METRICS = ("force", "velocity", "acceleration")
 UNITS = {"force": "N", "velocity": "mps", "acceleration": "mps2"}
@@ -179,11 +192,57 @@ def rating_distribution(metrics: pd.DataFrame, study: Study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def average_traces(study: Study, condition: str, columns: tuple[str, ...], dt_s: float) -> dict[str, np.ndarray]:
+    """Traces of ``condition`` averaged over participants on a common grid ``t`` (step ``dt_s``, s, from 0 up to
+    the shortest trace): ``{"t": grid, "n": participants, column: mean, column + "_sd": SD (ddof 1)}``; empty
+    without traces."""
+    traces = []
+    for s in study.sessions:
+        stem = find_trace(Path(s["path"]), condition)
+        if stem is not None:
+            tr = read_timeseries(stem)
+            if len(tr) >= 2:
+                traces.append(tr)
+    if not traces:
+        return {}
+    t_end = min(float(tr["t"].iloc[-1]) for tr in traces)
+    grid = np.arange(0.0, t_end + 1e-12, dt_s)
+    out: dict[str, Any] = {"t": grid, "n": len(traces)}
+    for col in columns:
+        stack = np.vstack([np.interp(grid, tr["t"].to_numpy(), tr[col].to_numpy()) for tr in traces])
+        out[col] = stack.mean(axis=0)
+        out[col + "_sd"] = stack.std(axis=0, ddof=1) if len(traces) > 1 else np.zeros_like(grid)
+    return out
+
+
+def paper_statistic(study: Study, condition: str, axis: str) -> dict[str, float]:
+    """The paper's limits of ``condition``: ``max(|max|, |min|)`` of the participant-averaged force and velocity
+    traces and of the acceleration of the averaged velocity, on ``axis`` (x, y or max of both); NaN without
+    traces."""
+    avg = average_traces(study, condition, ("fx", "fy", "vx", "vy"), AVERAGE_DT_S)
+    if not avg:
+        return {LIMIT_KEYS[m]: math.nan for m in METRICS}
+    t = avg["t"]
+    per_axis = {}
+    for ax in ("x", "y"):
+        f, v = avg[f"f{ax}"], avg[f"v{ax}"]
+        per_axis[ax] = {
+            "force_N": float(max(abs(f.max()), abs(f.min()))),
+            "velocity_mps": float(np.abs(v).max()),
+            "acceleration_mps2": float(np.abs(acceleration(t, v)).max()),
+        }
+    if axis == "max":
+        return {k: max(per_axis["x"][k], per_axis["y"][k]) for k in per_axis["x"]}
+    return per_axis[axis]
+
+
 def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFrame:
-    """Per-condition summary the rule chooses from: the rule's statistic of the per-participant peaks, the mean
-    disturbance, the rating counts and whether the condition counts as comfortable."""
+    """Per-condition summary the rule chooses from: the rule's statistic (``paper``: of the participant-averaged
+    traces; else over the per-participant peaks), the mean disturbance, the rating counts and whether the
+    condition counts as comfortable."""
     inst = study.instruments["exp1_force_rating"]
-    agg = {"mean": np.mean, "median": np.median, "max": np.max}[rule["statistic"]]
+    paper = rule["statistic"] == "paper"
+    agg = None if paper else {"mean": np.mean, "median": np.median, "max": np.max}[rule["statistic"]]
     rows = []
     for cond in study.conditions:
         c = str(cond["id"])
@@ -196,9 +255,14 @@ def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFra
             "n_traces": len(traced),
             "n_ratings": len(rated),
         }
-        for m in METRICS:
-            vals = _axis_value(traced, m, rule["axis"]).to_numpy() if len(traced) else np.zeros(0)
-            row[LIMIT_KEYS[m]] = float(agg(vals)) if len(vals) else math.nan
+        if paper:
+            row.update(
+                paper_statistic(study, c, rule["axis"]) if len(traced) else {LIMIT_KEYS[m]: math.nan for m in METRICS}
+            )
+        else:
+            for m in METRICS:
+                vals = _axis_value(traced, m, rule["axis"]).to_numpy() if len(traced) else np.zeros(0)
+                row[LIMIT_KEYS[m]] = float(agg(vals)) if len(vals) else math.nan
         row["disturbance_m"] = float(traced["disturbance_m"].mean()) if len(traced) else math.nan
         row["ratings"] = {o.label: int((rated == o.value).sum()) for o in inst.options}
         frac = float((rated <= rule["max_rating"]).mean()) if len(rated) else math.nan
@@ -209,20 +273,25 @@ def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFra
 
 
 def choose_limits(summary: pd.DataFrame, rule: dict, source: str = "") -> dict[str, Any]:
-    """The limits of the highest comfortable condition (by ``peak_N``, else protocol order)."""
-    ok = summary[summary["comfortable"]]
-    if ok.empty:
+    """The limits of the last comfortable condition before the first one that is not (by ``peak_N``, else
+    protocol order); see the module docstring."""
+    ordered = summary.sort_values("peak_N", kind="stable") if summary["peak_N"].notna().all() else summary
+    chosen = None
+    for r in ordered.itertuples():
+        if not r.comfortable:
+            break
+        chosen = r
+    if chosen is None:
         fr = ", ".join(f"{r.condition}: {r.fraction_comfortable:.2f}" for r in summary.itertuples())
         raise UserError(
-            f"{source}: no condition meets the rule (>= {rule['min_fraction']:g} of ratings <= {rule['max_rating']});"
-            f" fractions {fr}"
+            f"{source}: the lowest condition already fails the rule (>= {rule['min_fraction']:g} of ratings <= "
+            f"{rule['max_rating']}); fractions {fr}"
         )
-    chosen = ok.sort_values("peak_N", kind="stable").iloc[-1] if ok["peak_N"].notna().all() else ok.iloc[-1]
-    limits = {LIMIT_KEYS[m]: float(chosen[LIMIT_KEYS[m]]) for m in METRICS}
+    limits = {LIMIT_KEYS[m]: float(getattr(chosen, LIMIT_KEYS[m])) for m in METRICS}
     bad = [k for k, v in limits.items() if not (math.isfinite(v) and v > 0)]
     if bad:
-        raise UserError(f"{source}: condition {chosen['condition']}: {', '.join(bad)} not positive/finite")
-    return {"condition": str(chosen["condition"]), **limits}
+        raise UserError(f"{source}: condition {chosen.condition}: {', '.join(bad)} not positive/finite")
+    return {"condition": str(chosen.condition), **limits}
 
 
 # ------------------------------------------------------------------------------------------------ Fig. 8 data
@@ -232,22 +301,13 @@ def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
     participants, ddof 1)."""
     frames = []
     for c in study.condition_ids:
-        traces = []
-        for s in study.sessions:
-            stem = find_trace(Path(s["path"]), c)
-            if stem is not None:
-                tr = read_timeseries(stem)
-                if len(tr) >= 2:
-                    traces.append(tr)
-        if not traces:
+        avg = average_traces(study, c, ("fx", "fy"), dt_s)
+        if not avg:
             continue
-        t_end = min(float(tr["t"].iloc[-1]) for tr in traces)
-        grid = np.arange(0.0, t_end + 1e-12, dt_s)
-        out = {"condition": c, "t": grid, "n": len(traces)}
+        out = {"condition": c, "t": avg["t"], "n": avg["n"]}
         for ax in ("x", "y"):
-            stack = np.vstack([np.interp(grid, tr["t"].to_numpy(), tr[f"f{ax}"].to_numpy()) for tr in traces])
-            out[f"f{ax}_mean"] = stack.mean(axis=0)
-            out[f"f{ax}_sd"] = stack.std(axis=0, ddof=1) if len(traces) > 1 else np.zeros_like(grid)
+            out[f"f{ax}_mean"] = avg[f"f{ax}"]
+            out[f"f{ax}_sd"] = avg[f"f{ax}_sd"]
         frames.append(pd.DataFrame(out))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 

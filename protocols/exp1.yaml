@@ -2,8 +2,12 @@
 # The device disturbs the participant with force pulses on the two axes while the participant keeps the handle
 # at the centre (conflicting goals). Three conditions, 4 / 8 / 12 N peaks, always in the order 1-2-3; after
 # each condition the participant rates the force (weak / normal / high / too high). "Too high" ends the session.
-# Pulse timing is "non-predictable" for the participant but reproducible: the jitter and the direction
-# sequence are drawn from (seed, participant id), see docs/protocols.md.
+# Schedule: the paper's periodic pulses ("disturb a human partner with periodic pulses on the two axes"), identical
+# for every participant (no jitter, one listed direction sequence), so the across-participant average of Fig. 8
+# (and the identification statistic computed from it) keeps the pulses' shape. The participant still cannot
+# predict the next direction. The jittered alternative ("non-predictable way"): set `jitter_s: 1.0` and
+# `directions: balanced` (onsets +-1 s and a shuffled sequence drawn per participant, see docs/protocols.md);
+# its across-participant average smears the pulses out.
 schema: phri-protocol/1
 experiment: exp1
 task: pulses
@@ -17,9 +21,12 @@ device:
   sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
   can: {interface: socketcan, channel: can0, bitrate: 1000000}
 
-# Exp 1 has no MPC: the task's pulse force replaces u_safe (the recorded usx/usy columns are the disturbance).
+# Exp 1 has no MPC: "we predefine the force exerted by the device". The task's pulse force is the motor force on
+# the handle (pulse_drive: motor bypasses the admittance and the position loop; the independent limiter still
+# applies); the recorded usx/usy and cmdx/cmdy columns are the pulse.
 controller:
   mpc_enabled: false
+  pulse_drive: motor
 
 order: {policy: fixed}    # "always presented in the order 1-2-3"
 
@@ -27,10 +34,9 @@ pulses:
   shape: half_sine
   pulse_s: 0.4            # pulse duration (s)
   interval_s: 3.0         # nominal onset-to-onset interval (s)
-  jitter_s: 1.0           # each onset uniformly +-1 s around its nominal time: not predictable
+  jitter_s: 0.0           # periodic (the paper); 1.0 = each onset uniformly +-1 s around its nominal time
   first_onset_s: 3.0      # nominal onset of the first pulse (s after the condition starts)
-  directions: balanced    # +x -x +y -y equally often, shuffled
-  n_pulses: 16            # 4 pulses per direction
+  directions: ["+x", "+y", "-x", "-y", "+x", "+y", "-x", "-y", "+x", "+y", "-x", "-y", "+x", "+y", "-x", "-y"]   # the same for everyone
   settle_s: 2.0           # quiet time after the last pulse (s)
 
 procedure:

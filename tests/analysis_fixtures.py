@@ -163,6 +163,8 @@ def exp1_tree(root: Path, n: int = 14, pilot: bool = False, duration_s: float = 
             )
             truth[(p, c)] = {
                 "force_x_N": max(f_pos, f_neg),
+                "force_x_pos_N": f_pos,
+                "force_x_neg_N": f_neg,
                 "force_y_N": fy_amp,
                 "velocity_x_mps": v_amp,
                 "acceleration_x_mps2": np.pi * v_amp,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from analysis_fixtures import exp1_trace, exp1_tree
@@ -12,6 +13,7 @@ from analysis_fixtures import exp1_trace, exp1_tree
 from analysis.identify import (
     DEFAULT_RULE,
     acceleration,
+    choose_limits,
     constraints_document,
     identify,
     load_constraints,
@@ -65,10 +67,16 @@ def test_rule_picks_the_highest_comfortable_condition(result: dict, tree: tuple[
     assert list(summary["comfortable"]) == [True, False, False]
     lim = result["limits"]
     assert lim["condition"] == "1"
-    want = np.mean(
-        [max(truth[(f"P{i:02d}", "1")]["force_x_N"], truth[(f"P{i:02d}", "1")]["force_y_N"]) for i in range(1, 15)]
-    )
-    assert lim["force_N"] == pytest.approx(want, rel=1e-12)
+    # the paper's statistic: max(|F_max|, |F_min|) of the participant-averaged horizontal (x) trace; the synthetic
+    # traces are in phase, so the averaged positive / negative half-waves peak at the mean amplitudes
+    t1 = [truth[(f"P{i:02d}", "1")] for i in range(1, 15)]
+    want = max(np.mean([t["force_x_pos_N"] for t in t1]), np.mean([t["force_x_neg_N"] for t in t1]))
+    assert lim["force_N"] == pytest.approx(want, rel=1e-6)
+    assert lim["velocity_mps"] == pytest.approx(np.mean([t["velocity_x_mps"] for t in t1]), abs=1e-3)
+    assert lim["acceleration_mps2"] == pytest.approx(np.mean([t["acceleration_x_mps2"] for t in t1]), abs=0.01)
+    # the per-participant statistic stays an option
+    per = identify(tree[0], parse_rule("statistic=mean,axis=max"))["limits"]
+    assert per["force_N"] == pytest.approx(np.mean([max(t["force_x_N"], t["force_y_N"]) for t in t1]), rel=1e-12)
     disturb = [np.mean([truth[(f"P{i:02d}", c)]["disturbance_m"] for i in range(1, 15)]) for c in "123"]
     np.testing.assert_allclose(summary["disturbance_m"], disturb, rtol=1e-9)
 
@@ -80,7 +88,7 @@ def test_rule_is_configurable(tree: tuple[Path, dict]) -> None:
     assert lenient["limits"]["force_N"] == pytest.approx(
         max(truth[(f"P{i:02d}", "2")]["force_x_N"] for i in range(1, 15))
     )
-    with pytest.raises(UserError, match="no condition meets the rule"):
+    with pytest.raises(UserError, match="the lowest condition already fails the rule"):
         identify(root, {"min_fraction": 1.0})
     with pytest.raises(UserError, match=r"--rule: statistic: must be one of"):
         parse_rule("statistic=mode")
@@ -89,6 +97,18 @@ def test_rule_is_configurable(tree: tuple[Path, dict]) -> None:
     rule_file = root.parent / "rule.yaml"
     rule_file.write_text("max_rating: 2\naxis: y\n")
     assert parse_rule(str(rule_file)) == {**DEFAULT_RULE, "axis": "y"}
+
+
+def test_rule_stops_at_the_first_condition_most_rate_high() -> None:
+    # the paper's rule: the last comfortable condition before the first one that is not, even if a higher one
+    # happens to pass again
+    rows = [
+        {"condition": c, "peak_N": p, "comfortable": ok, "fraction_comfortable": 0.0, "force_N": p,
+         "velocity_mps": 0.1, "acceleration_mps2": 0.1}
+        for c, p, ok in (("3", 12.0, True), ("1", 4.0, True), ("2", 8.0, False))
+    ]  # fmt: skip
+    lim = choose_limits(pd.DataFrame(rows), DEFAULT_RULE)
+    assert lim["condition"] == "1" and lim["force_N"] == 4.0
 
 
 def test_constraint_file_round_trip_and_no_overwrite(result: dict, tmp_path: Path) -> None:

@@ -96,6 +96,8 @@ MOTOR_PARAMETERS = {
         "correction_kd_Ns_per_m",
         "strength_N",
         "force_noise_N",
+        "catch_gain",
+        "catch_duration_s",
     ),
     "exp2": (
         "reaction_delay_s",
@@ -315,14 +317,14 @@ def build_cache(
         if progress is not None:
             progress(f"fast path: {len(todo)} closed-loop participant(s) to run for cache {key[:12]}")
         k = len(todo)
-        for row in map_fn(closed_loop_participant, [str(protocol_path)] * k, [overrides] * k, [seed] * k, todo):
-            cache.rows[row["participant"]] = row
-        cache.rows = dict(sorted(cache.rows.items()))
         path = cache_path(folder, key, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(cache.to_json(), indent=1), encoding="utf-8")
-        os.replace(tmp, path)
+        for row in map_fn(closed_loop_participant, [str(protocol_path)] * k, [overrides] * k, [seed] * k, todo):
+            cache.rows[row["participant"]] = row
+            cache.rows = dict(sorted(cache.rows.items()))
+            tmp = path.with_suffix(f".tmp{os.getpid()}")  # written after every participant: an interrupted build
+            tmp.write_text(json.dumps(cache.to_json(), indent=1), encoding="utf-8")  # keeps what it ran
+            os.replace(tmp, path)
     if not cache.usable:
         raise UserError(f"fast path: no completed closed-loop participant in cache {key[:12]}")
     return cache

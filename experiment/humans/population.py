@@ -61,9 +61,12 @@ class Participant:
     safety_bias: float  # personal offset on the Godspeed items (scale points), -1..1
     surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
     force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
-    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.015..0.08
+    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.03..0.12
     answer_noise: float  # per-answer noise of the Godspeed items (scale points), 0.3..0.9
     comfort_noise: float  # per-answer noise on the comfort line, 8..30
+    # --- drawn last, so adding them kept every earlier draw ---
+    catch_gain: float  # Exp 1 corrective push per N of felt force (over-reaction), 3..10
+    catch_duration_s: float  # Exp 1 duration of the corrective push, 0.08..0.18
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -143,9 +146,11 @@ def _draw(seed: int, participant_id: str) -> Participant:
     s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
     q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
     r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)
-    tol = _lognormal(rng, 0.04, 0.3, 0.015, 0.08)
+    tol = _lognormal(rng, 0.07, 0.3, 0.03, 0.12)
     a_noise = _normal(rng, 0.6, 0.12, 0.3, 0.9)
     c_noise = _normal(rng, 18.0, 5.0, 8.0, 30.0)
+    catch_gain = _lognormal(rng, 6.0, 0.2, 3.0, 10.0)
+    catch_s = _normal(rng, 0.12, 0.02, 0.08, 0.18)
     return Participant(
         participant_id=participant_id,
         seed=int(seed),
@@ -170,4 +175,6 @@ def _draw(seed: int, participant_id: str) -> Participant:
         tolerance_m=tol,
         answer_noise=a_noise,
         comfort_noise=c_noise,
+        catch_gain=catch_gain,
+        catch_duration_s=catch_s,
     )
