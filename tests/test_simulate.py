@@ -43,9 +43,27 @@ def test_table_i_as_printed_cannot_reach_a_5_m_step():
 def test_reading_reproduces_fig5_and_fig6():
     f5, f6 = metrics_of("fig5_reading"), metrics_of("fig6_reading")
     assert f5["final_p"] == pytest.approx(5.0, abs=0.02) and f6["final_p"] == pytest.approx(5.0, abs=0.02)
-    assert 0 < f6["steps_u_at_bound"] <= 20  # paper: 12 steps (1.2 s)
+    assert f6["steps_u_at_bound"] == 16  # the paper's 12 steps are met by fig6_r04, not by this reading
     assert f6["peak_abs_u"] == pytest.approx(5.0)
     assert f6["settling_time_s"] > f5["settling_time_s"]  # tighter force bound, slower settling
+
+
+def test_table_i_intact_with_a_0p4_m_step_gives_fig6s_12_steps():
+    f5, f6 = metrics_of("fig5_r04"), metrics_of("fig6_r04")
+    assert f6["steps_u_at_bound"] == 12  # the paper: "active for 12 steps (1.2 s)"
+    assert f5["steps_u_at_bound"] == 0 and f6["peak_abs_u"] == pytest.approx(5.0)
+    assert f5["final_p"] == pytest.approx(0.4, abs=0.005) and f6["final_p"] == pytest.approx(0.4, abs=0.005)
+    assert f6["rise_time_s"] > f5["rise_time_s"]  # the tighter bound slows the approach to the reference
+
+
+def test_human_force_estimate_is_the_previous_steps_by_default():
+    sc = load_scenario(SIMS / "fig5_r04.yaml")
+    prev, cur = simulate(sc)[0], simulate(sc, "current")[0]
+    assert simulate(sc)[1]["human_estimate"] == "previous"
+    # the push starts at t = 0: with the previous step's force the first solve does not know of it yet
+    k = 0
+    assert prev["u"].iloc[k] != pytest.approx(cur["u"].iloc[k])
+    assert (prev["u"] - cur["u"]).abs().max() > 1e-3
 
 
 def test_fig7_tuning_lowers_the_force_peak_and_reaches_the_bound():

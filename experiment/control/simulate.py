@@ -4,6 +4,12 @@ One axis: the plant (Eq. 4, Table I) driven by u = u_safe of the GPC (the chain 
 the paper's simulations) plus a scripted human force; the measured force is the mutual force u + f_h and the
 estimator subtracts the last u (Sec. III). The reference is previewed over the horizon.
 
+Human-force estimate (``human_estimate``): ``previous`` (default, the paper's "future values of f_h and u are
+constant and equal to the previous step, k-1"): the solve at step k sees the mutual force of step k-1,
+``u_{k-1} + f_h,k-1``, so the MPC learns of a push one step after it starts; ``current``: it sees
+``u_{k-1} + f_h,k`` (the human force of the step being applied). The scenario key sets it per file,
+``phri simulate --human-estimate`` for every file.
+
 Scenario file (YAML)::
 
     name: fig5
@@ -15,6 +21,7 @@ Scenario file (YAML)::
     controller: {dt: 0.1, N: 30, ...}   # GPCParams; the MPC model defaults to the plant
     reference: {type: step, at_s: 0.0, from: 0.0, to: 5.0}
     human: [{start_s: 0.0, duration_s: 3.0, force_N: 1.0}]
+    human_estimate: previous            # or current (see above)
 
 Writes ``DIR/<name>.csv`` (t, r, p, v, u, du, f_h, slack, status), ``DIR/<name>.json`` (metrics) and
 ``DIR/<name>.png`` (plot in the style of the paper's figures).
@@ -40,8 +47,9 @@ from experiment.protocol.yamlpos import read_yaml
 
 SCENARIO_KEYS = {
     "name", "description", "duration_s", "plant", "discretisation", "noise_std", "controller", "reference",
-    "human", "claim", "seed",
+    "human", "claim", "seed", "human_estimate",
 }  # fmt: skip
+HUMAN_ESTIMATES = ("previous", "current")
 
 
 def load_scenario(path: Path) -> dict[str, Any]:
@@ -128,6 +136,8 @@ def _validate_scenario(d: dict[str, Any], path: Path, text: str) -> None:
             if key not in ref:
                 bad(("reference", key), "required")
             number(("reference", key), ref[key], 0.0 if key == "at_s" else None)
+    if "human_estimate" in d and d["human_estimate"] not in HUMAN_ESTIMATES:
+        bad(("human_estimate",), f"must be one of {', '.join(HUMAN_ESTIMATES)}")
     human = d.get("human") or []
     if not isinstance(human, list):
         bad(("human",), "must be a list of pushes {start_s, duration_s, force_N}")
@@ -164,8 +174,12 @@ def human_at(human: list[dict[str, Any]], t: float) -> float:
     return f
 
 
-def simulate(sc: dict[str, Any]) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Run one scenario; returns the per-tick trace and the metrics."""
+def simulate(sc: dict[str, Any], human_estimate: str | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Run one scenario; returns the per-tick trace and the metrics. ``human_estimate`` (previous | current)
+    overrides the scenario's (default previous, see the module docstring)."""
+    estimate = human_estimate or sc.get("human_estimate", "previous")
+    if estimate not in HUMAN_ESTIMATES:
+        raise ValueError(f"human_estimate: must be one of {', '.join(HUMAN_ESTIMATES)}, got {estimate!r}")
     plant_p = AxisParams(**(sc.get("plant") or {}))
     disc = sc.get("discretisation", "euler")
     ctrl = dict(sc.get("controller") or {})
@@ -185,10 +199,12 @@ def simulate(sc: dict[str, Any]) -> tuple[pd.DataFrame, dict[str, Any]]:
     preview = np.zeros((2, N))
     zeros = np.zeros(2)
     u_applied = 0.0
+    fh_prev = 0.0
     for k in range(n):
         fh = human_at(human, t[k])
         y = plant.measure()
-        f_meas = np.array([u_applied + fh, 0.0])  # mutual force of the previous period
+        # mutual force u_{k-1} + f_h as measured: of step k-1 (previous) or with this step's f_h (current)
+        f_meas = np.array([u_applied + (fh_prev if estimate == "previous" else fh), 0.0])
         preview[0] = r_all[k + 1 : k + 1 + N]
         out = chain.step(np.array([y, 0.0]), np.array([plant.v, 0.0]), f_meas, zeros, r_preview=preview)
         u = float(out.u_safe[0])
@@ -197,8 +213,11 @@ def simulate(sc: dict[str, Any]) -> tuple[pd.DataFrame, dict[str, Any]]:
         cols["slack"][k], cols["status"][k] = out.slack, out.solver
         plant.step(u, fh)
         u_applied = u
+        fh_prev = fh
     df = pd.DataFrame(cols)
-    return df, metrics(df, chain.gpc[0].params, sc)
+    m = metrics(df, chain.gpc[0].params, sc)
+    m["human_estimate"] = estimate
+    return df, m
 
 
 def metrics(df: pd.DataFrame, gp: GPCParams, sc: dict[str, Any]) -> dict[str, Any]:
@@ -209,8 +228,13 @@ def metrics(df: pd.DataFrame, gp: GPCParams, sc: dict[str, Any]) -> dict[str, An
     ref = sc["reference"]
     step_at = float(ref.get("at_s", 0.0))
     span = max(abs(float(ref.get("to", 0.0)) - float(ref.get("from", 0.0))), 1e-9)
+    # settling: time after the step until p stays within 2 % of the step size around its final value
     outside = np.nonzero(np.abs(p - final) > 0.02 * span)[0]
     settle = float(t[outside[-1]] + (t[1] - t[0]) - step_at) if outside.size else 0.0
+    # rise: time after the step until p first covers 90 % of the way from the start to the final value
+    p0 = float(ref.get("from", 0.0))
+    reached = np.nonzero((p - p0) * np.sign(final - p0) >= 0.9 * abs(final - p0))[0]
+    rise = float(t[reached[0]] - step_at) if reached.size and abs(final - p0) > 1e-9 else math.nan
     return {
         "name": sc["name"],
         "peak_abs_u": float(np.max(np.abs(u))),
@@ -219,6 +243,7 @@ def metrics(df: pd.DataFrame, gp: GPCParams, sc: dict[str, Any]) -> dict[str, An
         "max_p": float(p.max()),
         "final_p": final,
         "settling_time_s": settle,
+        "rise_time_s": rise,
         "max_input_bound_violation": float(max(np.max(u - gp.u_max), np.max(gp.u_min - u), 0.0)),
         "max_du_bound_violation": float(max(np.max(df["du"] - gp.du_max), np.max(gp.du_min - df["du"]), 0.0)),
         "max_slack": float(df["slack"].max()),
@@ -255,10 +280,10 @@ def plot(df: pd.DataFrame, m: dict[str, Any], sc: dict[str, Any], path: Path) ->
     plt.close(fig)
 
 
-def run_file(path: Path, out: Path) -> dict[str, Any]:
+def run_file(path: Path, out: Path, human_estimate: str | None = None) -> dict[str, Any]:
     sc = load_scenario(path)
     try:
-        df, m = simulate(sc)
+        df, m = simulate(sc, human_estimate)
     except (ValueError, TypeError, KeyError) as exc:
         raise UserError(f"{path}: {exc}") from exc
     out.mkdir(parents=True, exist_ok=True)
@@ -272,16 +297,23 @@ def run_file(path: Path, out: Path) -> dict[str, Any]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", nargs="+", type=Path, help="scenario YAML files (protocols/simulations/*.yaml)")
     p.add_argument("--out", type=Path, default=Path("out/simulations"), help="output folder")
+    p.add_argument(
+        "--human-estimate",
+        choices=HUMAN_ESTIMATES,
+        help="the MPC's human force: of the previous step (the paper, default) or of the current one; "
+        "overrides the scenarios' human_estimate",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     for path in args.scenarios:  # every scenario is checked before anything is written
         load_scenario(path)
     for path in args.scenarios:
-        m = run_file(path, args.out)
+        m = run_file(path, args.out, args.human_estimate)
         print(
             f"{m['name']:<10} peak|u| {m['peak_abs_u']:6.2f} N  at bound {m['steps_u_at_bound']:3d} steps  "
             f"p in [{m['min_p']:6.3f}, {m['max_p']:6.3f}] m  final {m['final_p']:6.3f} m  "
-            f"settle {m['settling_time_s']:5.1f} s  max slack {m['max_slack']:.3g}  -> {args.out / m['name']}.*"
+            f"rise {m['rise_time_s']:4.1f} s  settle {m['settling_time_s']:5.1f} s  "
+            f"max slack {m['max_slack']:.3g}  -> {args.out / m['name']}.*"
         )
     return 0
