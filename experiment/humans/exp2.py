@@ -11,9 +11,11 @@ Equilibrium-point model of the reaching arm (per axis, SI units):
   ``reach_kd_Ns_per_m``).
 * ``e(t) u`` is extra effort when stuck: once the reach is over and the (delayed) handle is still outside the
   target, the participant pushes along the unit vector ``u`` towards the target, with
-  ``de/dt = effort_rate_per_s * strength_N * clip(1 - v_u / push_speed_mps, -1, 1)``, ``0 <= e <= strength``
-  (``v_u`` the delayed handle speed towards the target): the push grows while the handle does not progress at
-  the wanted speed (~0.1 m/s) and eases off when it moves faster; a new goal resets it.
+  ``de/dt = effort_rate_per_s * strength_N * clip(1 - v_u / v_want, -1, 1)`` (times ``EASE_FACTOR`` when
+  negative), ``0 <= e <= strength`` (``v_u`` the delayed handle speed towards the target): the push grows while
+  the handle does not progress at the wanted speed ``v_want`` (``push_speed_mps`` ~0.1 m/s, falling linearly to
+  0 within ``APPROACH_M`` of the target) and eases off faster when it moves faster, so a participant does not
+  fling the handle past the target and around the workspace when the robot gives way; a new goal resets it.
 * The total force is bounded by the participant's strength; motor noise as in :mod:`experiment.humans.arm`.
 
 The human reads the task's ``current_target`` and ``target_xy`` (what the screen shows) on every call; in the
@@ -31,6 +33,9 @@ import numpy as np
 from experiment.humans.arm import DelayLine, MotorNoise, saturate
 from experiment.humans.population import Participant
 from experiment.tasks.exp2 import TargetTask
+
+APPROACH_M = 0.02  # distance to the target below which the wanted approach speed falls off linearly (m)
+EASE_FACTOR = 5.0  # easing off the extra push is this many times faster than building it up
 
 
 def min_jerk(s: float) -> float:
@@ -169,10 +174,14 @@ class Exp2Human:
             if task is not None and d > task.target_radius_m and d > 0.0:
                 ux, uy = dx / d, dy / d
                 if new_tick:
-                    # progress deficit: +1 when stuck, 0 at the wanted speed, < 0 (ease off) when faster
+                    # progress deficit: +1 when stuck, 0 at the wanted speed, < 0 (ease off) when faster; the
+                    # wanted speed falls to zero as the handle nears the target (APPROACH_M), and easing off is
+                    # EASE_FACTOR times faster than pushing harder, so the push does not fling the handle past it
                     toward = ux * self.line.v[i, 0] + uy * self.line.v[i, 1]
-                    deficit = min(1.0, max(-1.0, 1.0 - toward / self.push_speed_mps))
-                    e = self.effort_N + deficit * self.effort_rate * self.strength_N * h
+                    want = self.push_speed_mps * min(1.0, d / APPROACH_M)
+                    deficit = min(1.0, max(-1.0, 1.0 - toward / want)) if want > 0.0 else -1.0
+                    rate = self.effort_rate * self.strength_N * (EASE_FACTOR if deficit < 0.0 else 1.0)
+                    e = self.effort_N + deficit * rate * h
                     self.effort_N = min(max(e, 0.0), self.strength_N)
         if new_tick:
             self.noise.next(self._n)
