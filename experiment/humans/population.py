@@ -53,20 +53,18 @@ class Participant:
     movement_time_s: float  # Exp 2 duration of a centre-out reach (minimum jerk), 0.35..0.9
     effort_rate_per_s: float  # Exp 2 growth of the extra push when stuck (fraction of strength per s), 0.3..1.5
     force_noise_N: float  # motor noise std, 0.05..0.3
-    # --- questionnaire response model (experiment.humans.responses) ---
-    comfort_force_N: float  # robot force rated neither comfortable nor uncomfortable, 7..22
-    comfort_spread_N: float  # force change from neutral to ~ -46 comfort (logistic scale), 6..20
-    comfort_bias: float  # personal offset on the comfort line, -40..40
-    expected_force_N: float  # force the participant expects from such a device (surprise is about it), 5..30
-    safety_bias: float  # personal offset on the Godspeed items (scale points), -1..1
-    surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
-    force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
-    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.03..0.12
-    answer_noise: float  # per-answer noise of the Godspeed items (scale points), 0.3..0.9
-    comfort_noise: float  # per-answer noise on the comfort line, 8..30
-    # --- drawn last, so adding them kept every earlier draw ---
     catch_gain: float  # Exp 1 corrective push per N of felt force (over-reaction), 3..10
     catch_duration_s: float  # Exp 1 duration of the corrective push, 0.08..0.18
+    # --- questionnaire response model (experiment.humans.responses), drawn from the population's own stream ---
+    comfort_bias: float  # personal offset on the comfort line (points), -45..45
+    comfort_gain: float  # personal scale of the comfort change with force, 0.4..2.0
+    comfort_noise: float  # per-answer noise on the comfort line (points), 10..70
+    safety_bias: float  # personal offset on anxious/relaxed and agitated/calm (scale points), -1..1
+    surprise_bias: float  # personal offset on quiescent/surprised (scale points), -1..1
+    state_noise: float  # per-condition state shared by the Godspeed items (scale points, sd), 0..1.5
+    answer_noise: float  # per-answer noise of the Godspeed items (scale points), 0.1..1.5
+    force_rating_bias: float  # personal offset of the Exp 1 latent rating (log N), -0.6..0.6
+    tolerance_m: float  # Exp 1 peak position disturbance felt as "not controllable", 0.04..0.15
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -88,7 +86,6 @@ PARAMETER_NAMES: tuple[str, ...] = tuple(
 #: Named populations: each names the distributions of the questionnaire response-model parameters (the motor
 #: parameters, which the closed loop uses, are common to all of them, so a closed-loop cache serves every
 #: population). ``paper``: calibrated to the paper's Exp 1 rating split and Exp 2 means and effect sizes.
-POPULATIONS: tuple[str, ...] = ("paper",)
 DEFAULT_POPULATION = "paper"
 
 
@@ -107,12 +104,14 @@ def draw_participant(
 ) -> Participant:
     """Draw the individual parameters of ``participant_id`` under the study ``seed`` from ``population``.
 
-    The draw order is fixed (changing it changes every participant): arm, motor control, strength, reaching,
-    noise, then the response-model parameters. ``overrides`` fixes named parameters for everyone (e.g.
-    ``{"strength_N": 30.0}``) after the draw, so the other parameters stay the same.
+    The draw order is fixed (changing it changes every participant): the motor parameters (arm, motor control,
+    strength, reaching, noise, Exp 1 corrective push) from one stream, the response-model parameters from the
+    population's own stream (:data:`RESPONSE_DISTRIBUTIONS`), so populations share every motor parameter.
+    ``overrides`` fixes named parameters for everyone (e.g. ``{"strength_N": 30.0}``) after the draw, so the
+    other parameters stay the same.
     """
     check_population(population)
-    part = _draw(seed, participant_id)
+    part = _draw(seed, participant_id, population)
     if overrides:
         for name, val in overrides.items():
             if name not in PARAMETER_NAMES:
@@ -123,7 +122,28 @@ def draw_participant(
     return part
 
 
-def _draw(seed: int, participant_id: str) -> Participant:
+#: Response-parameter distributions of each population: name -> parameter -> (kind, centre, spread, lo, hi),
+#: kind ``normal`` (mean, sd) or ``lognormal`` (median, sigma of the log); clipped to [lo, hi]. ``paper`` is
+#: fitted by ``scripts/calibrate_exp2.py`` (Exp 2 effect sizes) and ``scripts/calibrate_exp1.py`` (Exp 1).
+RESPONSE_DISTRIBUTIONS: dict[str, dict[str, tuple[str, float, float, float, float]]] = {
+    "paper": {
+        "comfort_bias": ("normal", 0.0, 15.0, -45.0, 45.0),
+        "comfort_gain": ("lognormal", 1.0, 0.25, 0.4, 2.0),
+        "comfort_noise": ("normal", 40.0, 4.0, 10.0, 70.0),
+        "safety_bias": ("normal", 0.0, 0.35, -1.0, 1.0),
+        "surprise_bias": ("normal", 0.0, 0.3, -1.0, 1.0),
+        "state_noise": ("normal", 0.8, 0.08, 0.0, 1.5),
+        "answer_noise": ("normal", 0.6, 0.06, 0.1, 1.5),
+        "force_rating_bias": ("normal", 0.0, 0.25, -0.6, 0.6),
+        "tolerance_m": ("lognormal", 0.09, 0.3, 0.04, 0.15),
+    },
+}
+
+
+POPULATIONS: tuple[str, ...] = tuple(RESPONSE_DISTRIBUTIONS)
+
+
+def _draw(seed: int, participant_id: str, population: str = DEFAULT_POPULATION) -> Participant:
     rng = participant_rng(seed, participant_id, "participant")
     k_arm = _lognormal(rng, 400.0, 0.45, 100.0, 1000.0)
     # damping ratio ~0.4..1.0 of arm + handle (~3.5 kg together) around the arm's own stiffness
@@ -131,50 +151,23 @@ def _draw(seed: int, participant_id: str) -> Participant:
     delay = _normal(rng, 0.17, 0.03, 0.10, 0.25)
     # the delayed active loop stays stable only well below the arm's own stiffness: ratio 0.1..0.4
     ratio = _normal(rng, 0.25, 0.08, 0.1, 0.4)
-    kp_c = ratio * k_arm
-    kd_c = ratio * d_arm
-    strength = _normal(rng, 42.0, 8.0, 20.0, 60.0)
-    kp_r = _lognormal(rng, 260.0, 0.3, 150.0, 500.0)
-    kd_r = _lognormal(rng, 28.0, 0.3, 15.0, 50.0)
-    mt = _lognormal(rng, 0.55, 0.2, 0.35, 0.9)
-    effort = _lognormal(rng, 0.7, 0.35, 0.3, 1.5)
-    noise = _lognormal(rng, 0.12, 0.4, 0.05, 0.3)
-    comfort_f = _lognormal(rng, 12.5, 0.2, 7.0, 22.0)
-    spread = _lognormal(rng, 11.0, 0.2, 6.0, 20.0)
-    c_bias = _normal(rng, 0.0, 15.0, -40.0, 40.0)
-    expected = _lognormal(rng, 12.5, 0.3, 5.0, 30.0)
-    s_bias = _normal(rng, 0.0, 0.35, -1.0, 1.0)
-    q_bias = _normal(rng, 0.0, 0.3, -1.0, 1.0)
-    r_bias = _normal(rng, 0.0, 0.25, -0.6, 0.6)
-    tol = _lognormal(rng, 0.07, 0.3, 0.03, 0.12)
-    a_noise = _normal(rng, 0.6, 0.12, 0.3, 0.9)
-    c_noise = _normal(rng, 18.0, 5.0, 8.0, 30.0)
-    catch_gain = _lognormal(rng, 6.0, 0.2, 3.0, 10.0)
-    catch_s = _normal(rng, 0.12, 0.02, 0.08, 0.18)
-    return Participant(
-        participant_id=participant_id,
-        seed=int(seed),
-        arm_stiffness_N_per_m=k_arm,
-        arm_damping_Ns_per_m=d_arm,
-        reaction_delay_s=delay,
-        correction_kp_N_per_m=kp_c,
-        correction_kd_Ns_per_m=kd_c,
-        strength_N=strength,
-        reach_kp_N_per_m=kp_r,
-        reach_kd_Ns_per_m=kd_r,
-        movement_time_s=mt,
-        effort_rate_per_s=effort,
-        force_noise_N=noise,
-        comfort_force_N=comfort_f,
-        comfort_spread_N=spread,
-        comfort_bias=c_bias,
-        expected_force_N=expected,
-        safety_bias=s_bias,
-        surprise_bias=q_bias,
-        force_rating_bias=r_bias,
-        tolerance_m=tol,
-        answer_noise=a_noise,
-        comfort_noise=c_noise,
-        catch_gain=catch_gain,
-        catch_duration_s=catch_s,
-    )
+    motor: dict[str, float] = {
+        "arm_stiffness_N_per_m": k_arm,
+        "arm_damping_Ns_per_m": d_arm,
+        "reaction_delay_s": delay,
+        "correction_kp_N_per_m": ratio * k_arm,
+        "correction_kd_Ns_per_m": ratio * d_arm,
+        "strength_N": _normal(rng, 42.0, 8.0, 20.0, 60.0),
+        "reach_kp_N_per_m": _lognormal(rng, 260.0, 0.3, 150.0, 500.0),
+        "reach_kd_Ns_per_m": _lognormal(rng, 28.0, 0.3, 15.0, 50.0),
+        "movement_time_s": _lognormal(rng, 0.55, 0.2, 0.35, 0.9),
+        "effort_rate_per_s": _lognormal(rng, 0.7, 0.35, 0.3, 1.5),
+        "force_noise_N": _lognormal(rng, 0.12, 0.4, 0.05, 0.3),
+        "catch_gain": _lognormal(rng, 6.0, 0.2, 3.0, 10.0),
+        "catch_duration_s": _normal(rng, 0.12, 0.02, 0.08, 0.18),
+    }
+    resp: dict[str, float] = {}
+    rrng = participant_rng(seed, participant_id, "response-parameters", population)
+    for name, (kind, centre, spread, lo, hi) in RESPONSE_DISTRIBUTIONS[population].items():
+        resp[name] = (_normal if kind == "normal" else _lognormal)(rrng, centre, spread, lo, hi)
+    return Participant(participant_id=participant_id, seed=int(seed), **motor, **resp)

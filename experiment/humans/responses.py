@@ -7,32 +7,36 @@ defined in ``questionnaires/*.yaml`` (e.g. ``quiescent_surprised`` 5 = surprised
 
 Exp 2 (Godspeed V and comfort). What the participant feels is the device *pushing back*: ``F`` is
 ``resist_force_N``, the largest per-axis magnitude of the robot's own force (the MPC output ``u_safe``, trace
-columns ``usx, usy``), which is what the condition's (per-axis) force limit bounds. (The peak *interaction*
-force is dominated by accelerating the rendered 40 kg mass and separates the low conditions poorly; it is
-reported but not used.)
-``B`` is the fraction of targets missed (the device felt like a solid body). With participant parameters from
+columns ``usx, usy``), which is what the condition's (per-axis) force limit bounds (at 250 N the robot resists
+with whatever the participant pushes). ``B`` is the fraction of targets missed (the device felt like a solid
+body). Per measure a population curve ``mu(F)`` interpolates :data:`EXP2_CURVES` linearly in ``ln F`` between
+the anchor forces :data:`EXP2_ANCHORS_N` (constant beyond them); with participant parameters from
 :class:`~experiment.humans.population.Participant`:
 
-    S         = 1 / (1 + exp(-(F - comfort_force_N) / comfort_spread_N))     felt intensity, 0..1
-    comfort   = 100 (1 - 2 S) - 10 B + comfort_bias + N(0, comfort_noise)      clipped to -100..100, integer
-    relaxed   = 4.69 - 2.2 S           + safety_bias  + N(0, answer_noise)     anxious(1)..relaxed(5)
-    calm      = 3.35 - 0.5 S - 0.6 B   + safety_bias  + N(0, answer_noise)     agitated(1)..calm(5)
-    surprised = 2.5 + 0.5 |ln(F / expected_force_N)| + 0.4 B + surprise_bias + N(0, answer_noise)
+    comfort   = mu_c(12.5) + comfort_gain (mu_c(F) - mu_c(12.5)) + m_c B + comfort_bias + N(0, comfort_noise)
+    relaxed   = mu_r(F) + m_r B + safety_bias  + s + N(0, answer_noise)      anxious(1)..relaxed(5)
+    calm      = mu_k(F) + m_k B + safety_bias  + s + N(0, answer_noise)      agitated(1)..calm(5)
+    surprised = mu_q(F) + m_q B + surprise_bias - s + N(0, answer_noise)     quiescent(1)..surprised(5)
 
-each Godspeed item rounded and clipped to 1..5. Surprise is about the mismatch with the force the participant
-expected (median 12.5 N), so it is lowest near the identified force (as in the paper) and rises for much weaker
-or stronger devices. Calibrated so that resisting forces of 6.25, 12.5, 25 N and a blocked ~45 N (at 250 N the
-robot resists with whatever the participant pushes, up to their strength) give condition means near the
-paper's (comfort 27, -1, -56, -80; perceived safety 3.46, 3.38, 3.00, lowest at 250 N).
+``s ~ N(0, state_noise)`` is the participant's state after this condition, shared by the three Godspeed items
+(a tense participant is less relaxed, less calm and more surprised at once; it is what makes perceived safety,
+their mean, vary as much as the paper's F values imply). Comfort is rounded and clipped to -100..100, each
+Godspeed item rounded and clipped to 1..5. The curves and the noise levels are fitted by
+``scripts/calibrate_exp2.py`` to the paper's condition means (comfort 27.00, -0.64, -56.43, -80.07; perceived
+safety 3.46, 3.38, 3.00, ~2.43) and effect sizes (|d_z| = sqrt(F / n) of every Table II cell) over the closed
+loop's experiences; docs/tasks-and-humans.md prints the fit.
 
 Exp 1 (force rating 1 weak, 2 normal, 3 high, 4 too high): a latent ``L = ln F + force_rating_bias + N(0, 0.2)``
-is cut at ln 4.5, ln 7 and ln 16 N; a peak position disturbance above the participant's ``tolerance_m`` (the
-handle was not controllable) makes the answer 4. With the simulated Exp 1 humans (peak force ~1.05 x the pulse
-peak) about 2/3 of the participants rate the 8 N condition "high", as in the paper.
+(``F`` the peak interaction force, which the simulated participants' own corrective push makes about three times
+the pulse) is cut at :data:`EXP1_CUTS_N`; a peak position disturbance above the participant's ``tolerance_m``
+(the handle was not controllable) makes the answer 4. Fitted by ``scripts/calibrate_exp1.py`` so that about
+64 % rate the 8 N condition "high" and most rate the 4 N one weak or normal, as in the paper.
 
-Missing answers: each Godspeed item is skipped with probability ``missing_item_prob``; the comfort line and the
-force rating are required by their instruments, so their missing probabilities default to 0 (set them to model
-a lost sheet). All draws come from the ``rng`` the caller passes, in a fixed order.
+Missing answers (:class:`ResponseConfig`, the population's default from :func:`population_config`): the
+``paper`` population loses a comfort answer with probability 0.033 per condition, so that 1 - (1 - 0.033)^4 =
+1/8 of the participants miss at least one and the comfort analysis keeps 14 of 16 (the paper's F(3,39) and
+F(1,13)), and no Godspeed item (its columns have n = 16). All draws come from the ``rng`` the caller passes,
+in a fixed order.
 """
 
 from __future__ import annotations
@@ -76,22 +80,39 @@ def _need(summary: Mapping[str, Any], key: str) -> float:
     return val
 
 
+#: Anchor forces (N) of the Exp 2 population curves (interpolated linearly in ln F).
+EXP2_ANCHORS_N = (6.25, 12.5, 25.0, 50.0)
+#: Population curves: latent mean of each measure at the anchor forces (fitted by scripts/calibrate_exp2.py).
+EXP2_CURVES: dict[str, tuple[float, float, float, float]] = {
+    "comfort": (35.0, 0.0, -65.0, -100.0),
+    "anxious_relaxed": (3.9, 3.5, 2.8, 2.7),
+    "agitated_calm": (3.4, 3.35, 3.15, 2.6),
+    "quiescent_surprised": (2.7, 2.5, 2.8, 3.2),
+}
+#: Effect of the miss fraction B (0..1) on each latent (points per unit B).
+EXP2_MISS = {"comfort": -10.0, "anxious_relaxed": 0.0, "agitated_calm": -0.3, "quiescent_surprised": 0.3}
+EXP2_ITEMS = ("anxious_relaxed", "agitated_calm", "quiescent_surprised")
+_LOG_ANCHORS = np.log(EXP2_ANCHORS_N)
+
+
+def exp2_curve(measure: str, F: float) -> float:
+    """The population curve ``mu(F)`` of ``measure`` at robot force ``F`` (N)."""
+    return float(np.interp(math.log(max(F, 1e-3)), _LOG_ANCHORS, EXP2_CURVES[measure]))
+
+
 def exp2_latents(summary: Mapping[str, Any], part: Participant) -> dict[str, float]:
-    """Noise-free latent answers of :func:`respond_exp2` (before rounding, clipping and missingness)."""
+    """Noise-free latent answers of :func:`respond_exp2` (before the state, noise, rounding, clipping and
+    missingness)."""
     F = max(_need(summary, "resist_force_N"), 1e-3)
     n = _need(summary, "hits") + _need(summary, "misses")
     B = _need(summary, "misses") / n if n > 0 else 0.0
-    S = 1.0 / (1.0 + math.exp(-(F - part.comfort_force_N) / part.comfort_spread_N))
-    return {
-        "comfort": 100.0 * (1.0 - 2.0 * S) - 10.0 * B + part.comfort_bias,
-        "anxious_relaxed": 4.69 - 2.2 * S + part.safety_bias,
-        "agitated_calm": 3.35 - 0.5 * S - 0.6 * B + part.safety_bias,
-        "quiescent_surprised": 2.5 + 0.5 * abs(math.log(F / part.expected_force_N)) + 0.4 * B + part.surprise_bias,
-    }
-
-
-def _item(latent: float, noise: float, rng: np.random.Generator) -> int:
-    return int(min(5, max(1, round(latent + noise * rng.standard_normal()))))
+    c_ref = exp2_curve("comfort", 12.5)
+    out = {"comfort": c_ref + part.comfort_gain * (exp2_curve("comfort", F) - c_ref) + EXP2_MISS["comfort"] * B}
+    out["comfort"] += part.comfort_bias
+    for item in EXP2_ITEMS:
+        bias = part.surprise_bias if item == "quiescent_surprised" else part.safety_bias
+        out[item] = exp2_curve(item, F) + EXP2_MISS[item] * B + bias
+    return out
 
 
 def respond_exp2(
@@ -100,9 +121,11 @@ def respond_exp2(
     """Godspeed V items (1..5) and the comfort continuum (-100..100) after an Exp 2 condition."""
     cfg = config or ResponseConfig()
     lat = exp2_latents(summary, part)
+    state = part.state_noise * rng.standard_normal()
     godspeed: dict[str, float | int | None] = {}
-    for item in ("anxious_relaxed", "agitated_calm", "quiescent_surprised"):
-        val = _item(lat[item], part.answer_noise, rng)
+    for item in EXP2_ITEMS:
+        shared = -state if item == "quiescent_surprised" else state
+        val = int(min(5, max(1, round(lat[item] + shared + part.answer_noise * rng.standard_normal()))))
         godspeed[item] = None if rng.random() < cfg.missing_item_prob else val
     c = lat["comfort"] + part.comfort_noise * rng.standard_normal()
     comfort = int(round(min(100.0, max(-100.0, c))))
@@ -156,7 +179,11 @@ def simulated_participant(
     return part, config
 
 
+#: Missing-answer probabilities of each population (see the module docstring).
+POPULATION_CONFIGS = {"paper": ResponseConfig(missing_item_prob=0.0, missing_comfort_prob=0.033)}
+
+
 def population_config(population: str) -> ResponseConfig:
     """The missing-answer probabilities of a named population."""
     check_population(population)
-    return ResponseConfig()
+    return POPULATION_CONFIGS[population]
