@@ -37,6 +37,45 @@ PRINTED = {
 }
 #: Omnibus results quoted in the text (Sec. V.C.3): comfort and perceived safety.
 TEXT_OMNIBUS = {"comfort": (3, 45, 5.88, "p < .01"), "perceived_safety": (3, 45, 5.88, "p < .01")}
+#: Condition means given in the text (Sec. V.C.3); perceived safety gives none for (d).
+TEXT_MEANS = {"comfort": (27.00, -0.64, -56.43, -80.07), "perceived_safety": (3.46, 3.38, 3.00)}
+CONDITIONS = ("a", "b", "c", "d")
+
+
+def pooled_error(means: dict[str, float], n: int, F: dict[str, float]) -> float:
+    """The error mean square of a one-way RM-ANOVA implied by paired contrasts: each contrast x-y with
+    F(1, n-1) = n (m_x - m_y)^2 / s^2 gives the variance of the differences s^2 = n D^2 / F; under sphericity
+    s^2 = 2 MS_error, so MS_error is estimated as the mean of n D^2 / (2 F) over the contrasts."""
+    return float(np.mean([n * (means[c[0]] - means[c[2]]) ** 2 / (2.0 * F[c]) for c in F]))
+
+
+def implied_omnibus_F(means: dict[str, float], n: int, F: dict[str, float]) -> float:
+    """Omnibus F(k-1, (k-1)(n-1)) = [n sum_j (m_j - m)^2 / (k-1)] / MS_error with MS_error from
+    :func:`pooled_error`."""
+    m = np.array([means[c] for c in CONDITIONS])
+    ms_cond = n * float(((m - m.mean()) ** 2).sum()) / (len(m) - 1)
+    return ms_cond / pooled_error(means, n, F)
+
+
+def printed_F(measure: str) -> dict[str, float]:
+    """The printed contrast F values of ``measure`` by contrast."""
+    i = MEASURES.index(measure)
+    return {c: PRINTED[c][i][0] for c in CONTRASTS}
+
+
+def implied_mean_d() -> float:
+    """The perceived-safety mean of (d) for which :func:`implied_omnibus_F` equals the text's F(3,45) = 5.88,
+    given the text's means of (a)-(c) and the printed contrasts (n = 16)."""
+    from scipy.optimize import brentq
+
+    F = printed_F("perceived_safety")
+    a, b, c = TEXT_MEANS["perceived_safety"]
+    target = TEXT_OMNIBUS["perceived_safety"][2]
+
+    def gap(d: float) -> float:
+        return implied_omnibus_F({"a": a, "b": b, "c": c, "d": d}, 16, F) - target
+
+    return float(brentq(gap, 1.0, c - 1e-6))
 
 
 def printed_table() -> pd.DataFrame:
@@ -52,7 +91,8 @@ def printed_table() -> pd.DataFrame:
             rows.append({"measure": m, "contrast": c, "header_df": f"F({df1},{df2})", "n": n, "F": F, "label": label})
         holm = _holm(np.array(p_raw))
         for r, p, ph in zip(rows[-6:], p_raw, holm, strict=True):
-            r.update(p=p, p_holm=ph, label_from_p=format_p(p), label_holm=format_p(ph))
+            pb = min(1.0, 6 * p)
+            r.update(p=p, p_holm=ph, p_bonf=pb, label_from_p=format_p(p), label_holm=format_p(ph))
     return pd.DataFrame(rows)
 
 
@@ -97,12 +137,31 @@ def notes() -> str:
         "p < .01: the same numbers. Comfort has n = 14 (Table II's own header says 39 = 3 x 13), so its omnibus",
         "F must carry df (3, 39), not (3, 45); the comfort sentence repeats the perceived-safety result. With",
         "comfort contrasts as large as those printed (F(1,13) from 6.90 to 33.44 for the three contrasts against",
-        "(d)), an omnibus F of 5.88 for comfort would also be surprisingly small. On the shared fixture the",
-        "pipeline gives:",
+        "(d)), an omnibus F of 5.88 for comfort would also be surprisingly small.",
+        "",
+    ]
+    cm = dict(zip(CONDITIONS, TEXT_MEANS["comfort"], strict=True))
+    f_c = implied_omnibus_F(cm, 14, printed_F("comfort"))
+    d_ps = implied_mean_d()
+    ps = dict(zip(CONDITIONS, (*TEXT_MEANS["perceived_safety"], d_ps), strict=True))
+    ms_ps = pooled_error(ps, 16, printed_F("perceived_safety"))
+    out += [
+        "What the printed contrasts imply instead. Each contrast x-y with F(1, n-1) = n D^2 / s^2 gives the",
+        "variance of its differences, s^2 = n D^2 / F (D the difference of the text's means); under sphericity",
+        "s^2 = 2 MS_error, so the mean of n D^2 / (2 F) over the six contrasts estimates the omnibus error term, and",
+        "F(3, 3(n-1)) = [n sum_j (m_j - m)^2 / 3] / MS_error:",
+        "",
+        f"- **comfort** (means 27.00, -0.64, -56.43, -80.07; n = 14): MS_error = "
+        f"{pooled_error(cm, 14, printed_F('comfort')):.0f},",
+        f"  implied omnibus **F(3,39) = {f_c:.1f}** (p = {stats.f.sf(f_c, 3, 39):.1e}), not 5.88;",
+        "- **perceived safety**: the text gives no mean for (d); with the same estimate, the (d) mean for which",
+        f"  the omnibus F is the text's 5.88 is **{d_ps:.2f}** (MS_error {ms_ps:.3f}), below the scale midpoint 3, as",
+        '  the text says ("significantly lower perceived safety compared to all the others").',
         "",
     ]
     res = analyze_study(read_ratings_csv(FIXTURE)) if FIXTURE.exists() else None
     if res is not None:
+        out += ["On the shared fixture the pipeline gives:", ""]
         om = res["omnibus"].set_index("measure")
         out += ["| Measure | n | omnibus |", "|---|---|---|"]
         for m, lab in zip(MEASURES, LABELS, strict=True):
@@ -112,7 +171,7 @@ def notes() -> str:
             )
         out += ["", "(fixture: synthetic data, so only the structure, not the values, is comparable to the paper.)", ""]
     out += [
-        "## 3. The printed p labels against the printed F, and what Holm changes",
+        "## 3. The printed p labels against the printed F, and what Holm and Bonferroni change",
         "",
         "p recomputed from each printed F with df (1, n - 1), n from the header; Holm over the six contrasts of",
         "each measure. `label` is as printed; `from F` is the paper's notation for the recomputed p.",
@@ -144,6 +203,18 @@ def notes() -> str:
     out += [
         f"- {LABELS[MEASURES.index(r.measure)]} ({r.contrast}): p = {r.p:.4f} -> Holm {r.p_holm:.4f}"
         for r in lost.itertuples()
+    ] or ["- none"]
+    lost_b = pt[sig & (pt["p_bonf"] >= 0.05)]
+    out += [
+        "",
+        f"Under Bonferroni (p x 6 within each measure), {int((pt['p_bonf'] < 0.05).sum())} remain significant; "
+        "these lose significance:",
+        "",
+    ]
+    out += [
+        f"- {LABELS[MEASURES.index(r.measure)]} ({r.contrast}): p = {r.p:.4f} -> Bonferroni {r.p_bonf:.4f}"
+        + ("" if r.p_holm >= 0.05 else " (Holm keeps it)")
+        for r in lost_b.itertuples()
     ] or ["- none"]
     if res is not None:
         t2 = res["table2"]

@@ -35,3 +35,15 @@ def test_transcription_matches_paper() -> None:
         line = next(ln for ln in text.splitlines() if ln.startswith(f"({a})–({b})"))
         got = re.findall(r"\t([\d.]+)\t(<i>n\.s\.</i>|[<=] [\d.]+)", line)
         assert [(float(F), lab.replace("<i>", "").replace("</i>", "")) for F, lab in got] == cells
+
+
+def test_what_table_ii_implies() -> None:
+    comfort = dict(zip("abcd", paper_notes.TEXT_MEANS["comfort"], strict=True))
+    f = paper_notes.implied_omnibus_F(comfort, 14, paper_notes.printed_F("comfort"))
+    assert f == pytest.approx(21.8, abs=0.05)  # not the 5.88 the text repeats from perceived safety
+    d = paper_notes.implied_mean_d()
+    assert 2.3 < d < 2.5  # below every other condition's mean and the scale midpoint
+    ps = dict(zip("abcd", (*paper_notes.TEXT_MEANS["perceived_safety"], d), strict=True))
+    assert paper_notes.implied_omnibus_F(ps, 16, paper_notes.printed_F("perceived_safety")) == pytest.approx(5.88)
+    pt = paper_notes.printed_table()
+    assert int((pt["p_bonf"] < 0.05).sum()) == 7 and int((pt["p_holm"] < 0.05).sum()) == 9
