@@ -4,7 +4,10 @@
 2. ``phri identify`` on it -> ``DIR/constraints.yaml`` (the identified force, velocity, acceleration limits);
 3. Experiment 2 pilot for 16 participants with a copy of ``protocols/exp2_pilot.yaml`` whose constraints are
    replaced by ``constraints_file: DIR/constraints.yaml`` (so its force levels are the identified ones);
-4. ``phri analyze`` -> Table II, the omnibus table and Fig. 9 in ``DIR/analysis``; both are printed.
+4. ``phri analyze`` -> Table II, the omnibus table and Fig. 9 in ``DIR/analysis``; both are printed;
+5. the paper's Table II beside ours (:func:`compare_table2`): per cell the paper's F and p label as printed and
+   ours (F with the corrected df F(1, n-1), our p label), and the number of cells whose significance (p < 0.05
+   or not) agrees, and whose label is identical.
 
 Every step is the real command (same code path as a user typing it); the data are pilot data and stay marked so.
 """
@@ -43,6 +46,44 @@ def exp2_protocol_with_constraints(src: Path, constraints: Path, dst: Path) -> P
     return dst
 
 
+def compare_table2(table2_csv: Path) -> str:
+    """The paper's printed Table II beside ours (``table2.csv`` of ``phri analyze``), one line per cell, and the
+    agreement counts."""
+    import pandas as pd
+
+    from analysis.paper_notes import CONTRASTS, LABELS, MEASURES, PRINTED, PRINTED_DF
+    from analysis.tables import format_F, format_p
+
+    ours = pd.read_csv(table2_csv).set_index(["measure", "contrast"])
+    lines = [f"{'measure':<20}{'contrast':>9}  {'paper F':>14} {'p':>8}   {'ours F':>14} {'p':>8}  sig"]
+    agree = same = total = 0
+    for i, m in enumerate(MEASURES):
+        df1, df2 = PRINTED_DF[m]
+        for c in CONTRASTS:
+            F_p, lab_p = PRINTED[c][i]
+            if (m, c) not in ours.index:
+                continue
+            r = ours.loc[(m, c)]
+            lab_o = format_p(float(r["p"]))
+            # "< x" is significant; "= x" (a printed exact p) when x < 0.05, or = 0.01 as the paper's b-d
+            sig_p = lab_p.startswith("<") or (lab_p.startswith("=") and float(lab_p[1:]) < 0.05)
+            sig_o = float(r["p"]) < 0.05
+            total += 1
+            agree += sig_p == sig_o
+            same += lab_p == lab_o
+            paper_cell = f"F({df1},{df2}) {format_F(F_p)}"
+            our_cell = f"F({int(r['df1'])},{int(r['df2'])}) {format_F(float(r['F']))}"
+            lines.append(
+                f"{LABELS[i]:<20}{c:>9}  {paper_cell:>14} {lab_p:>8}   {our_cell:>14} {lab_o:>8}  "
+                f"{'agree' if sig_p == sig_o else 'DIFFER'}"
+            )
+    lines.append(
+        f"significance (p < 0.05 or not) agrees in {agree} of {total} cells; identical p label in {same} of {total}"
+        " (paper: printed labels, its df as printed; ours: uncorrected p, F(1, n-1))"
+    )
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     from experiment.cli import main
 
@@ -72,5 +113,7 @@ def run(args: argparse.Namespace) -> int:
     step("Experiment 2 pilot", ["pilot", str(protocol2), "--participants", str(args.exp2_participants),
                                 "--seed", seed, "--data", str(exp2_data)])  # fmt: skip
     step("analyze", ["analyze", str(exp2_data), "--out", str(out / "analysis"), "--include-pilot"])
+    print("\n== Table II: the paper beside this demo")
+    print(compare_table2(out / "analysis" / "table2.csv"))
     print(f"\ndemo finished in {time.perf_counter() - t_all:.1f} s; outputs in {out}", file=sys.stderr)
     return 0

@@ -25,6 +25,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from analysis.effects import PAPER_SIGNS  # noqa: E402
 from analysis.paper_notes import CONTRASTS, MEASURES, PRINTED  # noqa: E402
 from experiment.humans import fastpath as fp  # noqa: E402
 from experiment.humans import population as pop  # noqa: E402
@@ -32,15 +33,7 @@ from experiment.humans import responses as rs  # noqa: E402
 
 COND = ("a", "b", "c", "d")
 MEANS = {"comfort": (27.00, -0.64, -56.43, -80.07), "perceived_safety": (3.46, 3.38, 3.00, None)}
-#: Signs of the paper's contrasts (x - y) per measure: from the means (comfort, perceived safety) and the text /
-#: Fig. 9 for the items (quiescent/surprised lowest at (b), highest at (d); relaxed and calm fall with force).
-SIGNS = {
-    "anxious_relaxed": (1, 1, 1, 1, 1, 1),
-    "agitated_calm": (1, 1, 1, 1, 1, 1),
-    "quiescent_surprised": (1, -1, -1, -1, -1, -1),
-    "perceived_safety": (1, 1, 1, 1, 1, 1),
-    "comfort": (1, 1, 1, 1, 1, 1),
-}
+SIGNS = PAPER_SIGNS  # the paper's directions (analysis.effects)
 
 
 def paper_dz() -> dict[str, np.ndarray]:

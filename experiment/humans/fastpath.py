@@ -60,7 +60,7 @@ import pandas as pd
 from experiment.errors import UserError
 
 CACHE_VERSION = 1
-CACHE_PARTICIPANTS = 40  # closed-loop participants in a default cache
+CACHE_PARTICIPANTS = 16  # closed-loop participants in a default cache
 CACHE_SEED = 900001  # seed of the cached closed-loop participants (distinct from the demo's pilot seeds)
 DEFAULT_FOLDER = Path("out/fastpath")
 FORMAT = "phri-fastpath/1"
