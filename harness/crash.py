@@ -51,15 +51,18 @@ from typing import Any
 
 import numpy as np
 
+import experiment
 from experiment.errors import UserError
+from experiment.rt.clock import PERIOD_S
+from experiment.rt.recorder import MAX_LOST_S
+from experiment.rt.shared_state import FIELDS, INDEX
+from experiment.rt.supervisor import Fault
 
-ROOT = Path(__file__).resolve().parents[2]
+#: the folder the ``experiment`` package under test was imported from: the children import the same code
+PRODUCT_ROOT = Path(experiment.__file__).resolve().parent.parent
 EXPERIMENT = "exp1"
-RATE_HZ = 1000.0
-MAX_LOST_SAMPLES = 1000  # the storage contract: time series flushed in chunks of at most 1 s at 1 kHz
-FAULT_PARENT_LOST = 13  # experiment.rt.supervisor.Fault.PARENT_LOST
-SHM_FIELDS = 23  # len(experiment.rt.shared_state.FIELDS)
-SHM_SEQ, SHM_TICK, SHM_RUNNING, SHM_CONDITION = 0, 2, 14, 15
+RATE_HZ = 1.0 / PERIOD_S
+MAX_LOST_SAMPLES = round(MAX_LOST_S * RATE_HZ)  # the storage contract (experiment.rt.recorder.MAX_LOST_S)
 
 PROTOCOL = """\
 schema: phri-protocol/1
@@ -129,7 +132,7 @@ def child_env() -> dict[str, str]:
         **os.environ,
         "PHRI_RT_REALTIME": "0",
         "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
-        "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        "PYTHONPATH": str(PRODUCT_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
     }
     for k in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
         env.pop(k, None)
@@ -154,7 +157,7 @@ class PhriProcess:
         self.proc = subprocess.Popen(
             argv,
             env=env,
-            cwd=ROOT,
+            cwd=log.parent,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -192,7 +195,7 @@ class PhriProcess:
             for line in Path(f"/proc/{self.pid}/maps").read_text().splitlines():
                 if "/dev/shm/psm_" in line:
                     self.shm_path = Path(line.split()[-1])
-                    self.shm = np.memmap(self.shm_path, dtype="<f8", mode="r", shape=(SHM_FIELDS,))
+                    self.shm = np.memmap(self.shm_path, dtype="<f8", mode="r", shape=(len(FIELDS),))
                     return
 
     def shared_state(self) -> dict[str, float] | None:
@@ -201,13 +204,13 @@ class PhriProcess:
         if a is None:
             return None
         for _ in range(1000):
-            s1 = float(a[SHM_SEQ])
+            s1 = float(a[INDEX["seq"]])
             c = np.array(a)
-            if int(s1) % 2 == 0 and float(a[SHM_SEQ]) == s1:
+            if int(s1) % 2 == 0 and float(a[INDEX["seq"]]) == s1:
                 return {
-                    "tick": float(c[SHM_TICK]),
-                    "running": float(c[SHM_RUNNING]),
-                    "condition": float(c[SHM_CONDITION]),
+                    "tick": float(c[INDEX["tick"]]),
+                    "running": float(c[INDEX["running"]]),
+                    "condition": float(c[INDEX["condition"]]),
                 }
         return None
 
@@ -497,11 +500,11 @@ def check_session(
                 lost = max(0, int(state["tick"]) - last)
                 if kill_target == "protocol" and df is not None and len(df) and last < exp.last_tick[cid]:
                     row = df.iloc[-1]  # the orphaned RT process failed closed: its last tick sent zero force
-                    if not (row["cmdx"] == 0.0 and row["cmdy"] == 0.0 and int(row["fault"]) == FAULT_PARENT_LOST):
+                    if not (row["cmdx"] == 0.0 and row["cmdy"] == 0.0 and int(row["fault"]) == Fault.PARENT_LOST):
                         problems.append(
                             f"{where}: last recorded row after the protocol process died: cmd "
                             f"({row['cmdx']:.3g}, {row['cmdy']:.3g}) N, fault {int(row['fault'])} (expected 0, 0, "
-                            f"{FAULT_PARENT_LOST})"
+                            f"{int(Fault.PARENT_LOST)} {Fault.PARENT_LOST.name})"
                         )
             elif state is not None and state["running"] == 1.0 and int(state["condition"]) != exp.index[cid]:
                 pass  # the RT process was still on a previous condition's tick: nothing of this one recorded

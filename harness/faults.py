@@ -49,8 +49,8 @@ import numpy as np
 
 from experiment.devices.sim import HandleSim
 from experiment.errors import UserError
+from experiment.rt.clock import PERIOD_S
 
-PERIOD_S = 0.001
 WATCHDOG_PERIODS = 50  # firmware watchdog (device periods without a fresh command)
 FORCE_N = 12.5  # per-condition MPC force limit (the experiments' value)
 # protocol process death: the OS closes the dead parent's pipe end (EOF, seen in the next tick's poll) once it has
@@ -169,7 +169,7 @@ def _set_fault(name: str) -> Callable[[Ctx], None]:
 
 def _osqp_max_iter(c: Ctx, n: int) -> None:
     for g in c.chain.gpc:
-        g._osqp.update_settings(max_iter=n)  # noqa: SLF001 - the live OSQP workspace
+        g.update_solver_settings(max_iter=n)  # the live OSQP workspace
 
 
 def _solver_fails(c: Ctx) -> None:
@@ -192,7 +192,7 @@ def _solver_raises(c: Ctx) -> None:
     def boom() -> tuple[bool, Any, int]:
         raise RuntimeError("injected solver crash")
 
-    c.chain.gpc[0]._solve_backend = boom  # noqa: SLF001 - the GPC's own try/except must catch it
+    c.chain.gpc[0].solve_backend = boom  # the GPC's own try/except must catch it
 
 
 def _solver_slow(c: Ctx) -> None:
@@ -231,9 +231,9 @@ def _clear_all(c: Ctx) -> None:
     if "position_step" in c.data:
         chain.position.step = c.data.pop("position_step")
     for g in chain.gpc:
-        g.__dict__.pop("_solve_backend", None)
+        g.__dict__.pop("solve_backend", None)
         if g.params.backend == "osqp":
-            g._osqp.update_settings(max_iter=400)  # noqa: SLF001
+            g.update_solver_settings(max_iter=400)
     chain.set_budget(c.data.get("budget_us", 1e9))
 
 
@@ -693,7 +693,7 @@ def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result
     res = Result(row.key, row.fault, f"can/{row.mode}", row.detected_by, row.expect)
     ctx = _build(row, seed)
     if section is not None:  # a real-time row: the emulator thread beside the loop, as in the RT process
-        section.beside(ctx.fw._thread)  # noqa: SLF001
+        section.beside(ctx.fw.thread)
     try:
         core = ctx.core
         rec = Recorder(None)
@@ -862,7 +862,7 @@ def _host_gone_result(row: Row, ctx: Ctx, drv: _Driver, res: Result) -> Result:
     from experiment.rt.recorder import COL, Recorder
 
     ok_after = False
-    dev2 = CanDevice(interface="virtual", channel=fw._bus_args["channel"])  # noqa: SLF001
+    dev2 = CanDevice(interface="virtual", channel=fw.channel)
     try:
         dev2.open()
         dev2.reset()

@@ -12,7 +12,7 @@ PY=.venv/bin/python
 echo "work folder: $OUT/work (kept), report: $OUT/crash.json"
 "$PY" -c '
 import argparse, sys
-from experiment.bench import crash
+from harness import crash
 p = argparse.ArgumentParser(prog="phri bench crash")
 crash.add_arguments(p)
 sys.exit(crash.run(p.parse_args(sys.argv[1:])))

@@ -8,7 +8,7 @@ repeat="${1:-10}"
 shift || true
 exec .venv/bin/python -c '
 import argparse, sys
-from experiment.bench import faults
+from harness import faults
 p = argparse.ArgumentParser()
 faults.add_arguments(p)
 rc = faults.run(p.parse_args(["--repeat", sys.argv[1], *sys.argv[2:]]))

@@ -348,7 +348,7 @@ def test_realtime_emulator_end_to_end(channel: str) -> None:
     """Real-time clocking: a host loop at ~1 kHz reads fresh samples and its forces are applied. Host and
     emulator threads at SCHED_FIFO where permitted, as in the RT process (a busy CI neighbour starves them)."""
     with rt_section() as rt, FirmwareEmulator(channel, mode="realtime", watchdog_periods=200) as fw:
-        rt.beside(fw._thread)  # noqa: SLF001 - as the RT process places it
+        rt.beside(fw.thread)  # as the RT process places it
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.0008) as dev:
             dev.enable()
             fresh = 0

@@ -127,7 +127,7 @@ def test_fallback_on_exception_non_convergence_and_budget_then_recovers(monkeypa
     def boom():
         raise RuntimeError("injected")
 
-    monkeypatch.setattr(g, "_solve_backend", boom)
+    monkeypatch.setattr(g, "solve_backend", boom)
     assert g.solve(0.0, 0.0, 3.0, 0.0, 0.0) == FALLBACK
     assert "injected" in g.event
     assert g.du == pytest.approx(-2.0)  # decays u = 3 N toward zero at the du limit

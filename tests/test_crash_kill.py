@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.bench.crash import MAX_LOST_SAMPLES, HarnessConfig, Snapshot, check_session, expectation, run_harness
 from experiment.rt.recorder import COL, Recorder
 from experiment.storage.timeseries import read_timeseries
+from harness.crash import MAX_LOST_SAMPLES, HarnessConfig, Snapshot, check_session, expectation, run_harness
 
 
 def test_twenty_seeded_sigkills_lose_no_session_data(tmp_path: Path) -> None:

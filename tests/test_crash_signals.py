@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from experiment.bench.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 from experiment.storage.session import EVENT_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
+from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
 FAULT_ESTOP, FAULT_SIGNAL = 1, 12  # experiment.rt.supervisor.Fault
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from experiment.bench.crash import HarnessConfig, child_env, phri_run_argv, write_inputs
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
+from harness.crash import HarnessConfig, child_env, phri_run_argv, write_inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,8 +15,6 @@ import json
 import numpy as np
 import pytest
 
-from experiment.bench import faults
-from experiment.bench.faults import ROW_KEYS, WATCHDOG_PERIODS, format_matrix, run_matrix
 from experiment.control.chain import ChainConfig, ControlChain
 from experiment.devices.base import DeviceSpec, Sample, Status
 from experiment.devices.sim import SimDevice
@@ -24,6 +22,8 @@ from experiment.errors import UserError
 from experiment.rt.loop import LoopCore
 from experiment.rt.recorder import COL, Recorder
 from experiment.rt.supervisor import Fault, Supervisor, SupervisorConfig
+from harness import faults
+from harness.faults import ROW_KEYS, WATCHDOG_PERIODS, format_matrix, run_matrix
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +160,7 @@ def test_persistent_solver_failure_faults_despite_the_hold_ticks():
     for k in range(200):
         core.tick(k * 1e-3, k)
     for g in chain.gpc:
-        g._osqp.update_settings(max_iter=1)
+        g.update_solver_settings(max_iter=1)
     for k in range(200, 400):
         core.tick(k * 1e-3, k)
     a = rec.array()

@@ -117,7 +117,7 @@ class CvxpyGPC:
 
     def solve(self, p: float, v: float, u_prev: float, f_h: float, r: np.ndarray) -> None:
         ref = self.ref
-        ref._update_vectors(p, v, u_prev, f_h, r)
+        ref.update_vectors(p, v, u_prev, f_h, r)
         self.f.value = ref.f
         self.lb.value = np.clip(ref.lb, -1e6, 1e6)
         self.ub.value = np.clip(ref.ub, -1e6, 1e6)

@@ -349,7 +349,7 @@ class AxisGPC:
         self._ub_u = self.ub[n : n + Nc]
         self._lb_u = self.lb[n : n + Nc]
 
-    def _update_vectors(self, p: float, v: float, u_prev: float, f_h: float, r: float | np.ndarray) -> None:
+    def update_vectors(self, p: float, v: float, u_prev: float, f_h: float, r: float | np.ndarray) -> None:
         """Fill f, ub, lb for this solve; ``r`` is the reference over j = 1..N (array) or held (float)."""
         xi = self._xi5
         xi[0], xi[1], xi[2], xi[3] = p, v, u_prev, f_h
@@ -378,8 +378,8 @@ class AxisGPC:
         t0 = time.perf_counter_ns()
         self.event = ""
         try:
-            self._update_vectors(p, v, u_prev, f_h, r)
-            ok, z, iters = self._solve_backend()
+            self.update_vectors(p, v, u_prev, f_h, r)
+            ok, z, iters = self.solve_backend()
         except Exception as exc:  # a solver that raises must never take the tick down
             ok, z, iters = False, None, 0
             self.event = f"solver exception: {type(exc).__name__}: {exc}"
@@ -421,7 +421,15 @@ class AxisGPC:
         P = self.params
         return min(max(-u_prev, P.du_min), P.du_max)
 
-    def _solve_backend(self) -> tuple[bool, np.ndarray | None, int]:
+    def update_solver_settings(self, **settings: Any) -> None:
+        """Change the live solver's settings (OSQP only, e.g. ``max_iter``); other backends have none to change."""
+        if self.params.backend != "osqp":
+            raise ValueError(f"backend {self.params.backend!r}: no live solver settings (osqp only)")
+        self._osqp.update_settings(**settings)
+
+    def solve_backend(self) -> tuple[bool, np.ndarray | None, int]:
+        """One QP solve on the configured backend from the vectors :meth:`update_vectors` set; returns (ok, z,
+        iterations). :meth:`solve` calls it inside its own try/except."""
         P = self.params
         if P.backend == "daqp":
             d = self._daqp

@@ -34,7 +34,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from typing import Literal
+from typing import Any, Literal
 
 import can
 import numpy as np
@@ -214,6 +214,16 @@ class FirmwareEmulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    @property
+    def thread(self) -> threading.Thread | None:
+        """The emulator's thread while it runs (to place it beside the loop), else None."""
+        return self._thread
+
+    @property
+    def channel(self) -> Any:
+        """The python-can channel the emulator listens on."""
+        return self._bus_args["channel"]
 
     @property
     def seq(self) -> int:

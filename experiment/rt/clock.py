@@ -19,6 +19,8 @@ import ctypes
 import ctypes.util
 import time
 
+#: the loop period of every run, pilot and replay of the studies (s): 1 kHz
+PERIOD_S = 0.001
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 

@@ -177,7 +177,7 @@ class _RTServer:
         it is not preempted by ordinary processes while it holds the GIL the loop needs (priority inversion)."""
         from experiment.rt.realtime import place_beside
 
-        thread = getattr(self.emulator, "_thread", None)
+        thread = self.emulator.thread
         try:
             tid = getattr(thread, "native_id", None)
             others = os.sched_getaffinity(tid) - os.sched_getaffinity(0) if tid is not None else set()

@@ -57,6 +57,8 @@ TRACE_COLUMNS: tuple[tuple[str, str, str], ...] = (
 COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in TRACE_COLUMNS)
 COL: dict[str, int] = {name: i for i, name in enumerate(COLUMN_NAMES)}
 N_COLS = len(TRACE_COLUMNS)
+#: the storage contract: a SIGKILL at any moment loses at most this much of the running condition's trace (s)
+MAX_LOST_S = 1.0
 
 _STOP = None  # writer-thread sentinel
 
