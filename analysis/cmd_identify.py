@@ -21,8 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.identify import constraints_document, force_average, identify, parse_rule, write_constraints
+    from analysis.identify import constraints_document, force_average, identify, parse_rule
     from experiment.errors import UserError
+    from experiment.protocol.constraints import write_constraints
 
     rule = parse_rule(args.rule)
     fig_stem = args.fig or args.out.with_name(args.out.stem + "_fig8")

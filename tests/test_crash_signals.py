@@ -15,11 +15,10 @@ from pathlib import Path
 
 import pytest
 
+from experiment.rt.supervisor import Fault
 from experiment.storage.session import EVENT_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
-
-FAULT_ESTOP, FAULT_SIGNAL = 1, 12  # experiment.rt.supervisor.Fault
 
 
 def start(tmp_path: Path, pid: str = "P01") -> tuple[PhriProcess, Path]:
@@ -65,7 +64,7 @@ def test_signal_during_a_condition_aborts_cleanly(tmp_path: Path, sig: signal.Si
     df = read_timeseries(sdir / att["stem"])
     assert len(df) and df["tick"].iloc[-1] >= tick_at_signal
     assert df["cmdx"].iloc[-1] == 0.0 and df["cmdy"].iloc[-1] == 0.0
-    assert int(df["fault"].iloc[-1]) in (FAULT_ESTOP, FAULT_SIGNAL)
+    assert int(df["fault"].iloc[-1]) in (Fault.ESTOP, Fault.SIGNAL)
     assert [c["status"] for c in meta["conditions"][1:]] == ["pending", "pending"]
     assert c1["status"] != "running"
     kinds = [e["type"] for e in read_tsv(sdir / "events.tsv", EVENT_COLUMNS)]

@@ -9,17 +9,10 @@ import pytest
 import yaml
 from analysis_fixtures import exp1_trace, exp1_tree
 
-from analysis.identify import (
-    DEFAULT_RULE,
-    acceleration,
-    constraints_document,
-    identify,
-    load_constraints,
-    parse_rule,
-    write_constraints,
-)
+from analysis.identify import acceleration, constraints_document, identify, parse_rule
 from experiment.cli import main
 from experiment.errors import UserError
+from experiment.protocol.constraints import DEFAULT_RULE, load_constraints, write_constraints
 
 
 @pytest.fixture(scope="module")

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from experiment.rt.recorder import TRACE_COLUMNS
+from experiment.rt.supervisor import Fault
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
@@ -259,7 +260,7 @@ def test_sigint_aborts_with_zero_force_and_flushed_data(files: dict[str, Path]) 
     df = read_timeseries(sdir / "cond-01_1")
     assert len(df) == c1["attempts"][0]["timing"]["rows"]  # everything recorded is on disk
     assert df["cmdx"].iloc[-1] == 0.0 and df["cmdy"].iloc[-1] == 0.0  # zero force at the end
-    assert df["fault"].iloc[-1] == 1  # the e-stop latched
+    assert df["fault"].iloc[-1] == Fault.ESTOP  # the e-stop latched
     assert c1["attempts"][0]["summary"]["final_command_N"] == 0.0
     kinds = [e["type"] for e in read_tsv(sdir / "events.tsv", EVENT_COLUMNS)]
     assert kinds[-1] == "session_end" and "fault" in kinds

@@ -22,6 +22,7 @@ import yaml
 from pydantic import TypeAdapter, ValidationError
 
 from experiment.errors import UserError
+from experiment.protocol.constraints import load_constraints
 from experiment.protocol.instruments import load_instrument
 from experiment.protocol.schema import (
     EXPERIMENT_TASK,
@@ -100,34 +101,16 @@ def _chain_check(controller: dict[str, Any]) -> str | None:
 
 
 def load_constraints_file(path: Path) -> tuple[ConstraintsFile, str]:
-    """Read and validate a ``phri-constraints/1`` file (JSON or YAML); returns it and its sha256.
-
-    ``analysis.identify.load_constraints`` (the reader of the ``phri identify`` writer) is used when it is
-    importable; otherwise the same keys are checked here, so ``phri check`` works without the analysis package.
-    """
+    """Read and validate a ``phri-constraints/1`` file (JSON or YAML) with the contract's reader
+    (:func:`experiment.protocol.constraints.load_constraints`); returns it and its sha256."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from exc
     sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    try:
-        from analysis.identify import load_constraints
-    except ImportError:
-        load_constraints = None
-    if load_constraints is not None:
-        doc = load_constraints(path)  # raises UserError naming file, line and field
-        keys = ("format", "force_N", "velocity_mps", "acceleration_mps2", "provenance", "rule", "per_condition")
-        return ConstraintsFile.model_validate({k: doc[k] for k in keys if k in doc}), sha
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise UserError(f"{path}:{mark.line + 1 if mark else 1}: invalid JSON/YAML") from exc
-    try:
-        cons = ConstraintsFile.model_validate(raw)
-    except ValidationError as exc:
-        raise _as_user_error(path, text, exc) from exc
-    return cons, sha
+    doc = load_constraints(path)  # raises UserError naming file, line and field
+    keys = ("format", "force_N", "velocity_mps", "acceleration_mps2", "provenance", "rule", "per_condition")
+    return ConstraintsFile.model_validate({k: doc[k] for k in keys if k in doc}), sha
 
 
 def _as_user_error(path: Path, text: str, exc: ValidationError, strip_tag: bool = False) -> UserError:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -35,22 +35,23 @@ from experiment.devices.base import Device, Sample
 from experiment.rt.recorder import COL, N_COLS, Recorder
 from experiment.rt.shared_state import INDEX, SharedState
 from experiment.rt.supervisor import Fault, Supervisor
+from experiment.tasks.base import Task
 
-_C = COL
-
-
-class Task(Protocol):
-    """What the loop needs from a task (Exp 1 pulses, Exp 2 targets)."""
-
-    done: bool
-
-    def reset(self, t0: float) -> None: ...
-
-    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool: ...
-
-    def drain_events(self) -> list[tuple[float, float, str, dict]]: ...
-
-    def publish(self, a: np.ndarray, index: dict[str, int]) -> None: ...
+# the trace columns (experiment.rt.recorder.TRACE_COLUMNS) and shared-state fields (experiment.rt.shared_state.FIELDS)
+# the tick writes, as module-level ints looked up once here
+R_T, R_TICK, R_LATE, R_PX, R_PY, R_VX, R_VY, R_FX, R_FY = (
+    COL[n] for n in ("t", "tick", "late", "px", "py", "vx", "vy", "fx", "fy")
+)
+R_FHX, R_FHY, R_RX, R_RY, R_USX, R_USY, R_PDX, R_PDY = (
+    COL[n] for n in ("fhx", "fhy", "rx", "ry", "usx", "usy", "pdx", "pdy")
+)
+R_UCX, R_UCY, R_CMDX, R_CMDY, R_SOLVER, R_SLACK = (COL[n] for n in ("ucx", "ucy", "cmdx", "cmdy", "solver", "slack"))
+R_SOLVE_US, R_CLIP, R_FAULT, R_STATUS = (COL[n] for n in ("solve_us", "clip", "fault", "status"))
+S_T, S_TICK, S_PX, S_PY, S_VX, S_VY, S_FX, S_FY = (INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy"))
+S_UX, S_UY, S_STATUS, S_FAULT, S_ESTOP, S_RUNNING = (
+    INDEX[n] for n in ("ux", "uy", "status", "fault", "estop", "running")
+)
+S_CONDITION, S_LATE, S_HEARTBEAT = (INDEX[n] for n in ("condition", "late", "heartbeat"))
 
 
 class TimingStats:
@@ -310,57 +311,57 @@ class LoopCore:
         rec = self.recorder
         if rec is not None:
             row = rec.row
-            row[0] = t
-            row[1] = tick
-            row[2] = late
+            row[R_T] = t
+            row[R_TICK] = tick
+            row[R_LATE] = late
             if s is not None:
-                row[3] = s.p[0]
-                row[4] = s.p[1]
-                row[5] = s.v[0]
-                row[6] = s.v[1]
-                row[7] = s.f[0]
-                row[8] = s.f[1]
-                row[26] = s.status
-            row[9] = out.fh[0]
-            row[10] = out.fh[1]
-            row[11] = self.r[0]
-            row[12] = self.r[1]
-            row[13] = out.u_safe[0]
-            row[14] = out.u_safe[1]
-            row[15] = out.p_d[0]
-            row[16] = out.p_d[1]
-            row[17] = out.u_c[0]
-            row[18] = out.u_c[1]
-            row[19] = cmd[0]
-            row[20] = cmd[1]
-            row[21] = out.solver
-            row[22] = out.slack
-            row[23] = out.solve_us
-            row[24] = 1.0 if clip else 0.0
-            row[25] = sup.fault
+                row[R_PX] = s.p[0]
+                row[R_PY] = s.p[1]
+                row[R_VX] = s.v[0]
+                row[R_VY] = s.v[1]
+                row[R_FX] = s.f[0]
+                row[R_FY] = s.f[1]
+                row[R_STATUS] = s.status
+            row[R_FHX] = out.fh[0]
+            row[R_FHY] = out.fh[1]
+            row[R_RX] = self.r[0]
+            row[R_RY] = self.r[1]
+            row[R_USX] = out.u_safe[0]
+            row[R_USY] = out.u_safe[1]
+            row[R_PDX] = out.p_d[0]
+            row[R_PDY] = out.p_d[1]
+            row[R_UCX] = out.u_c[0]
+            row[R_UCY] = out.u_c[1]
+            row[R_CMDX] = cmd[0]
+            row[R_CMDY] = cmd[1]
+            row[R_SOLVER] = out.solver
+            row[R_SLACK] = out.slack
+            row[R_SOLVE_US] = out.solve_us
+            row[R_CLIP] = 1.0 if clip else 0.0
+            row[R_FAULT] = sup.fault
             rec.commit()
         # publish
         st = self.state
         if st is not None:
             a = st.begin()
-            a[1] = t
-            a[2] = tick
+            a[S_T] = t
+            a[S_TICK] = tick
             if s is not None:
-                a[3] = s.p[0]
-                a[4] = s.p[1]
-                a[5] = s.v[0]
-                a[6] = s.v[1]
-                a[7] = s.f[0]
-                a[8] = s.f[1]
-                a[11] = s.status
-            a[9] = cmd[0]
-            a[10] = cmd[1]
-            a[12] = sup.fault
-            a[13] = 1.0 if sup.fault == Fault.ESTOP else 0.0
-            a[14] = 1.0 if self.running else 0.0
-            a[15] = self.condition
-            a[21] = self.stats.late_0p5
-            a[22] = time.monotonic()
+                a[S_PX] = s.p[0]
+                a[S_PY] = s.p[1]
+                a[S_VX] = s.v[0]
+                a[S_VY] = s.v[1]
+                a[S_FX] = s.f[0]
+                a[S_FY] = s.f[1]
+                a[S_STATUS] = s.status
+            a[S_UX] = cmd[0]
+            a[S_UY] = cmd[1]
+            a[S_FAULT] = sup.fault
+            a[S_ESTOP] = 1.0 if sup.fault == Fault.ESTOP else 0.0
+            a[S_RUNNING] = 1.0 if self.running else 0.0
+            a[S_CONDITION] = self.condition
+            a[S_LATE] = self.stats.late_0p5
+            a[S_HEARTBEAT] = time.monotonic()
             if task is not None:
                 task.publish(a, INDEX)
             st.end()
@@ -380,19 +381,6 @@ class LoopCore:
         self.events.extend(sup.drain_events())
         if self.on_fault is not None:
             self.on_fault(sup.fault, sup.cause, self.t)
-
-
-# the trace/shared-state indices used literally in LoopCore.tick (kept literal for speed); checked at import
-assert [_C[n] for n in ("t", "tick", "late", "px", "py", "vx", "vy", "fx", "fy", "fhx", "fhy", "rx", "ry")] == list(
-    range(13)
-)
-assert [_C[n] for n in ("usx", "usy", "pdx", "pdy", "ucx", "ucy", "cmdx", "cmdy", "solver", "slack")] == list(
-    range(13, 23)
-)
-assert (_C["solve_us"], _C["clip"], _C["fault"], _C["status"]) == (23, 24, 25, 26)
-assert [INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy", "ux", "uy", "status")] == list(range(1, 12))
-assert [INDEX[n] for n in ("fault", "estop", "running", "condition")] == [12, 13, 14, 15]
-assert (INDEX["late"], INDEX["heartbeat"]) == (21, 22)
 
 
 def run(

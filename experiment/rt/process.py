@@ -43,6 +43,7 @@ from typing import Any
 
 from experiment.errors import UserError
 from experiment.rt.shared_state import INDEX, SharedState
+from experiment.rt.supervisor import Fault
 
 
 @dataclass
@@ -134,8 +135,6 @@ class _RTServer:
         self.signal_name = signal.Signals(signum).name
 
     def _on_fault(self, code: int, cause: str, t: float) -> None:
-        from experiment.rt.supervisor import Fault
-
         self.send(
             "fault", {"t": t, "code": int(code), "name": Fault(code).name, "cause": cause, "condition": self.condition}
         )
@@ -231,7 +230,7 @@ class _RTServer:
         a[INDEX["running"]] = 0.0
         a[INDEX["condition"]] = -1.0
         a[INDEX["fault"]] = self.core.sup.fault
-        a[INDEX["estop"]] = 1.0 if self.core.sup.fault == 1 else 0.0
+        a[INDEX["estop"]] = 1.0 if self.core.sup.fault == Fault.ESTOP else 0.0
         a[INDEX["ux"]] = 0.0
         a[INDEX["uy"]] = 0.0
         a[INDEX["heartbeat"]] = time.monotonic()
@@ -314,8 +313,6 @@ class _RTServer:
             with gc_pause():
                 reason = run(core, clock, duration_s=spec.duration_s, poll=self._poll)
         except BaseException as exc:  # an exception in the loop itself: fail closed, then report
-            from experiment.rt.supervisor import Fault
-
             core.sup.trip(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}", core.t)
             core._safe_stop()
             if not core._fault_seen:
@@ -345,8 +342,6 @@ class _RTServer:
 
     def _poll(self) -> bool:
         """Between ticks: signals, parent liveness, commands, task events. True ends the condition."""
-        from experiment.rt.supervisor import Fault
-
         if self.pending_stop:  # the fault tick has run (zero force sent, device disabled, data flushed)
             return True
         if self.signal_name:

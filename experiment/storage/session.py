@@ -289,20 +289,6 @@ def _acquire_lock(d: Path) -> int:
     return fd
 
 
-def timing_stats(late_s: np.ndarray, period_s: float = 0.001) -> dict[str, float]:
-    """Per-condition loop timing: tick count, mean/p99/max lateness (s) and overruns (ticks later than a period)."""
-    late = np.asarray(late_s, dtype=float)
-    if late.size == 0:
-        return {"ticks": 0, "late_mean_s": 0.0, "late_p99_s": 0.0, "late_max_s": 0.0, "overruns": 0}
-    return {
-        "ticks": int(late.size),
-        "late_mean_s": float(np.mean(late)),
-        "late_p99_s": float(np.percentile(late, 99)),
-        "late_max_s": float(np.max(late)),
-        "overruns": int(np.count_nonzero(late > period_s)),
-    }
-
-
 def _listed_conditions(protocol_copy: str) -> list[dict[str, Any]]:
     try:
         doc = yaml.safe_load(protocol_copy)

@@ -29,7 +29,7 @@ def _session(tree, protocol: Path, pid: str, stop_after: int | None, answers: Ca
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.ordering import draw
     from experiment.rt.recorder import TRACE_COLUMNS
-    from experiment.storage.session import Session, timing_stats
+    from experiment.storage.session import Session
     from experiment.storage.timeseries import TimeseriesWriter
 
     proto = load_protocol(protocol)
@@ -56,7 +56,7 @@ def _session(tree, protocol: Path, pid: str, stop_after: int | None, answers: Ca
         for inst in proto.questionnaires(cid):
             for item, value in answers(inst).items():
                 s.rating(cid, inst, item, value, shown={}, rt_s=1.0)
-        s.finish_condition(cid, "completed", timing=timing_stats(np.zeros(200)))
+        s.finish_condition(cid, "completed", timing={"period_s": 0.001, "ticks": 200, "skipped": 0, "overruns": 0})
     s.close("completed")
 
 
