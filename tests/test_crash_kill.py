@@ -30,7 +30,7 @@ def test_twenty_seeded_sigkills_lose_no_session_data(tmp_path: Path) -> None:
     assert report.sessions_completed == report.sessions >= 3, detail
     # the kills landed where it matters: most during a condition, both kinds of kill used
     assert report.mid_condition >= 10, detail
-    assert {k.target for k in report.kills} == {"group", "protocol"}, detail
+    assert {k.target for k in report.kills} == {"group", "protocol", "rt"}, detail
     assert 0 < report.max_lost <= MAX_LOST_SAMPLES, detail
     # the orphaned RT process flushes everything: a protocol-process kill loses nothing
     assert all(k.lost_samples in (None, 0) for k in report.kills if k.target == "protocol"), detail

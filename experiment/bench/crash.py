@@ -6,7 +6,9 @@ folder), the RT process, the recorder and the session storage. It kills the run 
 
 - ``group``: the whole process group (protocol process, RT process, resource tracker) at once, the harshest case
   for the data: the recorder's block in memory is lost; or
-- ``protocol``: the protocol process only; the orphaned RT process must notice, zero the force, flush and exit,
+- ``protocol``: the protocol process only; the orphaned RT process must notice, zero the force, flush and exit; or
+- ``rt``: the RT process only (after it is up); the protocol process must notice (pipe EOF), end the session
+  ``faulted`` with the cause and exit on its own within ``RT_NOTICE_S``,
 
 then checks, after every kill:
 
@@ -21,6 +23,9 @@ then checks, after every kill:
    the block after the kill) minus the last tick on disk; must be <= 1000 (1 s of 1 kHz data);
 4. files written before are unchanged (traces byte-identical, TSVs only grown, completed conditions kept);
 5. ``analysis.load.load_sessions(tree, "exp1")`` reads the tree (it is a real, non-pilot tree);
+
+6. no shared-state block (``/dev/shm/phri_*``) of a harness run is left at the end: the survivor or the next start
+   released it (:func:`experiment.rt.shared_state.release_stale`);
 
 and the next run is ``--resume``: it must continue at the first unfinished condition with the stored order. Each
 session is killed up to ``per_session`` times, then resumed to the end and checked complete (every condition
@@ -60,6 +65,8 @@ MAX_LOST_SAMPLES = 1000  # the storage contract: time series flushed in chunks o
 FAULT_PARENT_LOST = 13  # experiment.rt.supervisor.Fault.PARENT_LOST
 SHM_FIELDS = 23  # len(experiment.rt.shared_state.FIELDS)
 SHM_SEQ, SHM_TICK, SHM_RUNNING, SHM_CONDITION = 0, 2, 14, 15
+RT_NOTICE_S = 5.0  # an RT-process kill: the protocol process ends the session and exits within this (s)
+TARGETS = ("group", "protocol", "rt")
 
 PROTOCOL = """\
 schema: phri-protocol/1
@@ -89,7 +96,7 @@ class HarnessConfig:
     seed: int = 1
     workdir: Path | None = None  # None: a temporary folder, removed at the end unless keep
     keep: bool = False
-    mode: str = "mixed"  # group | protocol | mixed (seeded 50/50 per kill)
+    mode: str = "mixed"  # group | protocol | rt | mixed (seeded, one of the three per kill)
     per_session: int = 4  # kills per session before it is resumed to the end
     n_pulses: int = 2
     interval_s: float = 0.5
@@ -187,10 +194,10 @@ class PhriProcess:
 
     def _map_shared_state(self) -> None:
         """Map the RT process's shared-state block (read-only) while it exists, to read its last tick after a kill
-        (``/dev/shm/psm_*`` named in ``/proc/<pid>/maps``; mapped directly, not registered anywhere)."""
+        (``/dev/shm/phri_*`` named in ``/proc/<pid>/maps``; mapped directly, not registered anywhere)."""
         with contextlib.suppress(OSError):
             for line in Path(f"/proc/{self.pid}/maps").read_text().splitlines():
-                if "/dev/shm/psm_" in line:
+                if "/dev/shm/phri_" in line:
                     self.shm_path = Path(line.split()[-1])
                     self.shm = np.memmap(self.shm_path, dtype="<f8", mode="r", shape=(SHM_FIELDS,))
                     return
@@ -212,10 +219,14 @@ class PhriProcess:
         return None
 
     def kill(self, target: str) -> None:
-        """SIGKILL the protocol process only (``protocol``) or its whole process group (``group``)."""
+        """SIGKILL the protocol process only (``protocol``), the RT process only (``rt``) or the whole process group
+        (``group``)."""
         with contextlib.suppress(ProcessLookupError):
             if target == "group":
                 os.killpg(self.pid, signal.SIGKILL)
+            elif target == "rt":
+                if self.rt_pid is not None:
+                    os.kill(self.rt_pid, signal.SIGKILL)
             else:
                 os.kill(self.pid, signal.SIGKILL)
 
@@ -240,11 +251,18 @@ class PhriProcess:
         return problems
 
     def cleanup(self) -> None:
-        """Unlink the shared-state block a group kill leaked (its resource tracker was killed with it)."""
+        """Drop the harness's read-only mapping. The block itself is left to the platform: the survivor unlinks it,
+        or the next start does (counted as leaked by :func:`leaked_blocks` otherwise)."""
         self.shm = None
-        if self.shm_path is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.shm_path.unlink()
+
+
+def leaked_blocks(pids: set[int], shm_dir: Path = Path("/dev/shm")) -> list[str]:
+    """Shared-state blocks (``phri_<pid>_*``) still present whose creator is one of ``pids``."""
+    from experiment.rt.shared_state import creator_pid
+
+    with contextlib.suppress(OSError):
+        return sorted(p.name for p in shm_dir.iterdir() if creator_pid(p.name) in pids)
+    return []
 
 
 def _alive(pid: int) -> bool:
@@ -510,6 +528,24 @@ def check_session(
         elif st in ("interrupted", "aborted", "faulted"):
             if atts[-1]["status"] != st:
                 problems.append(f"{where}: {st} but its last attempt is {atts[-1]['status']}")
+            stem = sdir / atts[-1]["stem"]
+            if (
+                kill_target == "rt"
+                and st == "faulted"
+                and state is not None
+                and state["running"] == 1.0
+                and int(state["condition"]) == exp.index[cid]
+            ):  # the RT process died mid-condition: its unflushed block is what is lost, as in a group kill
+                interrupted = atts[-1]["stem"]
+                try:
+                    df = read_timeseries(stem) if stem.with_suffix(".json").exists() else None
+                except UserError as exc:
+                    problems.append(f"{where}: trace of the killed RT process unreadable: {exc}")
+                    continue
+                last = int(df["tick"].iloc[-1]) if df is not None and len(df) else -1
+                lost = max(0, int(state["tick"]) - last)
+                if lost > MAX_LOST_SAMPLES:
+                    problems.append(f"{where}: {lost} samples lost (> {MAX_LOST_SAMPLES})")
         elif st == "skipped":
             problems.append(f"{where}: skipped (no stop rule can fire with the harness's answers)")
         # a condition once completed stays completed with the same attempt and timing
@@ -569,12 +605,13 @@ class KillRecord:
     n: int
     participant: str
     resume: bool
-    target: str  # group | protocol
+    target: str  # group | protocol | rt
     at_s: float  # after the process start
     phase: str  # where the kill landed: startup | condition <stem> | between conditions
     status: str | None
     lost_samples: int | None
     problems: list[str]
+    exit_s: float | None = None  # rt kills: time from the kill until the protocol process exited on its own
 
     @property
     def survived(self) -> bool:
@@ -590,6 +627,8 @@ class HarnessReport:
     finished_before_kill: int = 0
     wall_s: float = 0.0
     calibration: dict[str, float] = field(default_factory=dict)
+    leaked: list[str] = field(default_factory=list)  # shared-state blocks left at the end (none expected)
+    pids: set[int] = field(default_factory=set)  # every protocol process started
 
     @property
     def tried(self) -> int:
@@ -609,17 +648,22 @@ class HarnessReport:
 
     @property
     def ok(self) -> bool:
-        return self.survived == self.tried and not self.final_problems
+        return self.survived == self.tried and not self.final_problems and not self.leaked
+
+    @property
+    def max_exit_s(self) -> float:
+        """The longest time an RT-process kill took to end ``phri run`` (s)."""
+        return max((k.exit_s for k in self.kills if k.exit_s is not None), default=0.0)
 
     def summary(self) -> str:
         lost = [k.lost_samples for k in self.kills if k.lost_samples is not None]
-        by = {t: [k for k in self.kills if k.target == t] for t in ("group", "protocol")}
+        by = {t: [k for k in self.kills if k.target == t] for t in TARGETS}
+        per = ", ".join(f"{t} {sum(k.survived for k in ks)}/{len(ks)}" for t, ks in by.items())
         return (
-            f"kills survived {self.survived}/{self.tried} "
-            f"(group {sum(k.survived for k in by['group'])}/{len(by['group'])}, "
-            f"protocol {sum(k.survived for k in by['protocol'])}/{len(by['protocol'])}); "
+            f"kills survived {self.survived}/{self.tried} ({per}); "
             f"{self.mid_condition} during a condition, samples lost at most {self.max_lost} "
-            f"(mean {np.mean(lost) if lost else 0:.0f}); sessions resumed to the end complete "
+            f"(mean {np.mean(lost) if lost else 0:.0f}); rt kill to exit at most {self.max_exit_s:.2f} s; "
+            f"shared-memory blocks leaked {len(self.leaked)}; sessions resumed to the end complete "
             f"{self.sessions_completed}/{self.sessions}; wall {self.wall_s:.0f} s"
         )
 
@@ -635,6 +679,8 @@ class HarnessReport:
             "finished_before_kill": self.finished_before_kill,
             "wall_s": self.wall_s,
             "calibration": self.calibration,
+            "leaked_blocks": self.leaked,
+            "max_rt_exit_s": self.max_exit_s,
             "kills": [asdict(k) for k in self.kills],
         }
 
@@ -653,8 +699,8 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
     """Kill ``cfg.kills`` seeded ``phri run`` sessions and check each (module docstring); returns the figures."""
     if cfg.kills < 1:
         raise UserError(f"--kills: must be >= 1, got {cfg.kills}")
-    if cfg.mode not in ("group", "protocol", "mixed"):
-        raise UserError(f"--mode: must be group, protocol or mixed, got {cfg.mode!r}")
+    if cfg.mode not in (*TARGETS, "mixed"):
+        raise UserError(f"--mode: must be group, protocol, rt or mixed, got {cfg.mode!r}")
     rng = random.Random(cfg.seed)
     tmp = None
     if cfg.workdir is None:
@@ -671,6 +717,7 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
     try:
         # calibration: one uninterrupted session (a bystander whose files must never change afterwards)
         proc = PhriProcess(phri_run_argv(inp, "P99", False, cfg.python), env, inp.logs / "P99.log", cfg.timeout_s)
+        report.pids.add(proc.pid)
         rc = proc.proc.wait(cfg.timeout_s)
         proc.wait_all()
         total = time.monotonic() - proc.t0
@@ -690,6 +737,7 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
             pid = f"P{pnum:02d}"
             _run_session(cfg, inp, env, rng, pid, report, log, up, total - up)
         report.wall_s = time.monotonic() - t_start
+        report.leaked = leaked_blocks(report.pids)
     finally:
         if tmp is not None and not cfg.keep:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -721,9 +769,10 @@ def _run_session(
             break  # left unusable by a kill: already reported
         before = tree_fingerprint(inp.data, sdir)
         unfinished = len(exp.order) if not resume else max(1, len(_unfinished(sdir)))
-        target = cfg.mode if cfg.mode != "mixed" else rng.choice(("group", "protocol"))
-        startup = rng.random() < cfg.startup_fraction
+        target = cfg.mode if cfg.mode != "mixed" else rng.choice(TARGETS)
+        startup = rng.random() < cfg.startup_fraction and target != "rt"  # the RT process must exist to be killed
         proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+        report.pids.add(proc.pid)
         if startup:
             at = rng.uniform(0.0, up_s)
             _sleep_until(proc, proc.t0 + at)
@@ -751,10 +800,21 @@ def _run_session(
         at_s = time.monotonic() - proc.t0
         pre = proc.shared_state()  # the RT loop's last published tick at the kill
         proc.kill(target)
-        problems = proc.wait_all()
-        # group: the loop died with the kill, its final tick is in the block; protocol: the orphaned loop goes on
-        # recording until it notices (then publishes idle), so everything up to the tick at the kill must be on disk
-        state = proc.shared_state() if target == "group" else pre
+        t_kill = time.monotonic()
+        exit_s = None
+        problems = []
+        if target == "rt":  # the protocol process must notice, close the session and exit by itself
+            try:
+                rc = proc.proc.wait(RT_NOTICE_S)
+                exit_s = time.monotonic() - t_kill
+                if rc != 1 and rc != 0:
+                    problems.append(f"phri run exited {rc} after its RT process was killed (expected 1, faulted)")
+            except subprocess.TimeoutExpired:
+                problems.append(f"phri run still running {RT_NOTICE_S:g} s after its RT process was killed (hang)")
+        problems += proc.wait_all()
+        # group / rt: the loop died with the kill, its final tick is in the block; protocol: the orphaned loop goes
+        # on recording until it notices (then publishes idle), so everything up to the tick at the kill must be on disk
+        state = pre if target == "protocol" else proc.shared_state()
         proc.cleanup()
         kills_here += 1
         after = tree_fingerprint(inp.data, sdir)
@@ -762,9 +822,11 @@ def _run_session(
         chk = check_session(sdir, exp, prev, state, target)
         problems += chk.problems
         problems += check_analysis(inp.data, pid, False, exp) if chk.status is not None else []
+        if target == "rt" and chk.status not in ("faulted", "completed"):
+            problems.append(f"{sdir}: session {chk.status!r} after its RT process was killed (expected faulted)")
         rec = KillRecord(
             len(report.kills) + 1, pid, resume, target, round(at_s, 3), _phase(state, chk, proc), chk.status,
-            chk.lost_samples, problems,
+            chk.lost_samples, problems, None if exit_s is None else round(exit_s, 3),
         )  # fmt: skip
         report.kills.append(rec)
         lost = "-" if rec.lost_samples is None else str(rec.lost_samples)
@@ -790,6 +852,7 @@ def _run_session(
         resume = True
     before = tree_fingerprint(inp.data, sdir)
     proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+    report.pids.add(proc.pid)
     try:
         rc = proc.proc.wait(cfg.timeout_s)
     except subprocess.TimeoutExpired:
@@ -833,9 +896,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="seed of the kill moments and targets")
     parser.add_argument(
         "--mode",
-        choices=("mixed", "group", "protocol"),
+        choices=("mixed", *TARGETS),
         default="mixed",
-        help="kill the whole process group, the protocol process only, or either (seeded; default)",
+        help="kill the whole process group, the protocol process only, the RT process only, or any (seeded; default)",
     )
     parser.add_argument("--per-session", type=int, default=4, metavar="K", help="kills per session (default 4)")
     parser.add_argument("--pulses", type=int, default=2, help="pulses per condition of the harness protocol")

@@ -396,8 +396,10 @@ class RTExecutor:
                         self.rt.conn.send(("stop",))
                     except (OSError, BrokenPipeError):
                         pass
-                if not self.rt.proc.is_alive() and not self.rt.conn.poll():
-                    raise RTError(f"RT process died during condition {sink.cid} (exit code {self.rt.proc.exitcode})")
+                died = self.rt.death()  # pipe EOF or the process gone: noticed within one 20 ms poll
+                if died is not None:
+                    sink.runner.session.event("rt_process_lost", condition_id=sink.cid, details={"cause": died})
+                    raise RTError(f"RT process died during condition {sink.cid} ({died})")
                 if time.monotonic() - stop_sent_at > 10.0:
                     raise RTError(f"RT process did not stop condition {sink.cid} within 10 s")
                 if self.display is not None and not self.display.alive() and self.display.events:

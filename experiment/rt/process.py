@@ -25,7 +25,13 @@ tick sends zero force and disables the device, the trace is flushed and fsynced,
 still there, and the process exits. SIGKILL is covered by the device firmware's watchdog.
 
 The latest state is published in the :class:`~experiment.rt.shared_state.SharedState` block the parent created
-(its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms.
+(its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms. If the
+protocol process is gone when the RT process exits, the RT process unlinks that block (the survivor releases it);
+when both are gone, the next start does (:func:`experiment.rt.shared_state.release_stale`).
+
+The protocol process notices the RT process's death from the pipe: :meth:`RTProcess.messages` records end-of-file
+in :attr:`RTProcess.lost` and :meth:`RTProcess.death` says why (with the exit code); ``RTExecutor`` polls it every
+20 ms while a condition runs.
 """
 
 from __future__ import annotations
@@ -390,6 +396,8 @@ class _RTServer:
         if self.emulator is not None:
             self.emulator.stop()
         if self.state is not None:
+            if self.parent_lost:  # the survivor releases the block its dead creator can no longer unlink
+                self.state.unlink()
             self.state.close()
 
 
@@ -439,6 +447,7 @@ class RTProcess:
         self.conn: Any = None
         self.inbox: deque = deque()  # unsolicited messages (fault, task_events, done, exit, ...)
         self.info: dict[str, Any] = {}
+        self.lost: str | None = None  # why the pipe ended (EOF / reset), set by messages(); None while it is open
 
     def start(self, timeout: float = 60.0) -> dict[str, Any]:
         """Spawn the process and wait for its ``ready`` message (returns its info)."""
@@ -500,14 +509,34 @@ class RTProcess:
         """Collect the unsolicited messages that arrived (waiting up to ``timeout`` s for the first)."""
         out = list(self.inbox)
         self.inbox.clear()
+        if self.lost is not None:
+            return out
         try:
             if not out and self.conn.poll(timeout):
                 out.append(self.conn.recv())
             while self.conn.poll():
                 out.append(self.conn.recv())
-        except (EOFError, OSError):  # EOF, or ECONNRESET when the RT process exited with a command unread
-            pass
+        except (EOFError, OSError) as exc:  # EOF, or ECONNRESET when the RT process exited with a command unread
+            self.lost = f"pipe closed ({type(exc).__name__})"
         return out
+
+    def death(self) -> str | None:
+        """Why the RT process is gone (pipe EOF seen by :meth:`messages`, or the process no longer alive), with its
+        exit code; None while it runs. A poll of the pipe alone cannot tell: ``poll()`` is true at end-of-file."""
+        if self.proc is None:
+            return "not started"
+        if self.lost is None and self.proc.is_alive():
+            return None
+        self.proc.join(0.05)
+        code = self.proc.exitcode
+        if code is None:
+            how = "still exiting"
+        elif code < 0:
+            name = signal.Signals(-code).name if -code in signal.valid_signals() else "?"
+            how = f"killed by signal {-code} ({name})"
+        else:
+            how = f"exit code {code}"
+        return f"{self.lost or 'process ended'}, {how}"
 
     def wait_running(self, ticks: int = 200, timeout: float = 20.0) -> None:
         """Wait until the shared state shows a running condition past ``ticks``; RTError after ``timeout`` s."""

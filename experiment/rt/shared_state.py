@@ -3,13 +3,24 @@
 A flat float64 array in :mod:`multiprocessing.shared_memory` guarded by a seqlock: the writer (the real-time
 loop) makes ``seq`` odd, writes, then makes it even; a reader copies and retries if ``seq`` was odd or changed.
 The writer never waits for a reader, so no reader can delay a tick.
+
+Blocks are named ``phri_<creator pid>_<random>`` (``/dev/shm/phri_*`` on Linux). The creator (the protocol process)
+unlinks its block when it closes; the RT process unlinks it when it outlives its creator
+(:meth:`SharedState.unlink`); and every new creator first removes the blocks whose creator is gone
+(:func:`release_stale`), which covers a SIGKILL of the whole process group (nobody left to clean up).
 """
 
 from __future__ import annotations
 
+import os
+import secrets
 from multiprocessing import shared_memory
+from pathlib import Path
 
 import numpy as np
+
+PREFIX = "phri_"
+SHM_DIR = Path("/dev/shm")
 
 FIELDS: tuple[str, ...] = (
     "seq",  # seqlock counter
@@ -44,6 +55,9 @@ class SharedState:
 
     def __init__(self, name: str | None = None, create: bool = False) -> None:
         size = len(FIELDS) * 8
+        if create and name is None:
+            release_stale()
+            name = f"{PREFIX}{os.getpid()}_{secrets.token_hex(4)}"
         self.shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
         self.owner = create
         self.a = np.ndarray((len(FIELDS),), dtype=np.float64, buffer=self.shm.buf)
@@ -81,4 +95,47 @@ class SharedState:
         del self.a
         self.shm.close()
         if self.owner:
+            self.unlink()
+
+    def unlink(self) -> None:
+        """Remove the block's name (mappings stay valid until closed); a block already gone is fine."""
+        try:
             self.shm.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def creator_pid(name: str) -> int | None:
+    """The pid encoded in a block name ``phri_<pid>_<random>`` (None for any other name)."""
+    parts = name.split("_")
+    if len(parts) != 3 or parts[0] + "_" != PREFIX or not parts[1].isdigit():
+        return None
+    return int(parts[1])
+
+
+def pid_alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
+
+
+def release_stale(shm_dir: Path = SHM_DIR) -> list[str]:
+    """Unlink every ``phri_*`` block whose creator process is gone; returns the names removed."""
+    removed = []
+    try:
+        names = [p.name for p in shm_dir.iterdir() if p.name.startswith(PREFIX)]
+    except OSError:
+        return removed
+    for name in names:
+        pid = creator_pid(name)
+        if pid is None or pid_alive(pid):
+            continue
+        try:
+            (shm_dir / name).unlink()
+            removed.append(name)
+        except OSError:
+            pass
+    return removed
