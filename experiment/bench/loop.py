@@ -117,10 +117,9 @@ def main(args: argparse.Namespace) -> int:
         except ImportError as exc:
             notes.append(f"CAN backend not available ({exc}): falling back to the sim backend")
             backend = "sim"
-    if backend == "can":
-        channel = f"phri-bench-{os.getpid()}"
-        emulator = {"channel": channel, "mode": "realtime", "seed": 0}
-        device_kw = {"interface": "virtual", "channel": channel}
+    if backend == "can":  # the emulated device in its own process on udp_multicast (private network namespace)
+        emulator = {"mode": "realtime", "seed": 0}
+        device_kw = {"interface": "udp_multicast"}
     cfg = RTConfig(device=backend, device_kw=device_kw, emulator=emulator, realtime=not args.no_realtime)
     seconds = float(args.seconds)
     ctx = mp.get_context("spawn")

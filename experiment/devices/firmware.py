@@ -31,9 +31,12 @@ heartbeat off, bus-off (neither answers nor listens), and host-side bus errors t
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from multiprocessing import shared_memory
 from typing import Literal
 
 import can
@@ -47,48 +50,118 @@ Mode = Literal["realtime", "lockstep"]
 Stuck = Literal["force", "position", "all"]
 
 
-class FaultInjector:
-    """Switches flipped by tests (any thread) and consumed by the emulator thread; ``clear()`` restores normal."""
+_STUCK: tuple[Stuck | None, ...] = (None, "force", "position", "all")
+# slots of the FaultInjector array: counted faults as (requested by the setter, consumed by the emulator, permanent)
+_COUNTED = {"drop_periods": 0, "corrupt_periods": 3, "range_periods": 6}
+_FLAGS = {"stuck": 9, "heartbeat": 10, "bus_off": 11, "host_send_error": 12, "host_recv_error": 13}
+_N_SLOTS = 14
 
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self.clear()
+
+class FaultInjector:
+    """Switches flipped by tests (any thread, or another process with ``shared=True``) and consumed by the
+    emulator; ``clear()`` restores normal.
+
+    The switches live in a small int64 array -- in shared memory with ``shared=True`` (picklable by name, so an
+    emulator in its own process, :mod:`experiment.devices.emulator_process`, and the test see the same switches).
+    A counted fault is two counters, requested (written only by the setter) and consumed (written only by the
+    emulator), so no lock is needed across processes."""
+
+    def __init__(self, shared: bool = False, name: str | None = None) -> None:
+        self._shm: shared_memory.SharedMemory | None = None
+        self._owner = False
+        if shared or name is not None:
+            self._owner = name is None
+            self._shm = shared_memory.SharedMemory(name=name, create=self._owner, size=8 * _N_SLOTS)
+            self._a = np.ndarray((_N_SLOTS,), dtype=np.int64, buffer=self._shm.buf)
+        else:
+            self._a = np.zeros(_N_SLOTS, dtype=np.int64)
+        if name is None:
+            self.clear()
+
+    def __getstate__(self) -> dict[str, object]:
+        if self._shm is None:
+            raise TypeError("a FaultInjector crosses processes only when created with shared=True")
+        return {"name": self._shm.name}
+
+    def __setstate__(self, st: dict[str, object]) -> None:
+        self.__init__(name=str(st["name"]))
+
+    def close(self) -> None:
+        """Release the shared block (the creator also unlinks it); a local injector has nothing to release."""
+        if self._shm is None:
+            return
+        self._a = np.zeros(_N_SLOTS, dtype=np.int64)
+        shm, self._shm = self._shm, None
+        shm.close()
+        if self._owner:
+            with contextlib.suppress(FileNotFoundError):
+                shm.unlink()
 
     def clear(self) -> None:
-        with self._lock:
-            self.drop_periods = 0  # status frames of the next n periods are not sent; -1 = permanently
-            self.corrupt_periods = 0  # next n periods: the position frame's checksum byte is flipped
-            self.range_periods = 0  # next n periods: the position frame carries raw Px beyond the DBC range
-            self.stuck: Stuck | None = None  # sensor repeats the value frozen when this was set
-            self.heartbeat = True  # False: no heartbeat frames
-            self.bus_off = False  # True: the device neither sends nor processes received frames
-            self.host_send_error = False  # FaultyBus.send raises can.CanOperationError
-            self.host_recv_error = False  # FaultyBus.recv raises can.CanOperationError
+        a = self._a
+        for i in _COUNTED.values():
+            a[i] = max(int(a[i]), int(a[i + 1]))  # nothing pending
+            a[i + 2] = 0
+        a[9] = 0  # stuck: none
+        a[10] = 1  # heartbeat on
+        a[11] = a[12] = a[13] = 0
+
+    def _set_counted(self, name: str, n: int) -> None:
+        a, i = self._a, _COUNTED[name]
+        if n < 0:
+            a[i + 2] = 1
+        else:
+            a[i + 2] = 0
+            a[i] = max(int(a[i]), int(a[i + 1])) + int(n)
+
+    def _pending(self, name: str) -> int:
+        a, i = self._a, _COUNTED[name]
+        return -1 if a[i + 2] else max(0, int(a[i]) - int(a[i + 1]))
+
+    # counted faults: the periods still to go (-1 = permanently); drop()/corrupt()/out_of_range() set them
+    drop_periods = property(lambda self: self._pending("drop_periods"), lambda self, n: self.drop(n))
+    corrupt_periods = property(lambda self: self._pending("corrupt_periods"), lambda self, n: self.corrupt(n))
+    range_periods = property(lambda self: self._pending("range_periods"), lambda self, n: self.out_of_range(n))
+
+    @property
+    def stuck(self) -> Stuck | None:
+        """The sensor repeats the value frozen when this was set ("force", "position", "all"; None = off)."""
+        return _STUCK[int(self._a[9])]
+
+    @stuck.setter
+    def stuck(self, what: Stuck | None) -> None:
+        self._a[9] = _STUCK.index(what)
+
+    def _flag(i: int, doc: str) -> property:  # noqa: N805 - a property factory used in the class body
+        return property(lambda self: bool(self._a[i]), lambda self, v: self._a.__setitem__(i, int(bool(v))), doc=doc)
+
+    heartbeat = _flag(10, "False: no heartbeat frames")
+    bus_off = _flag(11, "True: the device neither sends nor processes received frames")
+    host_send_error = _flag(12, "FaultyBus.send raises can.CanOperationError")
+    host_recv_error = _flag(13, "FaultyBus.recv raises can.CanOperationError")
+    del _flag
 
     def drop(self, n: int = 1) -> None:
         """Drop the status frames of the next ``n`` periods (``n=-1``: permanently, until ``clear()``)."""
-        with self._lock:
-            self.drop_periods = n
+        self._set_counted("drop_periods", n)
 
     def corrupt(self, n: int = 1) -> None:
         """Send the next ``n`` periods' position frame with a wrong checksum."""
-        with self._lock:
-            self.corrupt_periods = n
+        self._set_counted("corrupt_periods", n)
 
     def out_of_range(self, n: int = 1) -> None:
         """Send the next ``n`` periods' position frame with Px beyond the DBC range (checksum valid)."""
-        with self._lock:
-            self.range_periods = n
+        self._set_counted("range_periods", n)
 
-    def _take(self, name: str) -> bool:
-        """Consume one period of a counted fault; True if it applies to this period."""
-        with self._lock:
-            n = getattr(self, name)
-            if n == 0:
-                return False
-            if n > 0:
-                setattr(self, name, n - 1)
+    def take(self, name: str) -> bool:
+        """Consume one period of a counted fault (the emulator's side); True if it applies to this period."""
+        a, i = self._a, _COUNTED[name]
+        if a[i + 2]:
             return True
+        if a[i] > a[i + 1]:
+            a[i + 1] += 1
+            return True
+        return False
 
 
 class FaultyBus(can.BusABC):
@@ -140,6 +213,7 @@ class FirmwareEmulator:
         heartbeat_periods: int = 10,
         lockstep_timeout_s: float = 1.0,
         max_catchup: int = 50,
+        faults: FaultInjector | None = None,
         **bus_kwargs: object,
     ) -> None:
         if mode not in ("realtime", "lockstep"):
@@ -153,7 +227,8 @@ class FirmwareEmulator:
         self.heartbeat_periods = heartbeat_periods
         self.lockstep_timeout_s = lockstep_timeout_s
         self.max_catchup = max_catchup
-        self.faults = FaultInjector()
+        self.faults = faults if faults is not None else FaultInjector()
+        self.on_step: Callable[[FirmwareEmulator], None] | None = None  # called at the end of every period
         self.codec = cc.FrameCodec()
         self._bus_args = {"interface": interface, "channel": channel, **bus_kwargs}
         self.bus: can.BusABC | None = None
@@ -219,6 +294,11 @@ class FirmwareEmulator:
     def seq(self) -> int:
         """Device sample counter of the current period."""
         return self.sim.seq
+
+    def set_human(self, human: Human | None) -> None:
+        """Attach the simulated human to the handle physics from the next period on."""
+        with self._lock:
+            self.sim.human = human
 
     # ---------------------------------------------------------------- threads
     def _run_lockstep(self) -> None:
@@ -355,6 +435,8 @@ class FirmwareEmulator:
             if self.faults.heartbeat and self.sim.seq % self.heartbeat_periods == 0:
                 self._send_heartbeat()
         self.periods += 1  # last: once it moves, this period's frames are on the bus
+        if self.on_step is not None:
+            self.on_step(self)
 
     # ---------------------------------------------------------------- frames
     def _send(self, frame_id: int, data: bytes) -> None:
@@ -401,18 +483,18 @@ class FirmwareEmulator:
         if resend:
             if f.drop_periods < 0:
                 return
-        elif f._take("drop_periods"):
+        elif f.take("drop_periods"):
             return
         s = self._measured()
         seq = s.seq % cc.SEQ_MOD
         c = self._clamp
-        if not resend and f._take("range_periods"):
+        if not resend and f.take("range_periods"):
             pos = self.codec.encode_raw(cc.ID_POSITION, {"Px": (1 << 21) - 1, "Py": 0, "Seq": seq})
         else:
             pos = self.codec.encode(
                 cc.ID_POSITION, {"Px": c(s.p[0], -0.2, 0.2), "Py": c(s.p[1], -0.2, 0.2), "Seq": seq}
             )
-        if not resend and f._take("corrupt_periods"):
+        if not resend and f.take("corrupt_periods"):
             pos = pos[:-1] + bytes([pos[-1] ^ 0x5A])
         vel = self.codec.encode(cc.ID_VELOCITY, {"Vx": c(s.v[0], -4.0, 4.0), "Vy": c(s.v[1], -4.0, 4.0), "Seq": seq})
         frc = self.codec.encode(

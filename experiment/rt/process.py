@@ -30,6 +30,7 @@ The latest state is published in the :class:`~experiment.rt.shared_state.SharedS
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -83,10 +84,12 @@ class RTConfig:
     lock_memory: bool = True
     state_name: str | None = None
     spin_s: float = 50e-6
-    # FirmwareEmulator keywords (channel, mode, watchdog_periods, ...): run the device emulator as a thread of the
-    # RT process (python-can's virtual bus joins buses inside one process only); None on real hardware
+    # FirmwareEmulator keywords (channel, mode, watchdog_periods, sim, ...) of the emulated device; None on real
+    # hardware. Host interface "virtual": the emulator is a thread of the RT process (python-can's virtual bus joins
+    # buses inside one process only: tests); any other: RTProcess.start runs it in its own process on udp_multicast
+    # in a private network namespace shared with the RT process, and the host's bus settings are the emulator's
     emulator: dict[str, Any] | None = None
-    switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator thread shares the process (s)
+    switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator *thread* shares the process (s)
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
 
 
@@ -153,7 +156,7 @@ class _RTServer:
         from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
         cfg = self.cfg
-        if cfg.emulator is not None:
+        if cfg.emulator is not None:  # in-process virtual bus only: RTProcess.start runs any other in its own process
             from experiment.devices.firmware import FirmwareEmulator
 
             self.emulator = FirmwareEmulator(**cfg.emulator).start()
@@ -173,8 +176,8 @@ class _RTServer:
         return {"pid": os.getpid(), "device": cfg.device, "realtime": rep.as_dict(), "realtime_note": str(rep)}
 
     def _emulator_priority(self, rep: Any) -> None:
-        """The emulated device stands in for hardware: run its thread just below the loop (SCHED_FIFO), so that
-        it is not preempted by ordinary processes while it holds the GIL the loop needs (priority inversion)."""
+        """The in-process emulated device (virtual bus) stands in for hardware: run its thread just below the loop
+        (SCHED_FIFO), so that it is not preempted by ordinary processes while it holds the GIL the loop needs."""
         from experiment.rt.realtime import place_beside
 
         thread = getattr(self.emulator, "_thread", None)
@@ -295,7 +298,7 @@ class _RTServer:
             if hasattr(core.device, "human"):
                 core.device.human = spec.human
             elif self.emulator is not None:
-                self.emulator.sim.human = spec.human
+                self.emulator.set_human(spec.human)
         meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
         recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
         self._drain_device()
@@ -439,21 +442,63 @@ class RTProcess:
         self.conn: Any = None
         self.inbox: deque = deque()  # unsolicited messages (fault, task_events, done, exit, ...)
         self.info: dict[str, Any] = {}
+        self.emulator: Any = None  # the emulated device's own process, when RTConfig.emulator asks for one
 
     def start(self, timeout: float = 60.0) -> dict[str, Any]:
-        """Spawn the process and wait for its ``ready`` message (returns its info)."""
+        """Spawn the process and wait for its ``ready`` message (returns its info).
+
+        With an emulated device on a bus other than ``virtual``, first a private loopback-only network namespace
+        (:func:`experiment.devices.netns.private_netns`; a user error saying how when there is none), then in it
+        the emulator's own process (:class:`~experiment.devices.emulator_process.EmulatorProcess`, SCHED_FIFO just
+        below the loop and off its CPU when real-time) and the RT process; this process stays outside."""
         self.state = SharedState(create=True)
-        cfg = RTConfig(**{**asdict(self.cfg), "state_name": self.state.name})
-        parent_conn, child_conn = self.ctx.Pipe(duplex=True)
-        self.proc = self.ctx.Process(target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True)
-        self.proc.start()
+        over: dict[str, Any] = {"state_name": self.state.name}
+        emu = self.cfg.emulator
+        with contextlib.ExitStack() as scope:
+            notes: list[str] = []
+            if emu is not None and self.cfg.device_kw.get("interface") != "virtual":
+                from experiment.devices.netns import private_netns
+
+                notes.append(scope.enter_context(private_netns()))
+                self.emulator = self._spawn_emulator(emu)
+                notes.append(f"emulated device: its own process {self.emulator.pid} on udp_multicast")
+                notes.extend(self.emulator.info.get("sched", []))
+                bus = {k: v for k, v in self.cfg.device_kw.items() if k not in ("interface", "channel", "bitrate")}
+                over |= {"emulator": None, "device_kw": {**bus, **self.emulator.bus_kwargs}}
+            cfg = RTConfig(**{**asdict(self.cfg), **over})
+            parent_conn, child_conn = self.ctx.Pipe(duplex=True)
+            self.proc = self.ctx.Process(
+                target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True
+            )
+            self.proc.start()
         child_conn.close()  # so that the child's death is EOF here, and ours is EOF there
         self.conn = parent_conn
-        msg = self._recv(timeout)
+        try:
+            msg = self._recv(timeout)
+        except RTError:
+            self.shutdown()
+            raise
         if msg[0] != "ready":
+            self.shutdown()
             raise RTError(f"RT process failed to start: {msg[1:]}")
         self.info = msg[1]
+        if notes:
+            self.info["realtime"]["applied"].extend(notes)
+            self.info["realtime_note"] += "; " + "; ".join(notes)
         return self.info
+
+    def _spawn_emulator(self, emu: dict[str, Any]) -> Any:
+        from experiment.devices.emulator_process import EmulatorProcess
+
+        cfg = self.cfg
+        prio = cpus = None
+        if cfg.realtime:
+            allowed = sorted(os.sched_getaffinity(0))
+            loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
+            cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
+            prio = max(1, cfg.priority - 1)
+        kw = {k: v for k, v in emu.items() if k not in ("interface", "channel")}
+        return EmulatorProcess(priority=prio, cpus=cpus, **kw).start()
 
     @property
     def pid(self) -> int | None:
@@ -482,6 +527,8 @@ class RTProcess:
                 raise RTError(f"RT process ended while waiting for {msg[0]!r}: {reply[1:]}")
 
     def start_condition(self, spec: ConditionSpec, timeout: float = 30.0) -> Any:
+        if self.emulator is not None and spec.human is not None:  # the human pushes the emulated handle
+            self.emulator.set_human(spec.human)
         return self.request("start", spec, timeout=timeout)
 
     def stop(self, timeout: float = 10.0) -> Any:
@@ -561,6 +608,9 @@ class RTProcess:
             self.state.close()
             self.state = None
         self.proc = None
+        if self.emulator is not None:  # after the RT process: it disabled the device on its way out
+            self.emulator.stop()
+            self.emulator = None
 
     def __enter__(self) -> RTProcess:
         self.start()
