@@ -6,6 +6,12 @@ preceding data bytes. :class:`FrameCodec` encodes with cantools' strict range ch
 non-finite value raises :class:`FrameRangeError` before anything reaches a bus) and decodes with the checks the
 DBC implies (length, checksum, every signal inside its [min, max]); a bad frame raises :class:`FrameError`.
 
+The per-tick work does not go through cantools: :class:`CompiledMessage` is generated once per message from the
+cantools database (every signal's start bit, length, sign, scale, offset and range, all little-endian), so a
+frame is one ``int.from_bytes`` plus a shift and a mask per signal. cantools stays the source of truth (the DBC is
+parsed by it, and :meth:`FrameCodec.reference_encode` / :meth:`FrameCodec.reference_decode` are cantools itself);
+``tests/test_can_codec.py`` checks the compiled codec against cantools on many random and edge-value frames.
+
 ``python -m experiment.devices.can_config`` prints the frame table and the bus load at the device rate
 (the numbers in ``docs/can-bus.md`` come from :func:`bus_load_table`).
 """
@@ -86,12 +92,137 @@ class _Limits:
     tol: float  # half a quantisation step (the decoded value of the limit may round past it)
 
 
+@dataclass(frozen=True)
+class CompiledSignal:
+    """One signal of a :class:`CompiledMessage`: bit field ``[start, start + length)`` of the little-endian
+    payload integer; physical value = raw * scale + offset (``integer``: scale and offset are ints, values too)."""
+
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    lo: float
+    hi: float
+    integer: bool
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+
+class CompiledMessage:
+    """A message of the DBC, compiled once from cantools for the per-tick encode/decode (see the module doc)."""
+
+    def __init__(self, msg: Message) -> None:
+        self.name = msg.name
+        self.frame_id = msg.frame_id
+        self.length = msg.length
+        sigs = []
+        for s in msg.signals:
+            if s.byte_order != "little_endian" or s.is_float or s.is_multiplexer or s.multiplexer_ids:
+                raise ValueError(f"{msg.name}.{s.name}: only little-endian integer signals are supported")
+            integer = isinstance(s.scale, int) and isinstance(s.offset, int)
+            lo = float(s.minimum) if s.minimum is not None else -math.inf
+            hi = float(s.maximum) if s.maximum is not None else math.inf
+            sigs.append(CompiledSignal(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, lo, hi, integer))
+        self.signals = tuple(sigs)
+        self.checked = self.signals[:-1]  # all but the Crc byte
+        # flat per-signal tuples for the hot loops
+        self._fields = tuple(
+            (
+                g.name,
+                g.start,
+                g.mask,
+                (1 << (g.length - 1)) if g.signed else 0,
+                g.scale,
+                g.offset,
+                g.integer,
+                g.lo,
+                g.hi,
+            )
+            for g in self.checked
+        )
+        self._id_crc = _crc_id(self.frame_id)
+
+    def encode(self, values: dict[str, float]) -> bytes:
+        """Payload for physical ``values`` with the CRC filled in; FrameRangeError outside [min, max] / non-finite.
+        Rounding as cantools: raw = round((value - offset) / scale), Python's round (half to even)."""
+        word = 0
+        for name, start, mask, _sign, scale, offset, integer, lo, hi in self._fields:
+            v = values[name]
+            if not lo <= v <= hi:  # also taken for NaN
+                if not math.isfinite(v):
+                    raise FrameRangeError(f"{self.name}.{name}: value {v!r} is not finite")
+                raise FrameRangeError(f"{self.name}.{name}: {v!r} outside [{lo:g}, {hi:g}]")
+            if integer:  # cantools' LinearIntegerConversion: exact when the quotient is whole
+                q, r = divmod(v - offset, scale)
+                raw = round(q if r == 0 else (v - offset) / scale)
+            else:
+                raw = round((v - offset) / scale)
+            word |= (raw & mask) << start
+        return self._finish(word)
+
+    def encode_raw(self, raw: dict[str, int]) -> bytes:
+        """Payload from raw integers *without* range checks (fault injection only; masked to each field)."""
+        word = 0
+        for f in self._fields:
+            word |= (int(raw[f[0]]) & f[2]) << f[1]
+        return self._finish(word)
+
+    def _finish(self, word: int) -> bytes:
+        data = bytearray(word.to_bytes(self.length - 1, "little"))
+        crc = self._id_crc
+        for b in data:
+            crc = _CRC_TABLE[crc ^ b]
+        data.append(crc ^ 0xFF)
+        return bytes(data)
+
+    def decode(self, data: bytes | bytearray) -> dict[str, float]:
+        """Physical values of a payload (and ``Crc``); FrameError on length or CRC, FrameRangeError outside
+        [min, max] by more than half a quantisation step."""
+        n = self.length
+        if len(data) != n:
+            raise FrameError(f"{self.name}: {len(data)} data bytes, expected {n}")
+        crc = self._id_crc
+        for i in range(n - 1):
+            crc = _CRC_TABLE[crc ^ data[i]]
+        if crc ^ 0xFF != data[n - 1]:
+            raise FrameError(f"{self.name}: checksum mismatch")
+        word = int.from_bytes(data, "little")
+        out: dict[str, float] = {}
+        for name, start, mask, sign, scale, offset, _integer, lo, hi in self._fields:
+            raw = (word >> start) & mask
+            if raw & sign:
+                raw -= mask + 1
+            v = raw * scale + offset
+            tol = scale / 2 if scale > 0 else -scale / 2
+            if v < lo - tol or v > hi + tol:
+                raise FrameRangeError(f"{self.name}.{name}: {v!r} outside [{lo:g}, {hi:g}]")
+            out[name] = v
+        out["Crc"] = data[n - 1]
+        return out
+
+
+def _crc_id(frame_id: int) -> int:
+    """The CRC-8 register after the two id bytes (the start of every frame's checksum)."""
+    crc = 0xFF
+    for b in (frame_id & 0xFF, (frame_id >> 8) & 0xFF):
+        crc = _CRC_TABLE[crc ^ b]
+    return crc
+
+
 class FrameCodec:
-    """Encode/decode the frames of ``phri.dbc`` with CRC and strict ranges; one instance per bus user."""
+    """Encode/decode the frames of ``phri.dbc`` with CRC and strict ranges; one instance per bus user.
+
+    ``encode``/``decode``/``encode_raw`` use the :class:`CompiledMessage` of each frame; ``reference_encode`` and
+    ``reference_decode`` do the same through cantools (the oracle of the tests, not used per tick)."""
 
     def __init__(self, path: str | Path = DBC_PATH) -> None:
         self.db = load_dbc(path)
         self.by_id: dict[int, Message] = {m.frame_id: m for m in self.db.messages}
+        self.compiled: dict[int, CompiledMessage] = {}
         self._limits: dict[int, tuple[_Limits, ...]] = {}
         for m in self.db.messages:
             if m.signals[-1].name != "Crc" or m.signals[-1].start != 8 * (m.length - 1):
@@ -99,12 +230,25 @@ class FrameCodec:
             self._limits[m.frame_id] = tuple(
                 _Limits(s.name, float(s.minimum), float(s.maximum), abs(s.scale) / 2) for s in m.signals[:-1]
             )
+            self.compiled[m.frame_id] = CompiledMessage(m)
 
     def message(self, frame_id: int) -> Message:
         return self.by_id[frame_id]
 
     def encode(self, frame_id: int, values: dict[str, float]) -> bytes:
         """Frame payload for ``values`` (physical units; ``Crc`` is filled in). Raises FrameRangeError."""
+        return self.compiled[frame_id].encode(values)
+
+    def encode_raw(self, frame_id: int, raw: dict[str, int]) -> bytes:
+        """Frame payload from raw integers *without* range checks (fault injection only); CRC is valid."""
+        return self.compiled[frame_id].encode_raw(raw)
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> dict[str, float]:
+        """Physical values of a received frame; raises FrameError (length, CRC, range) or KeyError (unknown id)."""
+        return self.compiled[frame_id].decode(data)
+
+    def reference_encode(self, frame_id: int, values: dict[str, float]) -> bytes:
+        """:meth:`encode` through cantools (strict ranges, then the CRC byte): the oracle."""
         msg = self.by_id[frame_id]
         for lim in self._limits[frame_id]:
             v = values[lim.name]
@@ -112,24 +256,16 @@ class FrameCodec:
                 raise FrameRangeError(f"{msg.name}.{lim.name}: value {v!r} is not finite")
             if v < lim.lo or v > lim.hi:
                 raise FrameRangeError(f"{msg.name}.{lim.name}: {v!r} outside [{lim.lo:g}, {lim.hi:g}]")
-        values["Crc"] = 0
+        vals = {**values, "Crc": 0}
         try:
-            data = bytearray(msg.encode(values, scaling=True, padding=False, strict=True))
+            data = bytearray(msg.encode(vals, scaling=True, padding=False, strict=True))
         except cantools.database.EncodeError as exc:
             raise FrameRangeError(f"{msg.name}: {exc}") from exc
         data[-1] = crc8(frame_id, memoryview(data)[:-1])
         return bytes(data)
 
-    def encode_raw(self, frame_id: int, raw: dict[str, int]) -> bytes:
-        """Frame payload from raw integers *without* range checks (fault injection only); CRC is valid."""
-        msg = self.by_id[frame_id]
-        raw["Crc"] = 0
-        data = bytearray(msg.encode(raw, scaling=False, padding=False, strict=False))
-        data[-1] = crc8(frame_id, memoryview(data)[:-1])
-        return bytes(data)
-
-    def decode(self, frame_id: int, data: bytes | bytearray) -> dict[str, float]:
-        """Physical values of a received frame; raises FrameError (length, CRC, range) or KeyError (unknown id)."""
+    def reference_decode(self, frame_id: int, data: bytes | bytearray) -> dict[str, float]:
+        """:meth:`decode` through cantools: the oracle."""
         msg = self.by_id[frame_id]
         if len(data) != msg.length:
             raise FrameError(f"{msg.name}: {len(data)} data bytes, expected {msg.length}")

@@ -53,24 +53,66 @@ class Task(Protocol):
     def publish(self, a: np.ndarray, index: dict[str, int]) -> None: ...
 
 
-class TimingStats:
-    """Per-condition timing: lateness (s), solve time (us) and busy time per tick (us), as fixed histograms.
+STAGES = ("read", "supervisor", "task", "chain", "mpc", "limiter", "write", "record", "publish")
+"""The stages of one tick timed by :meth:`LoopCore.tick`: device read + decode, supervisor checks (timing, sample),
+task, controller chain without the MPC solve, MPC solve, independent limiter (with the supervisor's controller
+check), device encode + write (and the first tick of a fault's disable/flush), record, publish."""
 
-    Percentiles come from 1 us bins (solve, busy) and 10 us bins (lateness), so adding a tick allocates nothing.
-    Skipped deadlines (stalls) count as late ticks in the fractions: ``frac_late_*`` is over deadlines.
+
+class TimingStats:
+    """Per-condition timing: lateness (s), solve time (us), busy time per tick (us) and the cost of each tick
+    stage (:data:`STAGES`), as fixed histograms.
+
+    Percentiles come from 1 us bins (solve, busy), 10 us bins (lateness) and 0.1 us bins (stages, up to 5 ms),
+    so adding a tick allocates nothing. Skipped deadlines (stalls) count as late ticks in the fractions:
+    ``frac_late_*`` is over deadlines. Stage ``mpc``: percentiles over the ticks that solved, ``mean_us`` over
+    all ticks (the solve amortised per tick); every other stage over all ticks.
     """
 
     N_US = 20000  # solve / busy histogram: 0..20 ms in 1 us bins
     N_LATE = 20000  # lateness histogram: 0..200 ms in 10 us bins
+    N_STAGE = 50000  # per-stage histogram: 0..5 ms in 0.1 us bins
 
     def __init__(self, period_s: float = 0.001) -> None:
         self.period_s = period_s
         self.solve_h = np.zeros(self.N_US, dtype=np.int64)
         self.busy_h = np.zeros(self.N_US, dtype=np.int64)
         self.late_h = np.zeros(self.N_LATE, dtype=np.int64)
+        # plain lists: an item increment on a list costs a fraction of one on a numpy array
+        self.stage_h: list[int] = [0] * (len(STAGES) * self.N_STAGE)
+        self.stage_ns: list[int] = [0] * len(STAGES)
         self.reset()
 
+    def add_stages(self, t: list[int], solve_ns: int) -> None:
+        """One tick's stage boundaries ``t`` (perf_counter_ns, :data:`STAGES` + 1 values, the chain's span
+        including the solve ``solve_ns``)."""
+        h, tot, nb = self.stage_h, self.stage_ns, self.N_STAGE
+        for k in range(9):
+            d = t[k + 1] - t[k]
+            if k == 3:
+                d -= solve_ns
+            elif k == 4:
+                if solve_ns <= 0:
+                    continue
+                d = solve_ns
+            tot[k] += d
+            i = d // 100
+            h[k * nb + (i if i < nb else nb - 1)] += 1
+
+    def _stage_summary(self) -> dict[str, dict[str, float]]:
+        h = np.asarray(self.stage_h, dtype=np.int64).reshape(len(STAGES), self.N_STAGE)
+        out = {}
+        for k, name in enumerate(STAGES):
+            out[name] = {
+                "p50_us": self._pct(h[k], 0.5, 0.1),
+                "p99_us": self._pct(h[k], 0.99, 0.1),
+                "mean_us": self.stage_ns[k] / self.ticks * 1e-3 if self.ticks else 0.0,
+            }
+        return out
+
     def reset(self) -> None:
+        self.stage_h[:] = [0] * len(self.stage_h)
+        self.stage_ns[:] = [0] * len(STAGES)
         self.solve_h[:] = 0
         self.busy_h[:] = 0
         self.late_h[:] = 0
@@ -144,6 +186,7 @@ class TimingStats:
             "busy_max_us": self.busy_max,
             "cpu_per_tick_us": cpu_s / self.ticks * 1e6 if self.ticks else 0.0,
             "wall_s": wall_s,
+            "stages": self._stage_summary(),
         }
 
 
@@ -184,6 +227,7 @@ class LoopCore:
         self._sample: Sample | None = None
         self.t = 0.0
         self.tick_index = 0
+        self._ts = [0] * (len(STAGES) + 1)
 
     # -- condition lifecycle ---------------------------------------------------------------------------------
     def start_condition(
@@ -269,7 +313,9 @@ class LoopCore:
 
         Returns the latched fault code (0 = none). Never raises for device, task or controller failures.
         """
-        t_start = time.perf_counter_ns()
+        pc = time.perf_counter_ns
+        ts = self._ts  # stage boundaries (preallocated: nothing is allocated per tick)
+        ts[0] = t_start = pc()
         sup = self.sup
         self.t = t
         self.tick_index = tick
@@ -280,9 +326,11 @@ class LoopCore:
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device read failed: {exc!r}", t)
             s = self._sample
+        ts[1] = pc()
         sup.check_timing(late, t)
         if s is not None:
             sup.check_sample(s, t)
+        ts[2] = pc()
         task = self.task
         use_ovr = False
         if task is not None and s is not None:
@@ -290,22 +338,29 @@ class LoopCore:
                 use_ovr = bool(task.step(t, s.p, s.v, self.r, self.u_ovr))
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.TASK_EXCEPTION, f"task raised {exc!r}", t)
+        ts[3] = pc()
         chain = self.chain
         out = chain.out
         if s is not None:
             try:
                 chain.step(s.p, s.v, s.f, self.r, self.u_ovr if use_ovr else None)
+                ts[4] = ts[5] = pc()
                 sup.check_controller(out.solver, out.event, t)
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.CONTROLLER_EXCEPTION, f"controller raised {exc!r}", t)
+                ts[4] = ts[5] = pc()
+        else:
+            ts[4] = ts[5] = pc()
         cmd = self.cmd
         clip = sup.limit(out.u_c, cmd, t)
+        ts[6] = pc()
         try:
             dev.command(cmd[0], cmd[1])
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device command failed: {exc!r}", t)
         if sup.fault and not self._fault_seen:
             self._handle_fault()
+        ts[7] = pc()
         # record
         rec = self.recorder
         if rec is not None:
@@ -339,6 +394,7 @@ class LoopCore:
             row[24] = 1.0 if clip else 0.0
             row[25] = sup.fault
             rec.commit()
+        ts[8] = pc()
         # publish
         st = self.state
         if st is not None:
@@ -364,7 +420,11 @@ class LoopCore:
             if task is not None:
                 task.publish(a, INDEX)
             st.end()
-        self.stats.add(late, out.solve_us if out.solver else 0.0, (time.perf_counter_ns() - t_start) * 1e-3)
+        ts[9] = t_end = pc()
+        stats = self.stats
+        solve_us = out.solve_us if out.solver else 0.0
+        stats.add(late, solve_us, (t_end - t_start) * 1e-3)
+        stats.add_stages(ts, int(solve_us * 1e3))
         return sup.fault
 
     def _handle_fault(self) -> None:
