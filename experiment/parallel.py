@@ -1,0 +1,145 @@
+"""Independent units of work (pilot participants, simulated studies, replay grid points) on Dask.
+
+One way to run N independent, deterministic units: :func:`run_units`. ``--jobs 1`` (the default) calls them one
+after the other in this process; ``--jobs N`` starts an embedded :class:`distributed.LocalCluster` on this machine
+(N worker *processes*, one thread each, bound to 127.0.0.1, no dashboard) for the duration of the call;
+``--scheduler ADDRESS`` submits to an existing Dask scheduler instead (a lab cluster, dask-jobqueue on SLURM), so
+scaling out needs no code change. Every unit's random streams derive from its own (seed, participant, condition)
+tags, never from where or when it runs, so the results are the same in all three modes; they come back in input
+order. A tqdm bar over ``as_completed`` shows progress on a terminal; in a pipe or a log one plain line per unit
+(if the caller gives ``line``).
+
+Writers never race: a unit either returns its result for the caller (one writer, in this process) or writes only
+files that no other unit writes (a pilot participant's own session folder); shared files (dataset.json,
+participants.tsv, tables) are written by the caller. Workers of an external scheduler must see the same file
+system and import this package (same version), as the units name files and functions, not data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from experiment.errors import UserError
+
+MAX_JOBS = 256
+
+
+def add_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--jobs N`` and ``--scheduler ADDRESS`` (``what`` names the units in the help text)."""
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help=f"run the {what} on N Dask worker processes of this machine (default 1: serially, in this process)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="submit to an existing Dask scheduler (e.g. tcp://10.0.0.5:8786) instead of a local cluster",
+    )
+
+
+def check_jobs(jobs: int, scheduler: str | None) -> None:
+    """UserError for a bad ``--jobs`` / ``--scheduler``."""
+    if not 1 <= jobs <= MAX_JOBS:
+        raise UserError(f"--jobs: must be 1..{MAX_JOBS}, got {jobs}")
+    if scheduler is not None and not scheduler.strip():
+        raise UserError("--scheduler: empty address")
+
+
+@contextlib.contextmanager
+def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
+    """A :class:`distributed.Client` for ``--scheduler`` or a LocalCluster of ``jobs`` processes; None for serial.
+
+    The local cluster listens on 127.0.0.1 only (random ports), has no dashboard, and is shut down on exit.
+    """
+    check_jobs(jobs, scheduler)
+    if scheduler is None and jobs == 1:
+        yield None
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(
+        n_workers=jobs,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
+
+
+def run_units(
+    fn: Callable[..., Any],
+    units: Sequence[tuple[Any, ...]],
+    *,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    desc: str = "units",
+    unit: str = "unit",
+    on_done: Callable[[int, Any], None] | None = None,
+    line: Callable[[int, Any, int], str | None] | None = None,
+) -> list[Any]:
+    """``[fn(*u) for u in units]``, serially (``jobs == 1``, no scheduler) or as Dask tasks; input order.
+
+    ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments.
+    ``on_done(index, result)`` runs in this process as each unit finishes (completion order): the one place to
+    write shared files. ``line(index, result, done_count)`` gives the plain progress line printed on stderr when it
+    is not a terminal. A unit's exception cancels the rest and is re-raised here.
+    """
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    bar = tqdm(total=len(units), unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, disable=not tty)
+    results: list[Any] = [None] * len(units)
+
+    def finished(i: int, res: Any, done: int) -> None:
+        results[i] = res
+        if on_done is not None:
+            on_done(i, res)
+        bar.update(1)
+        if not tty and line is not None:
+            text = line(i, res, done)
+            if text:
+                print(text, file=sys.stderr, flush=True)
+
+    try:
+        with dask_client(jobs, scheduler) as client:
+            if client is None:
+                for i, u in enumerate(units):
+                    finished(i, fn(*u), i + 1)
+                return results
+            from distributed import as_completed
+
+            futures = [client.submit(fn, *u, pure=False) for u in units]
+            index = {f.key: i for i, f in enumerate(futures)}
+            try:
+                for done, fut in enumerate(as_completed(futures), start=1):
+                    finished(index[fut.key], fut.result(), done)
+            except BaseException:
+                client.cancel(futures)
+                raise
+            return results
+    finally:
+        bar.close()
