@@ -61,6 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"phri {name}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `phri check ... | head`: the reader left; not an error of ours, no traceback
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the interpreter's final flush must not fail
+        return 0
 
 
 if __name__ == "__main__":

@@ -50,6 +50,6 @@ conditions:
 
 display:
   mode: fullscreen
-  screen: 1
+  screen: last          # the participant's monitor: the second on a two-monitor lab PC, the only one on a laptop
   resolution: [1280, 800]
   pixels_per_m: 2500

@@ -12,7 +12,7 @@ import pytest
 
 from analysis.load import load_sessions
 from experiment.errors import UserError
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +57,7 @@ def test_pilot_runs_and_marks_every_file_pilot(pilot_tree: tuple[Path, subproces
     ]
     assert "\r" not in r.stderr
     assert json.loads((tree / "dataset.json").read_text())["pilot"] is True
-    for row in read_tsv(tree / "participants.tsv", ("participant_id", "pilot", "created")):
+    for row in read_tsv(tree / "participants.tsv", PARTICIPANT_COLUMNS):
         assert row["pilot"] == "1"
     orders = set()
     for pid in ("P01", "P02", "P03", "P04"):

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from experiment.rt.recorder import TRACE_COLUMNS
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,7 +131,7 @@ def test_scripted_run_writes_the_documented_tree_and_refuses_to_overwrite(files:
     data = files["data"]
     assert json.loads((data / "dataset.json").read_text())["pilot"] is False
     assert [
-        row["participant_id"] for row in read_tsv(data / "participants.tsv", ("participant_id", "pilot", "created"))
+        row["participant_id"] for row in read_tsv(data / "participants.tsv", PARTICIPANT_COLUMNS)
     ] == ["P01"]
     sdir = data / "sub-P01" / "exp1"
     meta = session(files, "P01")

@@ -18,7 +18,7 @@ from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.storage.ids import participant_number, validate_participant_id
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
 from experiment.storage.timeseries import TimeseriesWriter, read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +73,7 @@ def test_layout_matches_data_layout(tmp_path: Path) -> None:
     ds = json.loads((tmp_path / "data" / "dataset.json").read_text())
     assert ds["format"] == "phri-data/1" and ds["pilot"] is False
     assert (
-        read_tsv(tmp_path / "data" / "participants.tsv", ("participant_id", "pilot", "created"))[0]["participant_id"]
+        read_tsv(tmp_path / "data" / "participants.tsv", PARTICIPANT_COLUMNS)[0]["participant_id"]
         == "P03"
     )
     cid = s.order[0]

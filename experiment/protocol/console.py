@@ -3,7 +3,8 @@
 Interactive only when stdin is a terminal: then the console waits for Enter between conditions (when the
 protocol says ``wait_for_experimenter``), lets Enter cut a break short, puts the terminal in cbreak mode while
 a condition runs so that one key press (``e``, ``space`` or ``Esc``) latches the e-stop, and redraws a status
-line (condition, time, |force|, command, faults, late ticks) from the shared state about five times a second.
+line (condition, time, |force|, command, faults with the latched fault's name, late ticks = loop ticks that
+started after their 1 ms deadline) from the shared state about five times a second. Breaks count down.
 Without a terminal (scripted or harness runs) nothing waits and the status is printed once every 10 s.
 """
 
@@ -21,6 +22,16 @@ from typing import TextIO
 ESTOP_KEYS = ("e", "E", " ", "\x1b")
 STATUS_EVERY_S = 0.2  # interactive status line period (s)
 LOG_EVERY_S = 10.0  # non-interactive status period (s)
+
+
+def fault_name(code: int) -> str:
+    """The supervisor's name of a fault code (``12`` -> ``SIGNAL``); the number when unknown."""
+    from experiment.rt.supervisor import Fault
+
+    try:
+        return Fault(int(code)).name
+    except ValueError:
+        return str(code)
 
 
 class Console:
@@ -52,20 +63,34 @@ class Console:
         self.say(f"{prompt}  [Enter to continue]")
         self.stdin.readline()
 
-    def countdown(self, seconds: float, label: str = "break", sleep: Callable[[float], None] = time.sleep) -> None:
-        """Wait ``seconds`` (s), showing the remaining time; Enter ends it early when interactive."""
+    def countdown(self, seconds: float, label: str = "break", sleep: Callable[[float], None] = time.sleep) -> float:
+        """Wait ``seconds`` (s), counting the remaining time down (one redraw a second when interactive, a line
+        every 10 s otherwise); Enter ends it early when interactive. Returns the seconds actually waited."""
         if seconds <= 0:
-            return
-        self.say(f"{label}: {seconds:g} s" + (" (Enter to skip)" if self.interactive else ""))
-        end = time.monotonic() + seconds
+            return 0.0
+        self.say(f"{label}: {seconds:g} s" + (" (Enter to end it early)" if self.interactive else ""))
+        start = time.monotonic()
+        end = start + seconds
+        shown = math.ceil(seconds)
         while (left := end - time.monotonic()) > 0:
+            whole = math.ceil(left)
             if self.interactive:
+                if whole < shown:
+                    print(f"\r{label}: {whole:4d} s left  ", end="", file=self.out, flush=True)
+                    self._status_shown = True
+                    shown = whole
                 r, _, _ = select.select([self.stdin], [], [], min(left, 1.0))
                 if r:
                     self.stdin.readline()
                     break
             else:
+                if whole <= shown - LOG_EVERY_S:
+                    self.say(f"{label}: {whole} s left")
+                    shown = whole
                 sleep(min(left, 0.25))
+        waited = time.monotonic() - start
+        self.say(f"{label}: over after {waited:.0f} s" + (" (ended early)" if waited < seconds - 0.5 else ""))
+        return waited
 
     @contextlib.contextmanager
     def keys(self) -> Iterator[Callable[[], str | None]]:
@@ -108,7 +133,8 @@ class Console:
             fault = int(snap.get("fault", 0))
             line = (
                 f"{label}  t {snap.get('t', 0.0):6.1f} s  |f| {f:5.1f} N  |cmd| {u:5.1f} N  "
-                f"faults {faults}{f' (latched {fault})' if fault else ''}  late {int(snap.get('late', 0))}"
+                f"faults {faults}{f' (latched {fault_name(fault)})' if fault else ''}  "
+                f"late ticks {int(snap.get('late', 0))}"
             )
         if self.interactive:
             print("\r" + line + "  [e = E-STOP]", end="", file=self.out, flush=True)

@@ -41,7 +41,8 @@ from experiment.errors import UserError
 from experiment.protocol.console import ESTOP_KEYS, Console
 from experiment.protocol.instruments import Instrument, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
-from experiment.protocol.runsheet import build_runsheet, format_runsheet
+from experiment.protocol.plausibility import protocol_warnings, trace_warnings
+from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.summary import json_safe, summarize_trace
 from experiment.protocol.yamlpos import read_yaml
@@ -242,7 +243,7 @@ class Sink:
         self.runner, self.cid = runner, cid
         self.onset = 0.0
         self.events: list[Event] = []
-        self.faults: set[tuple[float, int]] = set()
+        self.faults: set[tuple[int, str]] = set()
 
     def started(self, onset_s: float) -> None:
         self.onset = onset_s
@@ -254,9 +255,12 @@ class Sink:
             s.event(kind, onset_s=self.onset + onset, duration_s=dur, condition_id=self.cid, details=details)
 
     def fault(self, t: float, code: int, name: str, cause: str) -> None:
-        if (round(t, 6), code) in self.faults:
+        """One events.tsv row per latched fault. The RT process reports a latch twice (live, with the tick it was
+        handled on, and in the condition's summary, with the time it tripped); a latch stays until a reset, so
+        within one condition attempt (code, cause) identifies it."""
+        if (code, cause) in self.faults:
             return
-        self.faults.add((round(t, 6), code))
+        self.faults.add((code, cause))
         self.runner.session.event(
             "fault", onset_s=self.onset + t, condition_id=self.cid, details={"code": code, "name": name, "cause": cause}
         )
@@ -341,6 +345,11 @@ def _fault_name(code: int) -> str:
         return str(code)
 
 
+DISPLAY_ESTOP_KEYS = ("e", "space", "escape")  # pygame key names of ESTOP_KEYS (the display forwards keys)
+STOP_MESSAGE = "The session has stopped. Please let go of the handle and wait for the experimenter."
+END_MESSAGE = "Thank you, this part is over. Please let go of the handle and wait for the experimenter."
+
+
 class RTExecutor:
     """``phri run``: the RT process (experiment.rt.process) runs each condition; this side relays its
     messages into the session, draws the status line and turns a signal or the e-stop key into an e-stop."""
@@ -360,6 +369,8 @@ class RTExecutor:
     def run_condition(self, spec: ConditionSpec, sink: Sink, label: str, clock: Callable[[], float]) -> ConditionRun:
         from experiment.rt.process import RTError
 
+        if self.display is not None:
+            self.display.take_keys()  # keys pressed before the condition started must not stop it
         self.rt.start_condition(spec)
         sink.started(clock())
         stop_cause: str | None = None
@@ -388,6 +399,10 @@ class RTExecutor:
                     break
                 k = key()
                 why = sink.poll() or (f"e-stop key {k!r} pressed by the experimenter" if k in ESTOP_KEYS else None)
+                if why is None and self.display is not None:  # the participant window forwards its keys
+                    pressed = [d for d in self.display.take_keys() if d in DISPLAY_ESTOP_KEYS]
+                    if pressed:
+                        why = f"e-stop key {pressed[0]!r} pressed on the participant display"
                 if why is not None and stop_cause is None:
                     stop_cause = why
                     stop_sent_at = time.monotonic()
@@ -502,14 +517,22 @@ class SessionRunner:
         extra: Mapping[str, Any] | None = None,
         stdin: Any = None,
         stdout: Any = None,
+        sim_handle: bool = True,
+        sim_answers: bool = True,
+        demographics: Mapping[str, Any] | None = None,
     ) -> None:
         self.p, self.tree, self.pid = protocol, tree, participant
+        self.sim_handle = sim is not None and sim_handle  # the simulated human pushes the handle
+        self.sim_answers = sim is not None and sim_answers  # the response model answers (unless scripted)
+        self.kind = participant_kind(self.sim_handle, scripted is not None or self.sim_answers)
+        self.demographics = dict(demographics or {})
         self.executor, self.console, self.signals = executor, console, signals
         self.resume, self.scripted, self.sim, self.display = resume, scripted, sim, display
         self.virtual = virtual
         self.extra = dict(extra or {})
         self.stdin, self.stdout = stdin, stdout
         self.session: Session = None  # type: ignore[assignment]
+        self.sheet: dict[str, Any] = {}  # condition id -> its run sheet row
         self.vt = 0.0  # virtual session time (s), pilot only
         self.running_cid: str | None = None
         self.on_condition: Callable[[str, str], None] | None = None  # (condition id, status) after each one
@@ -524,8 +547,9 @@ class SessionRunner:
     def _open(self) -> Draws:
         p = self.p
         if self.resume:
-            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256)
+            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256, kind=self.kind)
             draws = Draws.from_dict(self.session.draws)
+            self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
             self.console.say(
                 f"resuming {self.session.dir}: next condition {self.session.next_condition} of {len(draws.order)} "
                 f"(order {' '.join(draws.order)})"
@@ -547,26 +571,47 @@ class SessionRunner:
             **self.extra,
         }
         if self.sim is not None:
-            extra["simulated_participant"] = {"seed": self.sim.seed, **self.sim.params.as_dict()}
+            extra["simulated_participant"] = {
+                "seed": self.sim.seed,
+                "handle": self.sim_handle,
+                "answers": self.sim_answers and self.scripted is None,
+                **self.sim.params.as_dict(),
+            }
         # the listed conditions with their resolved peak force (Exp 2: force_scale x the identified force), which the
         # analysis and the figures read (docs/data-layout.md)
         key = "force_N" if p.task == "targets" else "peak_N"
         conditions = [{**c.model_dump(exclude_none=True), "id": c.id, key: p.peak_force_N(c.id)} for c in p.conditions]
         self.session = Session.create(
-            self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), conditions=conditions, extra=extra
+            self.tree,
+            self.pid,
+            p.experiment,
+            p.text,
+            p.sha256,
+            draws.to_dict(),
+            conditions=conditions,
+            extra=extra,
+            kind=self.kind,
+            demographics=self.demographics,
         )
+        self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
         if self.virtual:
             self.session.clock = self.clock  # type: ignore[method-assign]  # session time = simulated time
         return draws
 
     # -- the walk --------------------------------------------------------------------------------------------
     def run(self) -> tuple[str, str | None]:
-        """Run the session; returns (status, reason): completed | aborted | faulted."""
+        """Run the session; returns (status, reason): completed | aborted | faulted. However it ends, the
+        participant's screen then says so (:data:`STOP_MESSAGE` / :data:`END_MESSAGE`, an event records it)."""
         draws = self._open()
         s = self.session
         try:
+            if not self.resume:
+                for w in protocol_warnings(self.p):
+                    self.warn(w)
             if not self.resume and self.p.procedure.welcome and not self.virtual:
-                self._screen("instructions", title=self.p.title, text=self.p.procedure.welcome)
+                # a neutral title: the protocol's title names the study's aim, which the participant must not read
+                self._screen("instructions", title="Welcome", text=self.p.procedure.welcome,
+                             footer="The experimenter will start when you are ready.")  # fmt: skip
                 with self.signals.interruptible():
                     self.console.wait_for_experimenter("welcome shown")
             first = True
@@ -582,15 +627,15 @@ class SessionRunner:
                 if self.on_condition is not None:
                     self.on_condition(cid, status)
                 if status != "completed":
-                    s.close(status, reason)
+                    self._end(status, reason)
                     return status, reason
                 stop = self._stop_rule(cid)
                 if stop is not None:
                     s.event("stop_rule", condition_id=cid, details={"rule": stop})
                     s.skip_remaining(stop)
-                    s.close("completed", stop)
+                    self._end("completed", stop)
                     return "completed", stop
-            s.close("completed", None)
+            self._end("completed", None)
             return "completed", None
         except Interrupted as exc:
             self._abort(exc.reason)
@@ -612,33 +657,57 @@ class SessionRunner:
             with contextlib.suppress(Exception):
                 s.finish_condition(self.running_cid, status, reason=reason, onset_s=self.clock())
         with contextlib.suppress(Exception):
-            s.close(status, reason)
+            self._end(status, reason)
+
+    def _end(self, status: str, reason: str | None) -> None:
+        """Close the session; first the participant's screen says it ended (a fault, an abort, the e-stop or a
+        stop rule: :data:`STOP_MESSAGE`; all conditions done: :data:`END_MESSAGE`), recorded in events.tsv."""
+        if not self.virtual:
+            text = END_MESSAGE if status == "completed" and reason is None else STOP_MESSAGE
+            self._screen("text", title="", text=text)
+            self.session.event("participant_message", details={"text": text, "display": self.display is not None})
+        self.session.close(status, reason)
 
     def _screen(self, screen: str, **fields: Any) -> None:
         if self.display is not None:
             self.display.show(screen, **fields)
 
     def _before(self, cd: ConditionDraw, first: bool) -> None:
-        p, cid = self.p, cd.condition
+        p, cid, s = self.p, cd.condition, self.session
         pause = p.break_s(cid)
+        attempt = len(s.condition(cid)["attempts"]) + 1  # the attempt the break precedes
         if not first and pause > 0:
-            self.session.event("break", duration_s=pause, condition_id=cid)
+            onset = self.clock()
             if self.virtual:
                 self.vt += pause
+                waited = pause
             else:
-                self._screen("pause", title="Break", text=f"Please rest for {pause:g} s.")
+                self._screen("pause", title="Break", text="Please let go of the handle and rest.",
+                             footer="The experimenter will continue.")  # fmt: skip
                 with self.signals.interruptible():
-                    self.console.countdown(pause)
+                    waited = self.console.countdown(pause)
+            s.event(
+                "break",
+                onset_s=onset,
+                duration_s=waited,
+                condition_id=cid,
+                attempt=attempt,
+                details={"planned_s": pause, "ended_early": waited < pause - 0.5},
+            )
         text = p.instructions(cid)
-        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text)
+        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text,
+                     footer="The experimenter will start when you are ready.")  # fmt: skip
+        row = self.sheet[cid]
+        if not self.virtual:
+            self.console.say(f"next [{cd.index}/{len(p.conditions)}]: {brief(row)} (attempt {attempt})")
         if p.procedure.wait_for_experimenter and not self.virtual:
             with self.signals.interruptible():
-                self.console.wait_for_experimenter(f"next: condition {cd.index} ({cid}); participant ready?")
+                self.console.wait_for_experimenter("participant ready?")
 
     def _spec(self, cd: ConditionDraw, stem: Path, attempt: int) -> ConditionSpec:
         p, cid = self.p, cd.condition
         params = task_params(p, cd)
-        human = make_human(p, self.sim, cid) if self.sim is not None else None
+        human = make_human(p, self.sim, cid) if self.sim_handle else None
         where = f"{p.path}: conditions[{[c.id for c in p.conditions].index(cid)}]"
         limits = condition_limits(p, cd)
         meta = {
@@ -715,7 +784,10 @@ class SessionRunner:
             f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
             + (f", hits {summary['hits']}, misses {summary['misses']}" if isinstance(p, TargetsProtocol) else "")
         )
+        for w in trace_warnings(trace, run.events):
+            self.warn(w, cid)
         answers = self._questionnaires(cd, summary)
+        self._echo(label, cid, answers)
         for a in answers:
             shown = dict(a.shown)
             if a.history:
@@ -725,6 +797,23 @@ class SessionRunner:
         self.running_cid = None
         self._last_answers = {(a.instrument, a.item): a.value for a in answers}
         return "completed", None
+
+    def warn(self, text: str, cid: str | None = None) -> None:
+        """A plausibility warning: shown to the experimenter and recorded (``plausibility`` event)."""
+        self.console.say(f"WARNING: {text}")
+        self.session.event("plausibility", condition_id=cid, details={"warning": text})
+
+    def _echo(self, label: str, cid: str, answers: list[Answer]) -> None:
+        """Tell the experimenter every answer (the stop rule depends on them) and record skipped items."""
+        by: dict[str, list[Answer]] = {}
+        for a in answers:
+            by.setdefault(a.instrument, []).append(a)
+        for qid, items in by.items():
+            vals = " ".join(f"{a.item}={'skipped' if a.value is None else f'{a.value:g}'}" for a in items)
+            self.console.say(f"{label}: {qid}: {vals}")
+            skipped = [a.item for a in items if a.value is None]
+            if skipped:
+                self.session.event("items_skipped", condition_id=cid, details={"instrument": qid, "items": skipped})
 
     def _questionnaires(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> list[Answer]:
         """Collect every questionnaire's answers of the condition (written only when all are in)."""
@@ -737,7 +826,7 @@ class SessionRunner:
             s.event("questionnaire_start", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
             if self.scripted is not None:
                 out += _answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
-            elif self.sim is not None:
+            elif self.sim_answers:
                 if model is None:
                     model = self._model_answers(cd, summary)
                 out += _answers_from_values(inst, pres, model.get(qid, {}), "simulated")
@@ -785,6 +874,16 @@ class SessionRunner:
             if v is not None and any(math.isclose(v, x) for x in r.values):
                 return f"stop rule: {r.instrument}.{r.item} = {v:g} in condition {cid} -> {r.action}"
         return None
+
+
+def participant_kind(simulated_handle: bool, simulated_answers: bool) -> str:
+    """``person`` | ``simulated_handle`` | ``simulated_answers`` | ``simulated`` (both): who held the handle and
+    who answered (scripted answers count as simulated: no person answered)."""
+    if simulated_handle and simulated_answers:
+        return "simulated"
+    if simulated_handle:
+        return "simulated_handle"
+    return "simulated_answers" if simulated_answers else "person"
 
 
 def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None = None) -> str:

@@ -22,7 +22,7 @@ class SheetRow:
     label: str
     peak_force_N: float
     duration_s: float  # Exp 1: exact; Exp 2: upper bound
-    break_s: float
+    break_s: float  # the break after this condition (s): the next condition's break_s; 0 after the last
     questionnaires: list[str]
     instructions: str
     n_pulses: int | None = None
@@ -62,8 +62,9 @@ def build_runsheet(
 
     draws = draws or draw(protocol, participant)
     rows = []
-    for cd in draws.conditions:
+    for k, cd in enumerate(draws.conditions):
         cid = cd.condition
+        nxt = draws.conditions[k + 1].condition if k + 1 < len(draws.conditions) else None
         c = protocol.condition(cid)
         where = f"{protocol.path}: conditions[{[x.id for x in protocol.conditions].index(cid)}]"
         row = SheetRow(
@@ -72,7 +73,7 @@ def build_runsheet(
             label=c.label,
             peak_force_N=cd.peak_force_N,
             duration_s=0.0,
-            break_s=protocol.break_s(cid),
+            break_s=0.0 if nxt is None else protocol.break_s(nxt),  # the runner breaks before all but the first
             questionnaires=[q.instrument for q in cd.questionnaires],
             instructions=protocol.instructions(cid),
         )
@@ -125,9 +126,21 @@ def format_runsheet(sheet: RunSheet) -> str:
                 f"(<= {r.duration_s:.0f} s)"
             )
         q = ", ".join(r.questionnaires) or "none"
-        lines.append(f"    then: questionnaires {q}; break {r.break_s:g} s")
+        after = f"break {r.break_s:g} s" if r.index < len(sheet.rows) else "end of the session"
+        lines.append(f"    then: questionnaires {q}; {after}")
     lines += ["", f"total      {sheet.total_s / 60:.1f} min of conditions and breaks (+ questionnaires)"]
     return "\n".join(lines)
+
+
+def brief(row: SheetRow) -> str:
+    """One line to tell the participant and the experimenter what comes next: label, force, first target and
+    direction (Exp 2) or pulse count (Exp 1)."""
+    label = f" ({row.label})" if row.label else ""
+    text = f"condition {row.condition}{label}, peak force {row.peak_force_N:g} N"
+    if row.first_target is not None:
+        way = {"cw": "clockwise", "ccw": "counter-clockwise"}.get(row.direction or "", "?")
+        return f"{text}, first target {row.first_target}, {way}"
+    return f"{text}, {row.n_pulses} pulses"
 
 
 def check_runsheet(protocol: PulsesProtocol | TargetsProtocol, participant: str) -> RunSheet:

@@ -127,11 +127,13 @@ class Colours(_Strict):
 
 
 class Display(_Strict):
-    """The participant display: window or fullscreen on ``screen``, ``resolution`` in px, ``pixels_per_m``."""
+    """The participant display: window or fullscreen on ``screen`` (an index, or ``last``: the highest-numbered
+    screen), ``resolution`` in px (fullscreen scales it to the screen, letterboxed), ``pixels_per_m``. Screen,
+    mode and resolution may be overridden per machine (experiment.ui.lab_config) without changing the hash."""
 
     enabled: bool = True
     mode: Literal["window", "fullscreen"] = "window"
-    screen: int = Field(default=0, ge=0)
+    screen: Annotated[int, Field(ge=0)] | Literal["last"] = 0
     resolution: tuple[Annotated[int, Field(ge=320, le=16384)], Annotated[int, Field(ge=240, le=16384)]] = (1280, 800)
     pixels_per_m: PosFloat = 2500.0
     fps: Annotated[int, Field(ge=10, le=240)] = 60

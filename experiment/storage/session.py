@@ -38,7 +38,8 @@ from experiment.storage.timeseries import fsync_dir, write_json_atomic
 
 DATASET_FORMAT = "phri-data/1"
 SESSION_FORMAT = "phri-session/1"
-PARTICIPANT_COLUMNS = ("participant_id", "pilot", "created")
+PARTICIPANT_COLUMNS = ("participant_id", "pilot", "created", "kind", "age", "sex", "handedness")
+PARTICIPANT_KINDS = ("person", "simulated_handle", "simulated_answers", "simulated")  # docs/data-layout.md
 EVENT_COLUMNS = ("onset_s", "duration_s", "condition_index", "condition", "attempt", "type", "details", "pilot")
 RATING_COLUMNS = (
     "participant",
@@ -233,14 +234,36 @@ class StudyTree:
             out.append(r["participant_id"])
         return out
 
-    def add_participant(self, participant: str) -> None:
-        """List ``participant`` in participants.tsv (once)."""
+    def participant_row(self, participant: str) -> dict[str, str] | None:
+        """The participants.tsv row of ``participant`` (None when not listed)."""
+        for r in read_tsv(self.participants_path, PARTICIPANT_COLUMNS):
+            if r["participant_id"] == participant:
+                return r
+        return None
+
+    def add_participant(
+        self, participant: str, kind: str = "person", demographics: Mapping[str, Any] | None = None
+    ) -> None:
+        """List ``participant`` in participants.tsv once, with its ``kind`` (PARTICIPANT_KINDS) and optional
+        demographics (``age`` in years, ``sex``, ``handedness``; never names). A participant listed with another
+        kind is refused: simulated sessions never mix with a person's under one id."""
         validate_participant_id(participant)
-        if participant in self.participants():
+        if kind not in PARTICIPANT_KINDS:
+            raise ValueError(f"participant kind {kind!r} is not one of {PARTICIPANT_KINDS}")
+        row = self.participant_row(participant)
+        if row is not None:
+            if row["kind"] != kind:
+                raise UserError(
+                    f"{self.participants_path}: kind: {participant} is listed as {row['kind']!r}; refusing a "
+                    f"{kind!r} session under the same id (use another id for rehearsals and simulations)"
+                )
             return
+        demo = dict(demographics or {})
         app = TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=False)
         try:
-            app.append((participant, self.pilot, _now()))
+            app.append(
+                (participant, self.pilot, _now(), kind, demo.get("age"), demo.get("sex"), demo.get("handedness"))
+            )
         finally:
             with contextlib.suppress(UserError):
                 app.close()
@@ -340,12 +363,16 @@ class Session:
         draws: Mapping[str, Any],
         conditions: Sequence[Mapping[str, Any]] | None = None,
         extra: Mapping[str, Any] | None = None,
+        kind: str = "person",
+        demographics: Mapping[str, Any] | None = None,
     ) -> Session:
         """Start a new session; refuses (UserError) when its folder exists.
 
         ``protocol_copy`` is the exact protocol text and ``protocol_sha256`` its hash (checked); ``draws`` is
         ``Draws.to_dict()`` (must hold ``order``); ``conditions`` (listed order, each with an ``id``) default to
-        the protocol's list; ``extra`` is merged into session.json (e.g. constraints provenance, device).
+        the protocol's list; ``extra`` is merged into session.json (e.g. constraints provenance, device);
+        ``kind`` (who held the handle and answered, PARTICIPANT_KINDS) goes into session.json ``participant_kind``
+        and participants.tsv, ``demographics`` only into participants.tsv (first session of the participant).
         """
         import hashlib
 
@@ -398,9 +425,10 @@ class Session:
                 draws,
                 order,
                 listed,
-                extra,
+                {**dict(extra or {}), "participant_kind": kind},
                 fd,
                 leftover,
+                demographics,
             )
         except BaseException:
             cls._remove_unstarted(d)  # we hold the lock: only our own files go
@@ -435,8 +463,9 @@ class Session:
         extra: Mapping[str, Any] | None,
         lock_fd: int,
         leftover: list[str] | None,
+        demographics: Mapping[str, Any] | None = None,
     ) -> Session:
-        tree.add_participant(participant)
+        tree.add_participant(participant, str((extra or {}).get("participant_kind", "person")), demographics)
         for c in listed:
             c.update(index=order.index(c["id"]) + 1, status="pending", completed_attempt=None, attempts=[])
         meta: dict[str, Any] = {
@@ -490,13 +519,27 @@ class Session:
         return cls(tree, d, meta, writable=False)
 
     @classmethod
-    def resume(cls, tree: StudyTree, participant: str, experiment: str, protocol_sha256: str | None = None) -> Session:
+    def resume(
+        cls,
+        tree: StudyTree,
+        participant: str,
+        experiment: str,
+        protocol_sha256: str | None = None,
+        kind: str | None = None,
+    ) -> Session:
         """Reopen a session to continue it: the stored order and draws are kept, a condition left running is
-        marked ``interrupted``; :attr:`next_condition` is the first unfinished one. Refuses a completed session
-        and (when given) a protocol whose hash differs from the stored one."""
+        marked ``interrupted``; :attr:`next_condition` is the first unfinished one. Refuses a completed session,
+        (when given) a protocol whose hash differs from the stored one and a participant ``kind`` other than the
+        stored ``participant_kind`` (a person's session never continues with a simulated handle or answers)."""
         s = cls.open(tree, participant, experiment)
         if s.meta["status"] == "completed":
             raise UserError(f"{s.json_path}: status: session already completed; nothing to resume")
+        stored = s.meta.get("participant_kind", "person")
+        if kind is not None and kind != stored:
+            raise UserError(
+                f"{s.json_path}: participant_kind: the session was started as {stored!r}, not {kind!r}; "
+                "refusing to resume it with another kind of participant"
+            )
         if protocol_sha256 is not None and protocol_sha256 != s.meta["protocol_sha256"]:
             raise UserError(
                 f"{s.json_path}: protocol_sha256: the protocol changed since the session started "
@@ -686,13 +729,15 @@ class Session:
         duration_s: float = 0.0,
         condition_id: str | None = None,
         details: Mapping[str, Any] | None = None,
+        attempt: int | None = None,
     ) -> None:
-        """Append one events.tsv row (``onset_s`` default: :meth:`clock`); flushed to the OS at once."""
+        """Append one events.tsv row (``onset_s`` default: :meth:`clock`); flushed to the OS at once. ``attempt``
+        defaults to the condition's latest attempt (a break before a condition passes the one about to start)."""
         self._check_writable()
         idx, att = "", ""
         if condition_id is not None:
             c = self.condition(condition_id)
-            idx, att = c["index"], len(c["attempts"])
+            idx, att = c["index"], len(c["attempts"]) if attempt is None else int(attempt)
         t = self.clock() if onset_s is None else float(onset_s)
         assert self._events is not None
         self._events.append((t, float(duration_s), idx, condition_id or "", att, type, dict(details or {}), self.pilot))

@@ -106,6 +106,7 @@ class Display:
         self.last_beat = -1e9
         self.reader: Any = None
         self.win: Any = None
+        self.screen_index = 0  # the SDL display index the window opened on
 
     def open(self) -> None:
         """Initialise SDL, open the window on the chosen screen, attach to the shared state."""
@@ -118,10 +119,17 @@ class Display:
         pygame.display.init()
         pygame.font.init()
         n_disp = pygame.display.get_num_displays()
-        if cfg.screen >= n_disp:
-            raise UserError(f"display: screen: index {cfg.screen} but only {n_disp} screen(s) found")
-        flags = pygame.FULLSCREEN if cfg.fullscreen else 0
-        self.win = pygame.display.set_mode(cfg.size, flags, display=cfg.screen)
+        screen = n_disp - 1 if cfg.screen == "last" else cfg.screen
+        if screen >= n_disp:
+            raise UserError(
+                f"display: screen: index {screen} but only {n_disp} screen(s) found "
+                "(use --screen last, or set display.screen in the lab config: docs/display.md)"
+            )
+        # fullscreen: SDL scales the protocol's resolution to the whole screen (aspect kept, black bars) and maps
+        # mouse positions back, so every screen is drawn at cfg.size whatever the monitor's native mode
+        flags = (pygame.FULLSCREEN | pygame.SCALED) if cfg.fullscreen else 0
+        self.win = pygame.display.set_mode(cfg.size, flags, display=screen)
+        self.screen_index = screen
         pygame.display.set_caption("pHRI study" + (" - PILOT" if cfg.pilot else ""))
         pygame.mouse.set_visible(False)
         self.renderer = Renderer(cfg)
@@ -267,7 +275,12 @@ def run_display(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str,
     except Exception as exc:  # report why the display could not start (no X display, bad screen), then exit
         _put(outbox, {"type": "error", "message": f"display could not start: {exc}", "fatal": True})
         return 2
-    _put(outbox, {"type": "ready", "pid": os.getpid(), "driver": d.driver, "size": d.win.get_size()})
+    import pygame
+
+    _put(outbox, {
+        "type": "ready", "pid": os.getpid(), "driver": d.driver, "size": d.win.get_size(),
+        "window_size": pygame.display.get_window_size(), "screen": d.screen_index, "fullscreen": d.cfg.fullscreen,
+    })  # fmt: skip
     ppid, period, code = os.getppid(), 1.0 / d.cfg.fps, 0
     next_frame = time.monotonic()
     try:
@@ -292,6 +305,11 @@ def run_display(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str,
 
 
 def _entry(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str, Any]) -> None:
+    import signal
+
+    # Ctrl-C in the experimenter's terminal reaches the whole process group: the protocol process handles it
+    # (e-stop, session aborted) and then tells this process to quit; here it must neither die nor print a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise SystemExit(run_display(shm_name, inbox, outbox, config))
 
 
@@ -324,7 +342,9 @@ class DisplayProcess:
         self.events: list[dict[str, Any]] = []
         self.death: dict[str, Any] | None = None
         self._answers: dict[Any, dict[str, Any]] = {}
+        self._keys: list[str] = []
         self._n = 0
+        self.ready: dict[str, Any] = {}
 
     def start(self, timeout_s: float = 20.0) -> dict[str, Any]:
         """Start the process and wait for its ``ready`` message; raises DisplayUnavailable."""
@@ -367,8 +387,19 @@ class DisplayProcess:
                 self.stats = m
             elif m["type"] == "answers":
                 self._answers[m["id"]] = m
+            elif m["type"] == "key":
+                self._keys.append(str(m["key"]))
+            elif m["type"] == "ready":
+                self.ready = m
             out.append(m)
         return out
+
+    def take_keys(self) -> list[str]:
+        """The pygame names of keys pressed on the participant window (outside questionnaires) since the last
+        call, oldest first (``e``, ``space``, ``escape``, ...)."""
+        self.poll()
+        keys, self._keys = self._keys, []
+        return keys
 
     def alive(self) -> bool:
         """False once the process has exited or its heartbeat went silent (records the death once)."""

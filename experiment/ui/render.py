@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
@@ -63,8 +63,8 @@ class DisplayConfig(BaseModel):
 
     width_px: int = Field(1280, ge=320, le=16384)
     height_px: int = Field(800, ge=240, le=16384)
-    fullscreen: bool = False
-    screen: int = Field(0, ge=0)  # display index for multi-monitor setups
+    fullscreen: bool = False  # scaled to the whole screen at any resolution (aspect kept, letterboxed)
+    screen: int | Literal["last"] = 0  # display index for multi-monitor setups; "last" = the highest-numbered
     video_driver: str | None = None  # SDL_VIDEODRIVER to force ("dummy" headless, "x11"); None = SDL's choice
     fps: float = Field(60.0, gt=0, le=500)
     colours: Colours = Colours()
@@ -118,7 +118,7 @@ def from_protocol(display: Any, targets: Any = None, pilot: bool = False, **over
     target_radius_m, centre_radius_m); ``overrides`` win (e.g. ``video_driver="dummy"``)."""
     data: dict[str, Any] = {
         "fullscreen": getattr(display, "mode", "window") == "fullscreen",
-        "screen": int(getattr(display, "screen", 0)),
+        "screen": getattr(display, "screen", 0),
         "pixels_per_m": float(getattr(display, "pixels_per_m", DisplayConfig().pixels_per_m)),
         "fps": float(getattr(display, "fps", 60)),
         "pilot": bool(pilot),
