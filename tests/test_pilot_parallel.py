@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,9 +94,7 @@ def results_of(meta: dict) -> list[dict]:
 @pytest.mark.parametrize("mode", ["jobs2", "scheduler"])
 def test_parallel_pilot_equals_serial(trees: dict[str, Path], mode: str) -> None:
     a, b = trees["serial"], trees[mode]
-    assert [r["participant_id"] for r in read_tsv(b / "participants.tsv", ("participant_id", "pilot", "created"))] == [
-        *PIDS
-    ]
+    assert [r["participant_id"] for r in read_tsv(b / "participants.tsv", PARTICIPANT_COLUMNS)] == [*PIDS]
     for pid in PIDS:
         ra = read_tsv(a / f"sub-{pid}" / "exp2" / "ratings.tsv", RATING_COLUMNS)
         rb = read_tsv(b / f"sub-{pid}" / "exp2" / "ratings.tsv", RATING_COLUMNS)

@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     serial = args.jobs == 1 and args.scheduler is None
     if not serial:
         for pid in pids:  # listed here, in id order, so that no two units append to participants.tsv
-            tree.add_participant(pid)
+            tree.add_participant(pid, "simulated")  # a pilot participant is simulated (handle and answers)
     units = [
         (str(Path(args.protocol).resolve()), proto.sha256, str(tree.root), pid, args.seed, not args.no_traces)
         for pid in pids
