@@ -321,9 +321,27 @@ def constraints_document(result: dict[str, Any]) -> dict[str, Any]:
     )
 
 
+def check_plausible(doc: dict[str, Any], where: str) -> None:
+    """The limits must pass the protocol's plausibility ranges (``experiment.protocol.schema.Constraints``: force
+    within the device maximum, velocity within the supervisor's limit), exactly as a protocol's inline
+    constraints do; UserError naming the field otherwise (nothing is written)."""
+    from pydantic import ValidationError
+
+    from experiment.protocol.schema import Constraints
+
+    keys = ("force_N", "velocity_mps", "acceleration_mps2")
+    try:
+        Constraints.model_validate({k: doc.get(k) for k in keys})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"])
+        raise UserError(f"{where}: {field}: identified {doc.get(field)!r} is implausible ({err['msg']}); not written")
+
+
 def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:
     """Write the constraint file; never replaces an existing file."""
     path = Path(path)
+    check_plausible(doc, str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     text = "# phri identify: Experiment 1 limits (force N, velocity m/s, acceleration m/s^2)\n" + yaml.safe_dump(
         doc, sort_keys=False, default_flow_style=None, width=120

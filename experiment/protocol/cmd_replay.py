@@ -90,6 +90,26 @@ def apply_sets(controller: dict[str, Any], limits: dict[str, Any], sets: list[tu
         d[path[-1]] = value
 
 
+def check_ranges(controller: dict[str, Any], limits: dict[str, Any], set_text: list[str]) -> None:
+    """The protocol's plausibility ranges (experiment.protocol.schema), applied to the changed controller and
+    limits exactly as ``phri check`` applies them to a protocol; UserError naming the first field outside."""
+    from experiment.protocol.schema import DEVICE_MAX_FORCE_N, Constraints, controller_range_problems
+    from experiment.protocol.yamlpos import format_loc
+
+    for loc, msg in controller_range_problems(controller):
+        raise UserError(f"--set {' '.join(set_text) or '(none)'}: controller rejected: {format_loc(loc)}: {msg}")
+    fields = Constraints.model_fields
+    for key, v in limits.items():
+        if v is None:
+            continue
+        bound = {"force_N": DEVICE_MAX_FORCE_N, "position_m": 0.15}.get(key)
+        if key in fields:
+            meta = [m for m in fields[key].metadata if hasattr(m, "le")]
+            bound = meta[0].le if meta else bound
+        if bound is not None and not (math.isfinite(float(v)) and 0 < float(v) <= bound):
+            raise UserError(f"--set {' '.join(set_text) or '(none)'}: limits rejected: limits.{key}: {v!r} is outside (0, {bound:g}]")
+
+
 def find_traces(source: Path) -> list[Path]:
     """Trace stems to replay: one trace, or every completed condition of a session folder (run order)."""
     if source.is_dir():
@@ -149,6 +169,7 @@ def configure(
         )
     controller, limits = copy.deepcopy(meta["controller"]), dict(meta["limits"])
     apply_sets(controller, limits, sets)
+    check_ranges(controller, limits, set_text)
     try:
         chain = ControlChain(ChainConfig.from_dict(controller), dt=1.0 / float(meta.get("rate_hz", 1000.0)))
         chain.set_limits(**limits)

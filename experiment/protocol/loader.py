@@ -24,6 +24,7 @@ from pydantic import TypeAdapter, ValidationError
 from experiment.errors import UserError
 from experiment.protocol.instruments import load_instrument
 from experiment.protocol.schema import (
+    DEVICE_MAX_FORCE_N,
     EXPERIMENT_TASK,
     SCHEMA,
     TASKS,
@@ -31,6 +32,7 @@ from experiment.protocol.schema import (
     Protocol,
     PulsesProtocol,
     TargetsProtocol,
+    controller_range_problems,
 )
 from experiment.protocol.yamlpos import compose, format_loc, line_of
 
@@ -140,11 +142,21 @@ def _as_user_error(path: Path, text: str, exc: ValidationError, strip_tag: bool 
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key (not in the schema)"
+        elif err["type"] in ("less_than_equal", "less_than") and loc and isinstance(loc[-1], str):
+            msg += _unit_note(loc[-1])
         found.append((line_of(node, loc) or 1, -len(loc), f"{format_loc(loc)}: {msg}"))
     found.sort(key=lambda x: (x[0], x[1]))  # earliest line; on a line, the deepest field (most specific)
     line, _, msg = found[0]
     more = f" (and {len(found) - 1} more problem{'s' if len(found) > 2 else ''})" if len(found) > 1 else ""
     return UserError(f"{path}:{line}: {msg}{more}")
+
+
+def _unit_note(field: str) -> str:
+    """The unit (and, for forces, the device maximum) a range error about ``field`` is in (docs/protocols.md)."""
+    for suffix, unit in (("_N", " N (the device maximum is 300 N)"), ("_s", " s"), ("_m", " m"), ("_mps", " m/s")):
+        if field.endswith(suffix):
+            return unit
+    return {"acceleration_mps2": " m/s^2"}.get(field, "")
 
 
 def _raise_at(path: Path, text: str, loc: Loc, msg: str) -> None:
@@ -177,7 +189,7 @@ def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol
     proto._path, proto._text = str(path), text
 
     _check_cross_fields(proto, path, text)
-    problems = list(_controller_problems(proto.controller))
+    problems = list(_controller_problems(proto.controller)) or list(controller_range_problems(proto.controller))
     if problems:
         (loc, msg), *rest = problems
         more = f" (and {len(rest)} more)" if rest else ""
@@ -188,7 +200,24 @@ def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol
 
     _check_questionnaires(proto, path, text)
     _resolve_constraints(proto, path, text)
+    _check_resolved_forces(proto, path, text)
     return proto
+
+
+def _check_resolved_forces(proto: PulsesProtocol | TargetsProtocol, path: Path, text: str) -> None:
+    """Exp 2: ``force_scale`` x the identified force must stay within the device maximum (docs/protocols.md)."""
+    if not isinstance(proto, TargetsProtocol) or proto.resolved_constraints is None:
+        return
+    for i, c in enumerate(proto.conditions):
+        f = proto.peak_force_N(c.id)
+        if f > DEVICE_MAX_FORCE_N:
+            _raise_at(
+                path,
+                text,
+                ("conditions", i, "force_scale"),
+                f"{c.force_scale:g} x {proto.resolved_constraints.force_N:g} N = {f:g} N exceeds the device maximum "
+                f"{DEVICE_MAX_FORCE_N:g} N",
+            )
 
 
 def load_protocol(path: Path | str) -> PulsesProtocol | TargetsProtocol:

@@ -13,6 +13,8 @@ Cross-file checks (questionnaire ids, the constraints file, the controller dict)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
@@ -20,11 +22,134 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 SCHEMA = "phri-protocol/1"
 
 WORKSPACE_HALF_M = 0.15  # the device's workspace half-range per axis (m), experiment.devices.base.DeviceSpec
+DEVICE_MAX_FORCE_N = 300.0  # the device's maximum force per axis (N), experiment.devices.base.DeviceSpec
+LOOP_PERIOD_S = 0.001  # the real-time loop's period (s)
+VELOCITY_LIMIT_MPS = 1.5  # the supervisor's velocity fault limit (m/s), experiment.rt.supervisor.SupervisorConfig
+MAX_PULSES = 1000  # pulses per condition (16 in the paper; ~50 min at the paper's 3 s interval)
+MAX_CONDITIONS = 64  # conditions per protocol (3 and 4 in the paper)
+MAX_TASK_S = 3600.0  # any duration of a task, a break or a timeout (s)
 CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 DIRECTIONS = ("+x", "-x", "+y", "-y")
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+ForceN = Annotated[float, Field(gt=0, le=DEVICE_MAX_FORCE_N, allow_inf_nan=False)]  # never above the device
+Seconds = Annotated[float, Field(gt=0, le=MAX_TASK_S, allow_inf_nan=False)]
+NonNegSeconds = Annotated[float, Field(ge=0, le=MAX_TASK_S, allow_inf_nan=False)]
+
+
+# ------------------------------------------------------------------------------------- plausibility ranges
+@dataclass(frozen=True)
+class Range:
+    """A closed interval ``[lo, hi]`` (``lo_open``: ``(lo, hi]``) in ``unit``, with the reason for its ends."""
+
+    lo: float
+    hi: float
+    unit: str
+    why: str
+    lo_open: bool = False
+
+    def problem(self, v: Any) -> str | None:
+        """Why ``v`` is outside the range (None when inside)."""
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            return f"must be a number ({self.unit}), got {v!r}"
+        x = float(v)
+        low_ok = x > self.lo if self.lo_open else x >= self.lo
+        if not (math.isfinite(x) and low_ok and x <= self.hi):
+            lo = "(" if self.lo_open else "["
+            unit = f" {self.unit}" if self.unit else ""
+            return f"{v!r} is outside the plausible range {lo}{self.lo:g}, {self.hi:g}]{unit} ({self.why})"
+        return None
+
+
+_F = DEVICE_MAX_FORCE_N
+_W = WORKSPACE_HALF_M
+#: controller.mpc.* and controller.mpc_axes[i].* (paper Table I; the device of experiment.devices.base)
+MPC_RANGES: dict[str, Range] = {
+    "dt": Range(LOOP_PERIOD_S, 0.1, "s", "a multiple of the 1 ms loop period, at most Table I's 0.1 s"),
+    "N": Range(1, 200, "steps", "Table I: 30; the QP grows with N"),
+    "Nc": Range(1, 200, "steps", "Table I: 20; <= N"),
+    "Nm": Range(1, 200, "steps", "Table I: 2; <= N"),
+    "N_s": Range(0, 10.0, "s", "prediction horizon in seconds", lo_open=True),
+    "Nc_s": Range(0, 10.0, "s", "control horizon in seconds", lo_open=True),
+    "Nm_s": Range(0, 10.0, "s", "minimum cost horizon in seconds", lo_open=True),
+    "lam": Range(0, 1.0e3, "", "Table I: 0.3 weights du^2; above 1e3 the MPC never moves"),
+    "q": Range(0, 1.0e8, "1/m^2", "experiments: 1e4", lo_open=True),
+    "rho": Range(0, 1.0e8, "per unit of slack", "default 1e4", lo_open=True),
+    "du_min": Range(-_F, 0, "N per MPC step", "contains 0; at most the device maximum"),
+    "du_max": Range(0, _F, "N per MPC step", "contains 0; at most the device maximum"),
+    "u_min": Range(-_F, 0, "N", "contains 0; the device maximum is 300 N"),
+    "u_max": Range(0, _F, "N", "contains 0; the device maximum is 300 N"),
+    "y_min": Range(-_W, 0, "m", "inside the 0.15 m workspace half-range"),
+    "y_max": Range(0, _W, "m", "inside the 0.15 m workspace half-range"),
+    "v_min": Range(-VELOCITY_LIMIT_MPS, 0, "m/s", "inside the supervisor's 1.5 m/s velocity limit"),
+    "v_max": Range(0, VELOCITY_LIMIT_MPS, "m/s", "inside the supervisor's 1.5 m/s velocity limit"),
+    "a_max": Range(0, 50.0, "m/s^2", "paper: 0.3 m/s^2; 50 m/s^2 is ~5 g", lo_open=True),
+    "budget_us": Range(0, 1.0e6, "us", "a solve budget beyond 1 s is no budget", lo_open=True),
+}
+#: the MPC's model of one axis (mpc.model, mpc_axes[i].model): Table I M 40 kg, D 30 N s/m, K 10 N/m
+MODEL_RANGES: dict[str, Range] = {
+    "M": Range(0.1, 1000.0, "kg", "Table I: 40 kg; a model lighter than 0.1 kg is not a human arm plus handle"),
+    "D": Range(0, 1.0e4, "N s/m", "Table I: 30 N s/m"),
+    "K": Range(0, 1.0e4, "N/m", "Table I: 10 N/m"),
+}
+#: controller.admittance.{M,D,K} (or .x / .y): semi-implicit Euler at 1 ms is stable for D dt/M < 2 and
+#: K dt^2/M < 4; with M >= 0.5 kg (a quarter of the 2 kg handle) the upper ends keep D dt/M <= 1, K dt^2/M <= 0.004
+ADMITTANCE_RANGES: dict[str, Range] = {
+    "M": Range(0.5, 1000.0, "kg", "Table I: 40 kg; below 0.5 kg (a quarter of the handle) the device chatters"),
+    "D": Range(0, 500.0, "N s/m", "Table I: 30 N s/m; D dt / M <= 1 at the lightest mass"),
+    "K": Range(0, 2000.0, "N/m", "Table I: 10 N/m; 2000 N/m x 0.15 m = 300 N, the device maximum"),
+}
+#: controller.position.*: a PD loop on the 2 kg handle at 1 kHz (defaults 4000 N/m, 120 N s/m, ~45 rad/s)
+POSITION_RANGES: dict[str, Range] = {
+    "kp": Range(0, 2.0e4, "N/m", "default 4000; 2e4 N/m is ~100 rad/s on 2 kg, a tenth of the 1 kHz rate"),
+    "kd": Range(0, 400.0, "N s/m", "default 120; kd dt / m stays <= 0.2 on the 2 kg handle at 1 ms"),
+    "handle_mass": Range(0, 20.0, "kg", "the handle's moving mass: 2 kg"),
+    "handle_damping": Range(0, 100.0, "N s/m", "the handle's friction: 5 N s/m"),
+}
+
+
+def _range_problems(d: Mapping[str, Any], table: dict[str, Range], loc: tuple) -> Iterator[tuple[tuple, str]]:
+    for key, rng in table.items():
+        if key in d and d[key] is not None:
+            msg = rng.problem(d[key])
+            if msg is not None:
+                yield (*loc, key), msg
+
+
+def _mpc_problems(d: Any, loc: tuple) -> Iterator[tuple[tuple, str]]:
+    if not isinstance(d, Mapping):
+        return
+    yield from _range_problems(d, MPC_RANGES, loc)
+    dt = d.get("dt")
+    if isinstance(dt, int | float) and not isinstance(dt, bool) and MPC_RANGES["dt"].problem(dt) is None:
+        ratio = float(dt) / LOOP_PERIOD_S
+        if abs(ratio - round(ratio)) > 1e-6:
+            yield (*loc, "dt"), f"{dt!r} s is not a multiple of the {LOOP_PERIOD_S:g} s loop period"
+    if isinstance(d.get("model"), Mapping):
+        yield from _range_problems(d["model"], MODEL_RANGES, (*loc, "model"))
+
+
+def controller_range_problems(d: Any, loc: tuple = ("controller",)) -> Iterator[tuple[tuple, str]]:
+    """Every value of a controller mapping outside its plausibility range (:data:`MPC_RANGES`,
+    :data:`MODEL_RANGES`, :data:`ADMITTANCE_RANGES`, :data:`POSITION_RANGES`), as (field path, message).
+
+    The one check used by ``phri check``/``run``/``pilot`` (the loader) and ``phri replay --set``."""
+    if not isinstance(d, Mapping):
+        return
+    yield from _mpc_problems(d.get("mpc"), (*loc, "mpc"))
+    axes = d.get("mpc_axes")
+    if isinstance(axes, list | tuple):
+        for i, ax in enumerate(axes[:2]):
+            yield from _mpc_problems(ax, (*loc, "mpc_axes", i))
+    adm = d.get("admittance")
+    if isinstance(adm, Mapping):
+        yield from _range_problems(adm, ADMITTANCE_RANGES, (*loc, "admittance"))
+        for ax in ("x", "y"):
+            if isinstance(adm.get(ax), Mapping):
+                yield from _range_problems(adm[ax], ADMITTANCE_RANGES, (*loc, "admittance", ax))
+    if isinstance(d.get("position"), Mapping):
+        yield from _range_problems(d["position"], POSITION_RANGES, (*loc, "position"))
 Colour = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
 ConditionId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9-]{0,15}$")]
 InstrumentId = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
@@ -38,9 +163,9 @@ class _Strict(BaseModel):
 class SimSettings(_Strict):
     """The simulated device's sensor noise (std) and the offset added to the drawn device seed."""
 
-    force_noise_N: NonNegFloat = 0.05
-    pos_noise_m: NonNegFloat = 1e-6
-    vel_noise_mps: NonNegFloat = 1e-4
+    force_noise_N: Annotated[float, Field(ge=0, le=10.0, allow_inf_nan=False)] = 0.05  # a real F/T sensor: ~0.05 N
+    pos_noise_m: Annotated[float, Field(ge=0, le=0.01, allow_inf_nan=False)] = 1e-6
+    vel_noise_mps: Annotated[float, Field(ge=0, le=1.0, allow_inf_nan=False)] = 1e-4
     seed_offset: int = Field(default=0, ge=0)
 
 
@@ -68,9 +193,9 @@ class DeviceSettings(_Strict):
 class Constraints(_Strict):
     """Peak interaction force (N), velocity (m/s) and acceleration (m/s^2) bounds (paper: 12.5, 0.6, 0.3)."""
 
-    force_N: PosFloat
-    velocity_mps: PosFloat
-    acceleration_mps2: PosFloat
+    force_N: ForceN
+    velocity_mps: Annotated[float, Field(gt=0, le=VELOCITY_LIMIT_MPS, allow_inf_nan=False)]
+    acceleration_mps2: Annotated[float, Field(gt=0, le=50.0, allow_inf_nan=False)]
 
 
 class ConstraintsFile(Constraints):
@@ -88,7 +213,7 @@ class Procedure(_Strict):
 
     welcome: str = ""
     instructions: str = ""
-    break_s: NonNegFloat = 0.0
+    break_s: NonNegSeconds = 0.0
     questionnaires: list[InstrumentId] = []
     wait_for_experimenter: bool = True
 
@@ -143,7 +268,7 @@ class _ConditionBase(_Strict):
     id: ConditionId
     label: str = ""
     instructions: str | None = None  # None: procedure.instructions
-    break_s: NonNegFloat | None = None  # None: procedure.break_s
+    break_s: NonNegSeconds | None = None  # None: procedure.break_s
     questionnaires: list[InstrumentId] | None = None  # None: procedure.questionnaires
 
 
@@ -154,15 +279,17 @@ class PulseSettings(_Strict):
     ``n_pulses`` pulses, or as many as fit into ``duration_s``; ``settle_s`` after the last pulse."""
 
     shape: Literal["half_sine", "trapezoid", "raised_cosine"] = "half_sine"
-    pulse_s: PosFloat = 0.4
+    pulse_s: Annotated[float, Field(ge=0.01, le=10.0, allow_inf_nan=False)] = 0.4
     ramp_s: PosFloat | None = None  # trapezoid only; default pulse_s / 4
-    interval_s: PosFloat = 3.0
+    interval_s: Annotated[float, Field(gt=0, le=600.0, allow_inf_nan=False)] = 3.0
     jitter_s: NonNegFloat = 0.0
-    first_onset_s: NonNegFloat | None = None  # default interval_s
-    directions: Literal["balanced"] | list[Literal["+x", "-x", "+y", "-y"]] = "balanced"
-    n_pulses: Annotated[int, Field(gt=0)] | None = None
-    duration_s: PosFloat | None = None
-    settle_s: NonNegFloat = 1.0
+    first_onset_s: NonNegSeconds | None = None  # default interval_s
+    directions: (
+        Literal["balanced"] | Annotated[list[Literal["+x", "-x", "+y", "-y"]], Field(max_length=MAX_PULSES)]
+    ) = "balanced"
+    n_pulses: Annotated[int, Field(gt=0, le=MAX_PULSES)] | None = None
+    duration_s: Seconds | None = None
+    settle_s: NonNegSeconds = 1.0
 
     @model_validator(mode="after")
     def _consistent(self) -> PulseSettings:
@@ -187,6 +314,8 @@ class PulseSettings(_Strict):
             raise ValueError(f"first_onset_s ({self.onset_s:g} s) must be >= jitter_s ({self.jitter_s:g} s)")
         if self.duration_s is not None and self.pulse_count() < 1:
             raise ValueError(f"duration_s ({self.duration_s:g} s) is too short for one pulse")
+        if self.duration_s is not None and self.pulse_count() > MAX_PULSES:
+            raise ValueError(f"duration_s ({self.duration_s:g} s) holds more than {MAX_PULSES} pulses")
         return self
 
     @property
@@ -228,7 +357,7 @@ class PulseSettings(_Strict):
 class PulseCondition(_ConditionBase):
     """One Exp 1 condition: the peak force (N) of the disturbance pulses; ``pulses`` replaces the default block."""
 
-    peak_N: PosFloat
+    peak_N: ForceN
     pulses: PulseSettings | None = None  # None: the protocol's pulses block
 
 
@@ -243,7 +372,7 @@ class TargetSettings(_Strict):
     radius_m: PosFloat = 0.06
     target_radius_m: PosFloat = 0.0075
     centre_radius_m: PosFloat = 0.006
-    timeout_s: PosFloat = 10.0
+    timeout_s: Annotated[float, Field(gt=0, le=600.0, allow_inf_nan=False)] = 10.0
     first_target: Literal["random"] | Annotated[int, Field(ge=0)] = "random"
     direction: Literal["random", "cw", "ccw"] = "random"
     return_to_centre: bool = True
@@ -288,8 +417,8 @@ class TargetSettings(_Strict):
 class TargetCondition(_ConditionBase):
     """One Exp 2 condition: the MPC's peak-force bound, ``force_scale`` x identified force or ``force_N``."""
 
-    force_scale: PosFloat | None = None
-    force_N: PosFloat | None = None
+    force_scale: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] | None = None
+    force_N: ForceN | None = None
     targets: TargetSettings | None = None  # None: the protocol's targets block
 
     @model_validator(mode="after")
@@ -387,7 +516,7 @@ class PulsesProtocol(_ProtocolBase):
     task: Literal["pulses"]
     task_name: ClassVar[str] = "exp1"  # the ``experiment`` argument of experiment.tasks.base.make_task
     pulses: PulseSettings
-    conditions: list[PulseCondition] = Field(min_length=1)
+    conditions: list[PulseCondition] = Field(min_length=1, max_length=MAX_CONDITIONS)
 
     def pulses_for(self, cid: str) -> PulseSettings:
         c = self.condition(cid)
@@ -406,7 +535,7 @@ class TargetsProtocol(_ProtocolBase):
     task: Literal["targets"]
     task_name: ClassVar[str] = "exp2"  # the ``experiment`` argument of experiment.tasks.base.make_task
     targets: TargetSettings
-    conditions: list[TargetCondition] = Field(min_length=1)
+    conditions: list[TargetCondition] = Field(min_length=1, max_length=MAX_CONDITIONS)
 
     def targets_for(self, cid: str) -> TargetSettings:
         c = self.condition(cid)
