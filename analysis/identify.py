@@ -335,7 +335,8 @@ def check_plausible(doc: dict[str, Any], where: str) -> None:
     except ValidationError as exc:
         err = exc.errors()[0]
         field = ".".join(str(x) for x in err["loc"])
-        raise UserError(f"{where}: {field}: identified {doc.get(field)!r} is implausible ({err['msg']}); not written")
+        msg = f"identified {doc.get(field)!r} is implausible ({err['msg']}); not written"
+        raise UserError(f"{where}: {field}: {msg}") from None
 
 
 def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:

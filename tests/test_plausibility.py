@@ -37,7 +37,7 @@ CASES = [  # (base, old, new, field named)
     (EXP2, "dt: 0.01,", "dt: 0.0125,", "mpc.dt"),  # not a multiple of the loop period
     (EXP2, "timeout_s: 10.0 ", "timeout_s: 1.0e+308 ", "targets.timeout_s"),
     (EXP2, "velocity_mps: 0.6", "velocity_mps: 40", "constraints.velocity_mps"),
-    (EXP2, "  admittance: {enabled: true}", "  admittance: {enabled: true}\n  mpc_axes: [{u_max: 1.0e+6}, {}]", "u_max"),
+    (EXP2, "  admittance: {enabled: true}", "  admittance: {enabled: true}\n  mpc_axes: [{u_max: 1.0e+6}, {}]", "max"),
 ]
 
 

@@ -107,7 +107,8 @@ def check_ranges(controller: dict[str, Any], limits: dict[str, Any], set_text: l
             meta = [m for m in fields[key].metadata if hasattr(m, "le")]
             bound = meta[0].le if meta else bound
         if bound is not None and not (math.isfinite(float(v)) and 0 < float(v) <= bound):
-            raise UserError(f"--set {' '.join(set_text) or '(none)'}: limits rejected: limits.{key}: {v!r} is outside (0, {bound:g}]")
+            where = f"--set {' '.join(set_text) or '(none)'}"
+            raise UserError(f"{where}: limits rejected: limits.{key}: {v!r} is outside (0, {bound:g}]")
 
 
 def find_traces(source: Path) -> list[Path]:

@@ -150,6 +150,8 @@ def controller_range_problems(d: Any, loc: tuple = ("controller",)) -> Iterator[
                 yield from _range_problems(adm[ax], ADMITTANCE_RANGES, (*loc, "admittance", ax))
     if isinstance(d.get("position"), Mapping):
         yield from _range_problems(d["position"], POSITION_RANGES, (*loc, "position"))
+
+
 Colour = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
 ConditionId = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9-]{0,15}$")]
 InstrumentId = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
@@ -284,9 +286,9 @@ class PulseSettings(_Strict):
     interval_s: Annotated[float, Field(gt=0, le=600.0, allow_inf_nan=False)] = 3.0
     jitter_s: NonNegFloat = 0.0
     first_onset_s: NonNegSeconds | None = None  # default interval_s
-    directions: (
-        Literal["balanced"] | Annotated[list[Literal["+x", "-x", "+y", "-y"]], Field(max_length=MAX_PULSES)]
-    ) = "balanced"
+    directions: Literal["balanced"] | Annotated[list[Literal["+x", "-x", "+y", "-y"]], Field(max_length=MAX_PULSES)] = (
+        "balanced"
+    )
     n_pulses: Annotated[int, Field(gt=0, le=MAX_PULSES)] | None = None
     duration_s: Seconds | None = None
     settle_s: NonNegSeconds = 1.0
