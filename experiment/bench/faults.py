@@ -207,6 +207,15 @@ def _controller_raises(c: Ctx) -> None:
     c.chain.position.step = boom
 
 
+def _chatter(c: Ctx) -> None:
+    """Position-loop gains that validation refuses (kp 1e6 N/m, kd 1e4 N s/m: kd dt / m = 5 on the 2 kg handle),
+    put straight into the running chain: the command flips between the +-limits every tick."""
+    from experiment.control.position import PositionGains
+
+    c.data["position_g"] = c.chain.position.g
+    c.chain.position.g = PositionGains(kp=1.0e6, kd=1.0e4)
+
+
 def _overruns(c: Ctx) -> None:
     def stall(c: Ctx, n: int) -> None:
         if n % 4 == 0:
@@ -230,6 +239,8 @@ def _clear_all(c: Ctx) -> None:
     chain = c.chain
     if "position_step" in c.data:
         chain.position.step = c.data.pop("position_step")
+    if "position_g" in c.data:
+        chain.position.g = c.data.pop("position_g")
     for g in chain.gpc:
         g.__dict__.pop("_solve_backend", None)
         if g.params.backend == "osqp":
@@ -440,6 +451,17 @@ ROWS: tuple[Row, ...] = (
         "injected position-loop failure",
         "chain catches -> supervisor",
         0,
+    ),
+    Row(
+        "chatter",
+        "command chatter (position gains beyond validation)",
+        "loop",
+        "lockstep",
+        _chatter,
+        "CHATTER",
+        "flips sign",
+        "sign-flip count (8, tau 20 ticks)",
+        20,
     ),
     Row(
         "overruns",

@@ -545,6 +545,7 @@ class SessionRunner:
             ),
             "controller": controllers,
             "limits": limits,
+            "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
             **self.extra,
         }
@@ -651,7 +652,7 @@ class SessionRunner:
             "task_params": params,
             "controller": chain_config(p, cid),
             "limits": limits,
-            "envelope_N": None,
+            "envelope_N": p.envelope_N(cid),
             "device": self.extra.get("device", {}),
         }
         return ConditionSpec(
@@ -660,7 +661,7 @@ class SessionRunner:
             trace=str(stem),
             meta=meta,
             limits=dict(limits),
-            envelope_N=None,
+            envelope_N=p.envelope_N(cid),
             task=BoundTask(p.task_name, params, human, where),
             human=human,
             duration_s=duration_cap_s(p, params),

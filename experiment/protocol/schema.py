@@ -209,6 +209,20 @@ class ConstraintsFile(Constraints):
     per_condition: list[Any] | None = None
 
 
+# -------------------------------------------------------------------------------------------------- envelope
+class Envelope(_Strict):
+    """The commanded-force envelope the independent limiter enforces per axis (docs/realtime.md, "Envelope").
+
+    The motor command is not the MPC's force: to render the heavy virtual admittance the motor also works against
+    the human's own push (``u_c ~ -(1 - m/M) f_h + (m/M) u_safe`` with the 2 kg handle ``m`` and the 40 kg virtual
+    ``M``), so it follows the human's force, not the MPC bound. A condition's envelope is therefore its peak force
+    plus ``human_N``, the largest human force the device renders at full strength (the simulated population
+    pushes up to 55 N); beyond it the motor is clipped and the handle yields to the push. A condition's own
+    ``envelope_N`` replaces that sum. Never above the device maximum."""
+
+    human_N: ForceN = 60.0
+
+
 # ------------------------------------------------------------------------------------------------ procedure
 class Procedure(_Strict):
     """What happens around every condition; a condition may override ``instructions``/``break_s``/questionnaires."""
@@ -272,6 +286,7 @@ class _ConditionBase(_Strict):
     instructions: str | None = None  # None: procedure.instructions
     break_s: NonNegSeconds | None = None  # None: procedure.break_s
     questionnaires: list[InstrumentId] | None = None  # None: procedure.questionnaires
+    envelope_N: ForceN | None = None  # None: peak force + envelope.human_N (Envelope)
 
 
 class PulseSettings(_Strict):
@@ -447,6 +462,7 @@ class _ProtocolBase(_Strict):
     procedure: Procedure = Procedure()
     stop_on: list[StopRule] = []
     display: Display = Display()
+    envelope: Envelope = Envelope()
     simulated_participant: dict[str, Any] = {}  # handed to experiment.humans by `phri pilot`
 
     # set by the loader: the file, its text and the constraints actually in force (with provenance)
@@ -489,6 +505,15 @@ class _ProtocolBase(_Strict):
             if c.id == cid:
                 return c
         raise KeyError(cid)
+
+    def envelope_N(self, cid: str) -> float:
+        """The condition's commanded-force envelope per axis (N): its ``envelope_N``, else ``min(device maximum,
+        peak force + envelope.human_N)`` (:class:`Envelope`)."""
+        c = self.condition(cid)
+        if c.envelope_N is not None:
+            return float(c.envelope_N)
+        peak = float(self.peak_force_N(cid))  # type: ignore[attr-defined]
+        return min(DEVICE_MAX_FORCE_N, peak + self.envelope.human_N)
 
     def instructions(self, cid: str) -> str:
         c = self.condition(cid)

@@ -12,6 +12,11 @@
   overrun policy: a tick that starts more than ``overrun_s`` late is an overrun; overruns fill a leaky bucket
   that drains one every ``overrun_decay_s``; more than ``max_overruns`` in the bucket, or a single stall longer
   than ``max_stall_s``, is a fault.
+* **Command monitors** (in :meth:`Supervisor.limit`, on the command about to be sent): *sustained saturation*
+  (the envelope clipped the command on ``max_saturated_s`` of consecutive ticks: the controller keeps asking for
+  more than the protocol allows) is ``SATURATION``; *sign-flip chatter* (a per-axis leaky count of sign flips
+  between commands of at least ``chatter_min_N``, time constant ``chatter_tau_ticks``, above ``chatter_max``: the
+  +-300 N oscillation of an unstable gain) is ``CHATTER``. Both zero the command of the detecting tick.
 * **Latch**: the first fault (or ``estop()``) latches; while latched, :meth:`limit` returns zero force, so the
   command of the tick in which the fault was seen is already zero. Only :meth:`reset` clears it, and the caller
   must reset the controller with it (``LoopCore.reset()`` does both) so that nothing jumps.
@@ -50,6 +55,8 @@ class Fault(IntEnum):
     PARENT_LOST = 13  # the protocol process died (pipe EOF or parent pid gone)
     LOOP_EXCEPTION = 14  # any other exception in the loop
     TASK_EXCEPTION = 15  # the task raised
+    SATURATION = 16  # the envelope clipped the command for max_saturated_s in a row
+    CHATTER = 17  # the command flips sign at full strength (unstable gains, chattering controller)
 
 
 _DEVICE_FAULT_FLAGS = int(Status.FAULT | Status.WATCHDOG)
@@ -69,6 +76,10 @@ class SupervisorConfig:
     max_overruns: int = 25  # overruns tolerated in the leaky bucket
     overrun_decay_s: float = 0.5  # one overrun drains from the bucket every this many seconds
     max_stall_s: float = 0.1  # a single stall longer than this faults at once (s)
+    max_saturated_s: float = 2.0  # consecutive clipped commands tolerated (s of ticks)
+    chatter_min_N: float = 2.0  # a sign flip counts when both commands are at least this large (N)
+    chatter_tau_ticks: float = 20.0  # time constant of the leaky flip count (ticks)
+    chatter_max: float = 8.0  # leaky flip count that faults (a flip every tick reaches it in ~10 ticks)
 
     @classmethod
     def from_dict(cls, d: dict | None, where: str = "supervisor") -> SupervisorConfig:
@@ -100,6 +111,10 @@ class Supervisor:
         self.events: list[tuple[float, int, str]] = []  # (t, code, cause) of every trip, drained by the loop
         self.clips = 0
         self.set_envelope(self.cfg.force_envelope_N)
+        self._sat_ticks = max(1, round(self.cfg.max_saturated_s / float(spec.period_s)))
+        self._decay = math.exp(-1.0 / self.cfg.chatter_tau_ticks)
+        self._prev_u = [0.0, 0.0]
+        self._flips = [0.0, 0.0]
         self._reset_monitors()
 
     # -- configuration ---------------------------------------------------------------------------------------
@@ -118,6 +133,9 @@ class Supervisor:
         self._fallbacks = 0
         self._bucket = 0.0
         self._bucket_t = None
+        self._sat = 0
+        self._prev_u[0] = self._prev_u[1] = 0.0
+        self._flips[0] = self._flips[1] = 0.0
 
     # -- latch -----------------------------------------------------------------------------------------------
     @property
@@ -162,23 +180,45 @@ class Supervisor:
             return False
         lim = self.limit_N
         clipped = False
-        for i in range(2):
-            x = float(u[i])
-            if not math.isfinite(x):
-                self.trip(Fault.NONFINITE, f"non-finite command u[{i}]={x}", t)
-                out[0] = 0.0
-                out[1] = 0.0
-                return False
-            if x > lim:
-                x = lim
-                clipped = True
-            elif x < -lim:
-                x = -lim
-                clipped = True
-            out[i] = x
+        x0, x1 = float(u[0]), float(u[1])
+        if not (math.isfinite(x0) and math.isfinite(x1)):
+            i = 0 if not math.isfinite(x0) else 1
+            self.trip(Fault.NONFINITE, f"non-finite command u[{i}]={(x0, x1)[i]}", t)
+            out[0] = 0.0
+            out[1] = 0.0
+            return False
+        if x0 > lim or x0 < -lim:
+            x0 = lim if x0 > 0 else -lim
+            clipped = True
+        if x1 > lim or x1 < -lim:
+            x1 = lim if x1 > 0 else -lim
+            clipped = True
+        out[0] = x0
+        out[1] = x1
         if clipped:
             self.clips += 1
+            self._sat += 1
+            if self._sat >= self._sat_ticks:
+                return self._zero(out, Fault.SATURATION, f"command clipped to {lim:g} N for {self._sat} ticks", t)
+        elif self._sat:
+            self._sat = 0
+        # sign-flip chatter: leaky count per axis of flips between commands of at least chatter_min_N
+        mn, prev, flips, cfg = self.cfg.chatter_min_N, self._prev_u, self._flips, self.cfg
+        p0, p1 = prev[0], prev[1]
+        c0 = flips[0] * self._decay + (1.0 if (x0 >= mn and p0 <= -mn) or (x0 <= -mn and p0 >= mn) else 0.0)
+        c1 = flips[1] * self._decay + (1.0 if (x1 >= mn and p1 <= -mn) or (x1 <= -mn and p1 >= mn) else 0.0)
+        flips[0], flips[1], prev[0], prev[1] = c0, c1, x0, x1
+        if c0 > cfg.chatter_max or c1 > cfg.chatter_max:
+            axis = "x" if c0 > cfg.chatter_max else "y"
+            return self._zero(out, Fault.CHATTER, f"command on axis {axis} flips sign at >= {mn:g} N (chatter)", t)
         return clipped
+
+    def _zero(self, out: np.ndarray, code: Fault, cause: str, t: float) -> bool:
+        """Latch ``code`` and send zero force in this very tick."""
+        self.trip(code, cause, t)
+        out[0] = 0.0
+        out[1] = 0.0
+        return False
 
     # -- monitors --------------------------------------------------------------------------------------------
     def check_sample(self, s: Sample, t: float = 0.0) -> int:
