@@ -570,6 +570,7 @@ class SessionRunner:
             ),
             "controller": controllers,
             "limits": limits,
+            "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
             **self.extra,
         }
@@ -721,7 +722,7 @@ class SessionRunner:
             "task_params": params,
             "controller": chain_config(p, cid),
             "limits": limits,
-            "envelope_N": None,
+            "envelope_N": p.envelope_N(cid),
             "device": self.extra.get("device", {}),
         }
         return ConditionSpec(
@@ -730,7 +731,7 @@ class SessionRunner:
             trace=str(stem),
             meta=meta,
             limits=dict(limits),
-            envelope_N=None,
+            envelope_N=p.envelope_N(cid),
             task=BoundTask(p.task_name, params, human, where),
             human=human,
             duration_s=duration_cap_s(p, params),
