@@ -17,7 +17,8 @@ pilot: true
 device:
   backend: sim            # `phri run --device can` switches to the TrustTube over CAN
   sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
-  can: {interface: socketcan, channel: can0, bitrate: 1000000}
+  # the CAN adapter is lab configuration, not protocol: CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, can.conf or
+  # `phri run --can-interface ...` (docs/can-bus.md); a `can:` block here would override them (and enter the hash)
 
 # Exp 1 has no MPC: the task's pulse force replaces u_safe (the recorded usx/usy columns are the disturbance).
 controller:

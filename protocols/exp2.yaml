@@ -16,7 +16,8 @@ pilot: false
 device:
   backend: sim
   sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
-  can: {interface: socketcan, channel: can0, bitrate: 1000000}
+  # the CAN adapter is lab configuration, not protocol: CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, can.conf or
+  # `phri run --can-interface ...` (docs/can-bus.md); a `can:` block here would override them (and enter the hash)
 
 # GPC-MPC of Sec. III with the model of Eq. (4)-(5) discretised at 1 ms (Sec. V.B), Table I weights.
 # The MPC runs every 10 ms (experiment.control.chain.EXPERIMENT_MPC); per condition the loader's

@@ -5,15 +5,21 @@ the fallback printed) runs, in this order:
 
 1. **baseline**: the empty loop -- the same clock (absolute deadlines, sleep + short spin) and statistics, no work;
 2. **full**: both axes under MPC (the experiments' chain, MPC at 10 ms), the ``can`` backend against the firmware
-   emulator (``mode="realtime"``, a thread of the RT process on python-can's ``virtual`` bus), recording on (trace
-   into a temporary directory, writer thread, fsync at the end), a simulated human pushing above the force limit;
+   emulator (``mode="realtime"``) in its own process on python-can's ``udp_multicast`` bus inside a private
+   loopback-only network namespace (:mod:`experiment.devices.netns`; root, or run under ``unshare -rn``),
+   recording on (trace into a temporary directory, writer thread, fsync at the end), a simulated human pushing
+   above the force limit;
 
 while a separate process reads the shared state at 60 Hz like the display. Then, in this process, the same loop
 in **virtual time** with the ``sim`` backend: ticks per second of wall time / 1000 = ``virtual_time_factor``.
 
 Lateness is measured at the start of each tick against its absolute deadline; a stalled period that is skipped
-counts as a late tick (the fractions are over deadlines). Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and
-< 0.5 % absolute; ``virtual_time_factor`` >= 20.
+counts as a late tick (the fractions are over deadlines). Then the per-stage cost of the full run's ticks
+(:data:`experiment.rt.loop.STAGES`), the tick body (busy) p99, and ``phri bench controller``'s daqp measurement
+repeated in this run (:func:`controller_p99`) so the loop's MPC solve p99 is compared on the same machine state.
+Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute; busy p99 <= 300 us; loop solve p99
+<= 1.5 x the bench's; ``virtual_time_factor`` >= 20. ``--json`` adds ``busy_p99_us``, ``stages`` (name ->
+p50_us/p99_us/mean_us) and ``solve_p99_us_bench`` to the keys of :data:`KEYS`.
 """
 
 from __future__ import annotations
@@ -75,6 +81,29 @@ def virtual_time_factor(seconds: float) -> dict[str, float]:
     wall = time.perf_counter() - t0
     core.end_condition()
     return {"ticks": ticks, "wall_s": wall, "factor": ticks / wall / 1000.0}
+
+
+def controller_p99(ticks: int = 3000) -> dict[str, float]:
+    """``phri bench controller``'s daqp measurement (both axes per tick, recorded closed-loop inputs), here, under
+    the loop's settings for the calling thread (:func:`experiment.rt.realtime.rt_section`)."""
+    from experiment.bench.controller import bench_params, record_sequence, time_backend
+    from experiment.rt.realtime import rt_section
+
+    seq = record_sequence(ticks)
+    with rt_section():
+        r = time_backend(bench_params(), seq)
+    return {"p50_us": r["p50_us"], "p99_us": r["p99_us"], "ticks": ticks}
+
+
+def stage_table(stages: dict[str, dict[str, float]]) -> str:
+    """The per-stage cost of one tick (us): p50 / p99 over the ticks, mean per tick (``mpc``: percentiles over
+    the solving ticks, mean amortised over all ticks)."""
+    lines = [f"{'stage':<11}{'p50 us':>8}{'p99 us':>8}{'mean us':>9}   (full run, per tick)"]
+    for name, st in stages.items():
+        lines.append(f"{name:<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}")
+    total = sum(st["mean_us"] for st in stages.values())
+    lines.append(f"{'sum':<11}{'':>8}{'':>8}{total:9.1f}")
+    return "\n".join(lines)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -150,6 +179,7 @@ def main(args: argparse.Namespace) -> int:
             reader.terminate()
     vt_seconds = args.virtual_seconds if args.virtual_seconds is not None else min(10.0, max(2.0, seconds))
     vt = virtual_time_factor(vt_seconds)
+    bench_ctrl = controller_p99()
     print()
     print(
         f"{'run':<9} {'ticks':>7} {'skip':>6} {'>0.5ms%':>8} {'tick>0.5':>8} {'>1ms%':>8} {'late99':>8} {'latemax':>8} "
@@ -175,6 +205,16 @@ def main(args: argparse.Namespace) -> int:
         f"{full.get('overruns', 0)} overruns, fault {full.get('fault', 0)} {full.get('fault_cause', '')}".rstrip()
     )
     print(f"display reader: {display['snapshots']} snapshots at 60 Hz, {display['misses']} without a consistent copy")
+    print()
+    print(stage_table(full["stages"]))
+    busy = full["busy_p99_us"]
+    print(f"full tick body (busy) p99 {busy:.0f} us (target <= 300 us: {'met' if busy <= 300 else 'NOT met'})")
+    solve_ratio = full["solve_p99_us"] / bench_ctrl["p99_us"] if bench_ctrl["p99_us"] > 0 else math.inf
+    print(
+        f"MPC solve p99 in the loop {full['solve_p99_us']:.0f} us vs `phri bench controller` p99 in this run "
+        f"{bench_ctrl['p99_us']:.0f} us (same settings, {bench_ctrl['ticks']} ticks): {solve_ratio:.2f}x "
+        f"(target <= 1.5x: {'met' if solve_ratio <= 1.5 else 'NOT met'})"
+    )
     print(
         f"virtual time (sim backend): {vt['ticks']} ticks in {vt['wall_s']:.2f} s = {vt['factor']:.1f}x real time "
         f"(target >= 20x: {'met' if vt['factor'] >= 20 else 'NOT met'})"
@@ -185,6 +225,9 @@ def main(args: argparse.Namespace) -> int:
         out = {k: full[k] for k in KEYS}
         out["baseline"] = {k: base[k] for k in KEYS}
         out["virtual_time_factor"] = vt["factor"]
+        out["busy_p99_us"] = full["busy_p99_us"]
+        out["stages"] = full["stages"]
+        out["solve_p99_us_bench"] = bench_ctrl["p99_us"]
         out["backend"] = backend
         out["seconds"] = seconds
         out["realtime"] = rt.info["realtime"]

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -36,6 +38,52 @@ from experiment.errors import UserError
 _HALF = cc.SEQ_MOD // 2
 _POS, _VEL, _FRC = 1, 2, 4
 _MASK = {cc.ID_POSITION: _POS, cc.ID_VELOCITY: _VEL, cc.ID_FORCE: _FRC}
+_HOST_IDS = frozenset((cc.ID_FORCE_CMD, cc.ID_REQUEST))  # our own frames (a udp_multicast bus echoes them)
+
+
+EMULATED_INTERFACES = ("virtual", "udp_multicast")  # python-can interfaces on which the platform emulates the device
+
+
+def resolve_bus_config(given: dict[str, Any] | None = None, config_file: str | Path | None = None) -> dict[str, Any]:
+    """The bus configuration as python-can resolves it (``can.util.load_config``): the keywords ``given``
+    (protocol ``device.can`` with the ``phri run --can-*`` overrides on top), then the environment
+    ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``, then the config file (``config_file``, else python-can's
+    defaults ``~/can.conf``, ``~/.canrc``, ``/etc/can.conf``). Interface-specific keywords pass through.
+    UserError (one line) for a missing config file, an unknown interface or no interface at all."""
+    if config_file is not None and not Path(config_file).is_file():
+        raise UserError(f"{config_file}: --can-config: no such file")
+    given = dict(given or {})
+    try:
+        cfg = dict(can.util.load_config(path=config_file, config=given))
+    except (can.CanInterfaceNotImplementedError, ValueError, TypeError) as exc:
+        named = (
+            given.get("interface")
+            or can.util.load_environment_config().get("interface")
+            or can.util.load_file_config(config_file).get("interface")
+        )
+        if named:
+            raise UserError(f"CAN configuration: {' '.join(str(exc).split())}") from None
+        cfg = {}
+    if not cfg.get("interface"):
+        raise UserError(
+            "CAN interface not configured: give --can-interface, CAN_INTERFACE, device.can.interface or a [default] "
+            "section in can.conf (docs/can-bus.md)"
+        )
+    return cfg
+
+
+def open_bus(kw: dict[str, Any]) -> can.BusABC:
+    """``can.Bus(**kw)``; a bus that cannot be opened is a UserError of one line naming interface and channel."""
+    try:
+        return can.Bus(**kw)
+    except (can.CanError, ValueError, OSError, ImportError, TypeError) as exc:
+        shown = ", ".join(f"{k}={v!r}" for k, v in kw.items() if k not in ("interface", "channel"))
+        detail = " ".join(str(exc).split()) or type(exc).__name__  # one line
+        raise UserError(
+            f"CAN bus interface {kw.get('interface', '(python-can default)')!r} channel "
+            f"{kw.get('channel', '(python-can default)')!r}{' (' + shown + ')' if shown else ''} cannot be "
+            f"opened: {detail}"
+        ) from None
 
 
 class DeviceFault(RuntimeError):
@@ -116,13 +164,7 @@ class CanDevice(Device):
         if self._opened:
             return
         if self.bus is None:
-            try:
-                self.bus = can.Bus(**self._bus_args)
-            except (can.CanInterfaceNotImplementedError, can.CanInitializationError, ValueError, OSError) as exc:
-                shown = ", ".join(f"{k}={v!r}" for k, v in self._bus_args.items()) or "nothing given"
-                raise UserError(
-                    f"CAN bus ({shown}; else CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE or ~/can.conf): {exc}"
-                ) from exc
+            self.bus = open_bus(self._bus_args)
         self._opened = True
         self._request(cc.REQ_NOP)
 
@@ -302,8 +344,8 @@ class CanDevice(Device):
     def _on_frame(self, msg: can.Message) -> bool:
         """Take one frame into the state; False if it was rejected (bad length, checksum, range)."""
         fid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_remote_frame or fid not in self.codec.by_id:
-            return True  # not ours: ignore
+        if fid in _HOST_IDS or msg.is_error_frame or msg.is_remote_frame or fid not in self.codec.by_id:
+            return True  # sent by the host (echoed) or not ours: ignore
         try:
             v = self.codec.decode(fid, msg.data)
         except cc.FrameError:

@@ -16,7 +16,10 @@ Clocking:
 - ``mode="realtime"``: a thread steps at the device period against absolute deadlines (``t0 + k * period``; a
   late thread catches up the missed periods, a stall of more than ``max_catchup`` periods is skipped and counted).
   A command is applied in the period in which it arrived, by its bus timestamp, so a stalled emulator thread does
-  not trip its own watchdog.
+  not trip its own watchdog. ``phase_lead_s`` (default 0.3 ms; None: free-running) phase-locks the device period to
+  the host, as a CANopen SYNC consumer does: the period boundary drifts (at most 5 us per fresh command) until
+  fresh commands arrive ``phase_lead_s`` before it, so the period's status frames reach the host well before its
+  next tick and ``read()`` does not wait for them. The device clock keeps its rate; only its phase moves.
 - ``mode="lockstep"``: every received force-command frame steps exactly one period (deterministic; for
   virtual-time runs and tests). A rejected command frame still steps (with the previous force held) and counts
   as a missed period for the watchdog. Because there is no device clock, a wall-clock guard
@@ -47,6 +50,8 @@ from experiment.devices.base import Human, Sample
 from experiment.devices.sim import HandleSim
 
 Mode = Literal["realtime", "lockstep"]
+_PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
+_PHASE_STEP_S = 5e-6  # phase lock: largest shift of the device period per command (s)
 Stuck = Literal["force", "position", "all"]
 
 
@@ -214,6 +219,7 @@ class FirmwareEmulator:
         lockstep_timeout_s: float = 1.0,
         max_catchup: int = 50,
         faults: FaultInjector | None = None,
+        phase_lead_s: float | None = 0.3e-3,
         **bus_kwargs: object,
     ) -> None:
         if mode not in ("realtime", "lockstep"):
@@ -227,6 +233,7 @@ class FirmwareEmulator:
         self.heartbeat_periods = heartbeat_periods
         self.lockstep_timeout_s = lockstep_timeout_s
         self.max_catchup = max_catchup
+        self.phase_lead_s = phase_lead_s
         self.faults = faults if faults is not None else FaultInjector()
         self.on_step: Callable[[FirmwareEmulator], None] | None = None  # called at the end of every period
         self.codec = cc.FrameCodec()
@@ -326,6 +333,7 @@ class FirmwareEmulator:
         pending: deque[can.Message] = deque()
         t0 = time.perf_counter()
         wall_offset = time.time() - t0  # python-can timestamps are time.time()
+        lead_target = self.phase_lead_s
         k = 0
         while not self._stop.is_set():
             k += 1
@@ -356,7 +364,10 @@ class FirmwareEmulator:
                     if self.faults.bus_off:
                         continue
                     if msg.arbitration_id == cc.ID_FORCE_CMD:
-                        self._on_command(msg)
+                        if self._on_command(msg) and lead_target is not None:
+                            # phase lock: move the device period so fresh commands arrive lead_target before it
+                            err = deadline - (msg.timestamp - wall_offset) - lead_target
+                            t0 -= max(-_PHASE_STEP_S, min(_PHASE_STEP_S, _PHASE_GAIN * err))
                     else:
                         self._on_frame(msg)
                 self._step()

@@ -30,6 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--simulate-participant", action="store_true", help="attach the task's simulated human to the sim device"
     )
+    can = parser.add_argument_group(
+        "CAN adapter (--device can; unset values come from CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, then can.conf)"
+    )
+    can.add_argument("--can-interface", metavar="NAME", help="python-can interface: socketcan, pcan, kvaser, ...")
+    can.add_argument("--can-channel", metavar="CH", help="adapter channel: can0, PCAN_USBBUS1, 0, ...")
+    can.add_argument("--can-bitrate", type=int, metavar="BIT/S", help="bit rate, e.g. 1000000")
+    can.add_argument("--can-config", type=Path, metavar="FILE", help="python-can config file instead of ~/can.conf")
+
+
+def can_given_set(given: dict) -> dict:
+    """The ``--can-*`` options that were given."""
+    return {k: v for k, v in given.items() if v is not None}
 
 
 def display_available() -> bool:
@@ -77,17 +89,17 @@ def display_config(protocol, pilot: bool) -> dict:  # noqa: ANN001 - a loaded pr
     return cfg
 
 
-def sim_supervisor(backend: str) -> dict:
+def sim_supervisor(backend: str, emulated: bool = False) -> dict:
     """Supervisor overrides from ``PHRI_SIM_SUPERVISOR`` (a JSON mapping of SupervisorConfig fields, e.g.
-    ``{"max_overruns": 100000, "max_stall_s": 5}`` for CI on an overloaded machine); honoured with the sim
-    device only, refused with a real device."""
+    ``{"max_overruns": 100000, "max_stall_s": 5}`` for CI on an overloaded machine); honoured with simulated
+    devices only (the sim device, or ``can`` on an emulated interface), refused with a real device."""
     import json
 
     text = os.environ.get("PHRI_SIM_SUPERVISOR", "").strip()
     if not text:
         return {}
-    if backend != "sim":
-        raise UserError("PHRI_SIM_SUPERVISOR: only honoured with the sim device; unset it for --device can")
+    if backend != "sim" and not emulated:
+        raise UserError("PHRI_SIM_SUPERVISOR: only honoured with a simulated device; unset it for a real CAN device")
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -126,6 +138,16 @@ def run(args: argparse.Namespace) -> int:
         )
     pid = validate_participant_id(args.participant, where="--participant")
     scripted = ScriptedAnswers(args.answers) if args.answers is not None else None
+    backend = args.device or proto.device.backend
+    can_given = {"interface": args.can_interface, "channel": args.can_channel, "bitrate": args.can_bitrate}
+    if backend != "can" and (any(v is not None for v in can_given.values()) or args.can_config is not None):
+        raise UserError("--can-interface/--can-channel/--can-bitrate/--can-config: only with --device can")
+    if backend == "can":  # a real adapter that cannot be opened: one line, exit 2, before anything is written
+        from experiment.devices.can_device import EMULATED_INTERFACES, open_bus, resolve_bus_config
+
+        kw = resolve_bus_config({**proto.device.can.given(), **can_given_set(can_given)}, args.can_config)
+        if kw["interface"] not in EMULATED_INTERFACES:
+            open_bus(kw).shutdown()
     tree = StudyTree(args.data, pilot=False)
     sdir = tree.session_dir(pid, proto.experiment)
     if sdir.exists() and not args.resume:
@@ -133,23 +155,23 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and not sdir.exists():
         raise UserError(f"{sdir}: no session to resume (start it without --resume)")
     draws = Draws.from_dict(Session.open(tree, pid, proto.experiment).draws) if args.resume else draw(proto, pid)
-    backend = args.device or proto.device.backend
+    dev = device_settings(proto, backend, draws.conditions[0], can_given=can_given, can_config=args.can_config)
+    emulated = dev["emulator"] is not None
     sim = None
     if args.simulate_participant:
-        if backend == "can" and proto.device.can.interface != "virtual":
+        if backend == "can" and not emulated:
             raise UserError(
-                f"--simulate-participant: needs the sim device or the virtual CAN bus "
-                f"({args.protocol}: device.can.interface is {proto.device.can.interface!r})"
+                f"--simulate-participant: needs the sim device or an emulated CAN device (interface virtual or "
+                f"udp_multicast; resolved: {dev['device_kw'].get('interface')!r})"
             )
         sim = simulated(proto, proto.seed, pid)
-    dev = device_settings(proto, backend, draws.conditions[0])
     realtime = os.environ.get("PHRI_RT_REALTIME", "1") not in ("0", "false", "no")
     cfg = RTConfig(
         device=dev["device"],
         device_kw=dev["device_kw"],
         emulator=dev["emulator"],
         chain=chain_config(proto, draws.order[0]),
-        supervisor=sim_supervisor(backend),
+        supervisor=sim_supervisor(backend, emulated),
         realtime=realtime,
     )
     console = Console()

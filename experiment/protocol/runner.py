@@ -792,11 +792,22 @@ def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None =
     return format_runsheet(build_runsheet(protocol, participant, draws))
 
 
-def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, human: Any = None) -> dict[str, Any]:
+def device_settings(
+    protocol: AnyProtocol,
+    backend: str,
+    cd0: ConditionDraw,
+    human: Any = None,
+    can_given: dict[str, Any] | None = None,
+    can_config: Any = None,
+) -> dict[str, Any]:
     """``RTConfig`` device name and keywords for ``backend`` (sim | can) from the protocol's device block.
 
-    For ``can`` on python-can's ``virtual`` interface the firmware emulator runs inside the RT process (the
-    virtual bus joins buses of one process only); its human is set per condition.
+    ``can``: the bus settings are resolved the python-can way
+    (:func:`experiment.devices.can_device.resolve_bus_config`: protocol ``device.can`` overridden by ``can_given``
+    -- the ``phri run --can-*`` options -- then the environment, then ``can_config`` or python-can's config file).
+    On an emulated interface the firmware emulator is started too: ``virtual`` (python-can's in-process bus) as a
+    thread of the RT process, ``udp_multicast`` in its own process (docs/can-bus.md); its human is set per
+    condition. ``can`` in the result is the resolved configuration (recorded in session.json).
     """
     d = protocol.device
     if backend == "sim":
@@ -808,11 +819,18 @@ def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, hum
         }
         return {"device": "sim", "device_kw": kw, "emulator": None}
     if backend == "can":
-        kw = {"interface": d.can.interface, "channel": d.can.channel, "bitrate": d.can.bitrate}
+        from experiment.devices.can_device import EMULATED_INTERFACES, resolve_bus_config
+
+        given = {**d.can.given(), **{k: v for k, v in (can_given or {}).items() if v is not None}}
+        kw = resolve_bus_config(given, can_config)
         emu = None
-        if d.can.interface == "virtual":
-            emu = {"channel": d.can.channel, "mode": "realtime", "seed": int(cd0.device_seed)}
-        return {"device": "can", "device_kw": kw, "emulator": emu}
+        if kw["interface"] in EMULATED_INTERFACES:
+            if kw["interface"] == "virtual" and kw.get("channel") is None:
+                kw["channel"] = "phri-emulated"
+            emu = {"mode": "realtime", "seed": int(cd0.device_seed)}
+            if kw["interface"] == "virtual":
+                emu["channel"] = kw["channel"]
+        return {"device": "can", "device_kw": kw, "emulator": emu, "can": dict(kw)}
     raise UserError(f"--device: unknown backend {backend!r} (sim or can)")
 
 

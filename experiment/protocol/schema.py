@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 SCHEMA = "phri-protocol/1"
 
@@ -44,18 +44,38 @@ class SimSettings(_Strict):
     seed_offset: int = Field(default=0, ge=0)
 
 
-class CanSettings(_Strict):
-    """python-can bus settings of the real device (``can.Bus(interface=..., channel=..., bitrate=...)``)."""
+class CanSettings(BaseModel):
+    """python-can bus settings of the real device, all optional: what is unset here (and not given with
+    ``phri run --can-interface/--can-channel/--can-bitrate``) is resolved by python-can itself -- the environment
+    (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``), then its config file (``--can-config FILE``, else
+    ``~/can.conf`` ...). Interface-specific keywords (PCAN ``fd``, ``timing`` ...) are allowed and passed to
+    ``can.Bus`` as they are (the one block where unknown keys are not errors). The adapter is lab configuration,
+    not protocol: keep it out of the protocol file so a lab moving from PCAN to Kvaser keeps the same protocol
+    and hash (docs/can-bus.md)."""
 
-    interface: str = Field(default="socketcan", min_length=1)
-    channel: str = Field(default="can0", min_length=1)
-    bitrate: int = 1_000_000
+    model_config = ConfigDict(extra="allow", validate_default=True)
 
-    @model_validator(mode="after")
-    def _bitrate(self) -> CanSettings:
-        if self.bitrate not in CAN_BITRATES:
-            raise ValueError(f"bitrate must be one of {list(CAN_BITRATES)} bit/s, got {self.bitrate}")
-        return self
+    interface: str | None = Field(default=None, min_length=1)
+    channel: str | int | None = Field(default=None)
+    bitrate: int | None = None
+
+    @field_validator("channel")
+    @classmethod
+    def _channel(cls, v: str | int | None) -> str | int | None:
+        if isinstance(v, str) and not v:
+            raise ValueError("must not be empty (leave it out to let python-can resolve it)")
+        return v
+
+    @field_validator("bitrate")
+    @classmethod
+    def _bitrate(cls, v: int | None) -> int | None:
+        if v is not None and v not in CAN_BITRATES:
+            raise ValueError(f"bitrate must be one of {list(CAN_BITRATES)} bit/s, got {v}")
+        return v
+
+    def given(self) -> dict[str, Any]:
+        """The keywords set in the protocol (interface-specific ones included), for ``can.util.load_config``."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
 class DeviceSettings(_Strict):

@@ -15,7 +15,9 @@ parent -> RT           meaning
 =====================  =====================================================================================
 
 Every command is answered with ``("ok", cmd, payload)`` or ``("error", cmd, message)``. Unsolicited messages:
-``("ready", info)`` once at start-up (including the :class:`~experiment.rt.realtime.RealtimeReport`),
+``("ready", info)`` once at start-up (including the :class:`~experiment.rt.realtime.RealtimeReport`), or instead
+``("user_error", message)`` when the configuration is bad (e.g. the CAN bus cannot be opened; raised as a
+:class:`~experiment.errors.UserError` by :meth:`RTProcess.start`),
 ``("fault", {...})`` when the supervisor latches, ``("task_events", [...])`` (the task's events, every 0.1 s),
 ``("done", summary)`` at the end of a condition (timing statistics, ``reason``), ``("exit", info)`` last.
 
@@ -403,7 +405,12 @@ def rt_main(conn: Any, cfg: RTConfig, parent_pid: int) -> None:
     signal.signal(signal.SIGTERM, srv._on_signal)
     reason = "exception"
     try:
-        info = srv.build()
+        try:
+            info = srv.build()
+        except UserError as exc:  # bad configuration (e.g. a CAN bus that cannot be opened): one line, no traceback
+            srv.send("user_error", str(exc))
+            reason = "configuration error"
+            return
         srv.send("ready", info)
         reason = srv.serve()
         if srv.signal_name or srv.parent_lost:
@@ -478,6 +485,9 @@ class RTProcess:
         except RTError:
             self.shutdown()
             raise
+        if msg[0] == "user_error":
+            self.shutdown()
+            raise UserError(msg[1])
         if msg[0] != "ready":
             self.shutdown()
             raise RTError(f"RT process failed to start: {msg[1:]}")

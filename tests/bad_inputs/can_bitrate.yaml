@@ -1,5 +1,5 @@
 # REJECT: not a CAN bitrate.
-# expect: line=10 field=device.can  (the error names this file, line 10 and the field)
+# expect: line=13 field=device.can.bitrate  (the error names this file, line 13 and the field)
 schema: phri-protocol/1
 experiment: exp2
 task: targets
@@ -7,7 +7,7 @@ version: 1
 seed: 1
 device:
   backend: sim
-  can:  # <-- rejected
+  can:
     interface: socketcan
     channel: can0
     bitrate: 1234  # <-- rejected

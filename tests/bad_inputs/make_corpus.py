@@ -156,7 +156,15 @@ CASES = [
         "device.backend",
         None,
     ),
-    ("can_bitrate", "not a CAN bitrate", EXP2, "    bitrate: 1000000", "    bitrate: 1234" + M, "device.can", "  can:"),
+    (
+        "can_bitrate",
+        "not a CAN bitrate",
+        EXP2,
+        "    bitrate: 1000000",
+        "    bitrate: 1234" + M,
+        "device.can.bitrate",
+        None,
+    ),
     (
         "can_channel_empty",
         "empty CAN channel",
