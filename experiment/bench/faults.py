@@ -1,7 +1,9 @@
 """``phri bench faults``: the fault matrix of the device path (issue 7) -- inject, measure, recover, print.
 
 Every row runs the real parts: the ``can`` backend (:class:`~experiment.devices.can_device.CanDevice`) against
-the firmware emulator (:class:`~experiment.devices.firmware.FirmwareEmulator`) on python-can's ``virtual`` bus,
+the firmware emulator (:class:`~experiment.devices.firmware.FirmwareEmulator`) -- ``lockstep`` rows on python-can's
+in-process ``virtual`` bus, ``realtime`` and process rows in its own process on ``udp_multicast`` inside a private
+loopback-only network namespace (:mod:`experiment.devices.emulator_process`, :mod:`experiment.devices.netns`),
 the experiments' controller chain (GPC on daqp or OSQP), the safety supervisor and the recorder; the process rows
 spawn the real RT process. A simulated human (a spring pulling the handle off centre) makes the controller push
 back, so the force is non-zero when the fault is injected.
@@ -532,26 +534,43 @@ SETTLE = 600  # ticks latched with zero force before the reset (the handle comes
 CONTINUE = 400  # ticks after the reset
 
 
-def _build(row: Row, seed: int) -> Ctx:
+def _build(row: Row, seed: int, section: Any = None) -> Ctx:
+    """Lockstep rows: the emulator is a thread on python-can's in-process ``virtual`` bus. Real-time rows: the
+    emulator in its own process on ``udp_multicast`` (:class:`~experiment.devices.emulator_process.EmulatorProcess`),
+    SCHED_FIFO just below the loop and off its CPU where permitted -- the caller is inside
+    :func:`experiment.devices.netns.private_netns`."""
     import can
 
     from experiment.control.chain import ChainConfig, ControlChain
     from experiment.devices.can_device import CanDevice
+    from experiment.devices.emulator_process import EmulatorProcess
     from experiment.devices.firmware import FaultyBus, FirmwareEmulator
     from experiment.rt.loop import LoopCore
     from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
-    channel = f"phri-faults-{os.getpid()}-{next(_uid)}-{uuid.uuid4().hex[:6]}"
     log = ForceLog(60_000)
     sim = LoggingHandleSim(log, human=SpringHuman(), dt=PERIOD_S, seed=seed)
-    fw = FirmwareEmulator(channel, mode=row.mode, sim=sim, watchdog_periods=row.fw_watchdog).start()
     lockstep = row.mode == "lockstep"
+    if lockstep:
+        channel = f"phri-faults-{os.getpid()}-{next(_uid)}-{uuid.uuid4().hex[:6]}"
+        fw = FirmwareEmulator(channel, mode=row.mode, sim=sim, watchdog_periods=row.fw_watchdog).start()
+        bus_kw: dict[str, Any] = {"interface": "virtual", "channel": channel}
+    else:
+        fifo = section is not None and section.fifo
+        fw = EmulatorProcess(
+            mode=row.mode,
+            sim=sim,
+            watchdog_periods=row.fw_watchdog,
+            priority=max(1, section.priority - 1) if fifo else None,
+            cpus=(section.others or None) if section is not None else None,
+        ).start()
+        bus_kw = fw.bus_kwargs
     # lockstep: the wait for the device's answer bounds only a dropped frame's cost (virtual time, no deadline)
     kw: dict[str, Any] = {"read_timeout_s": 0.05 if lockstep else 0.0005}
     if row.faulty_bus:
-        dev = CanDevice(bus=FaultyBus(can.Bus(interface="virtual", channel=channel), fw.faults), **kw)
+        dev = CanDevice(bus=FaultyBus(can.Bus(**bus_kw), fw.faults), **kw)
     else:
-        dev = CanDevice(interface="virtual", channel=channel, **kw)
+        dev = CanDevice(**bus_kw, **kw)
     dev.open()
     mpc = {**row.chain.get("mpc", {})}
     budget = 1e9 if lockstep else 5000.0  # virtual time: no wall-clock budget (deterministic)
@@ -561,6 +580,7 @@ def _build(row: Row, seed: int) -> Ctx:
     core = LoopCore(dev, chain, sup)
     ctx = Ctx(core=core, dev=dev, chain=chain, fw=fw, log=log)
     ctx.data["budget_us"] = budget
+    ctx.data["bus"] = bus_kw
     return ctx
 
 
@@ -691,9 +711,7 @@ def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result
     from experiment.rt.supervisor import Fault
 
     res = Result(row.key, row.fault, f"can/{row.mode}", row.detected_by, row.expect)
-    ctx = _build(row, seed)
-    if section is not None:  # a real-time row: the emulator thread beside the loop, as in the RT process
-        section.beside(ctx.fw._thread)  # noqa: SLF001
+    ctx = _build(row, seed, section)  # a real-time row: the emulator process placed beside the loop
     try:
         core = ctx.core
         rec = Recorder(None)
@@ -862,7 +880,7 @@ def _host_gone_result(row: Row, ctx: Ctx, drv: _Driver, res: Result) -> Result:
     from experiment.rt.recorder import COL, Recorder
 
     ok_after = False
-    dev2 = CanDevice(interface="virtual", channel=fw._bus_args["channel"])  # noqa: SLF001
+    dev2 = CanDevice(**ctx.data["bus"])
     try:
         dev2.open()
         dev2.reset()
@@ -973,10 +991,10 @@ def _rt_config(channel: str, log: ForceLog, seed: int) -> Any:
     from experiment.rt.process import RTConfig
 
     sim = LoggingHandleSim(log, human=SpringHuman(), dt=PERIOD_S, seed=seed)
-    return RTConfig(
+    return RTConfig(  # the emulator in its own process on udp_multicast, as deployed (RTProcess.start)
         device="can",
-        device_kw={"interface": "virtual", "channel": channel},
-        emulator={"channel": channel, "mode": "realtime", "sim": sim, "watchdog_periods": WATCHDOG_PERIODS},
+        device_kw={"interface": "udp_multicast"},
+        emulator={"mode": "realtime", "sim": sim, "watchdog_periods": WATCHDOG_PERIODS},
         chain={"mpc": {"budget_us": 5000.0}},
         supervisor=dict(_LENIENT_TIMING),
         realtime=True,  # as deployed: SCHED_FIFO, pinning, GIL switch interval (a reported fallback if refused)
@@ -1206,6 +1224,7 @@ def run_matrix(
     (:func:`experiment.rt.realtime.rt_section`: loop and emulator threads at ``SCHED_FIFO`` where the system
     permits, :attr:`Result.fifo`; the collector off; a 200 us GIL switch interval).
     """
+    from experiment.devices.netns import private_netns
     from experiment.rt.realtime import rt_section
 
     by_key = {r.key: r for r in ROWS}
@@ -1223,8 +1242,10 @@ def run_matrix(
                 if attempt:
                     time.sleep(0.5 * attempt)
                 if row.kind == "loop" or row.kind == "host_gone":
-                    rt = rt_section() if row.mode == "realtime" else contextlib.nullcontext(None)
-                    with rt as section:
+                    realtime = row.mode == "realtime"
+                    ns = private_netns() if realtime else contextlib.nullcontext(None)
+                    rt = rt_section() if realtime else contextlib.nullcontext(None)
+                    with ns, rt as section:
                         res = _run_loop_row(row, seed + attempt, end, section)
                     res.fifo = bool(section is not None and section.fifo)
                 elif row.kind == "display":
@@ -1237,9 +1258,9 @@ def run_matrix(
                 if attempt:
                     res.notes.append(f"attempt 1: {first}")
                 pre = any("before the injection" in n for n in res.notes)
-                # process rows and real-time rows: the emulated device is a thread beside the loop (python-can's
-                # virtual bus is per process) and a VM stall of either (this VM stalls up to ~100 ms) can latch
-                # another fault or delay the zero by a stall; re-run, the first attempt shown in the notes
+                # process rows and real-time rows: a VM stall of the loop or of the emulated device's process (this
+                # VM stalls up to ~100 ms) can latch another fault or delay the zero by a stall; re-run, the first
+                # attempt shown in the notes
                 timed = row.kind.startswith("rt_") or row.mode == "realtime"
                 if not pre and (res.ok or not timed):
                     break
