@@ -148,6 +148,12 @@ def run(args: argparse.Namespace) -> int:
         kw = resolve_bus_config({**proto.device.can.given(), **can_given_set(can_given)}, args.can_config)
         if kw["interface"] not in EMULATED_INTERFACES:
             open_bus(kw).shutdown()
+        elif kw["interface"] == "udp_multicast":  # the emulated device's own process needs a private namespace
+            from experiment.devices.netns import NetnsUnavailable, available
+
+            why = available()
+            if why is not None:
+                raise NetnsUnavailable(why)
     tree = StudyTree(args.data, pilot=False)
     sdir = tree.session_dir(pid, proto.experiment)
     if sdir.exists() and not args.resume:
