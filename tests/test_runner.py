@@ -130,9 +130,7 @@ def test_scripted_run_writes_the_documented_tree_and_refuses_to_overwrite(files:
     assert r.returncode == 0, r.stderr
     data = files["data"]
     assert json.loads((data / "dataset.json").read_text())["pilot"] is False
-    assert [
-        row["participant_id"] for row in read_tsv(data / "participants.tsv", PARTICIPANT_COLUMNS)
-    ] == ["P01"]
+    assert [row["participant_id"] for row in read_tsv(data / "participants.tsv", PARTICIPANT_COLUMNS)] == ["P01"]
     sdir = data / "sub-P01" / "exp1"
     meta = session(files, "P01")
     assert meta["status"] == "completed" and meta["pilot"] is False

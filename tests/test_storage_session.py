@@ -72,10 +72,7 @@ def test_layout_matches_data_layout(tmp_path: Path) -> None:
     d = tmp_path / "data" / "sub-P03" / "exp2"
     ds = json.loads((tmp_path / "data" / "dataset.json").read_text())
     assert ds["format"] == "phri-data/1" and ds["pilot"] is False
-    assert (
-        read_tsv(tmp_path / "data" / "participants.tsv", PARTICIPANT_COLUMNS)[0]["participant_id"]
-        == "P03"
-    )
+    assert read_tsv(tmp_path / "data" / "participants.tsv", PARTICIPANT_COLUMNS)[0]["participant_id"] == "P03"
     cid = s.order[0]
     stem = s.start_condition(cid)
     assert stem == d / f"cond-01_{cid}" and s.trace_stem(1, cid) == stem

@@ -17,6 +17,7 @@ from experiment.protocol.instruments import load_instrument  # noqa: E402
 from experiment.ui.answers import Answer, Presentation, plan  # noqa: E402
 from experiment.ui.display import Display  # noqa: E402
 from experiment.ui.questionnaire import Form  # noqa: E402
+from experiment.ui.render import DisplayConfig, Renderer  # noqa: E402
 from experiment.ui.terminal import ask_terminal  # noqa: E402
 
 SIZE = (1280, 800)
@@ -95,14 +96,29 @@ def test_semantic_differential_by_mouse_with_flipped_poles_and_response_times() 
     assert all(GODSPEED.valid(a.value) for a in ans.values())
 
 
-def test_godspeed_not_required_may_skip_an_item() -> None:
+def test_godspeed_not_required_may_skip_an_item_after_one_confirmation() -> None:
     form = Form(GODSPEED, plan(GODSPEED), SIZE, onset=0.0)
     click(form.box_center("anxious_relaxed", 4))
     click(form.button.center)
     pump(form, 2.0)
+    assert not form.done and form.skip_asked  # one click on Continue with empty items only asks
+    surf = pygame.Surface(SIZE)
+    form.draw(surf, Renderer(DisplayConfig()))
+    click(form.button.center)  # the second confirms
+    pump(form, 3.0)
     ans = {a.item: a for a in form.answers()}
-    assert form.done and ans["anxious_relaxed"].value == 5.0
+    assert form.done and form.skip_confirmed and ans["anxious_relaxed"].value == 5.0
     assert ans["agitated_calm"].value is None and ans["agitated_calm"].rt_s is None
+
+
+def test_complete_page_submits_at_once_and_title_is_neutral() -> None:
+    form = Form(GODSPEED, plan(GODSPEED), SIZE, onset=0.0)
+    for item in ("anxious_relaxed", "agitated_calm", "quiescent_surprised"):
+        click(form.box_center(item, 2))
+    click(form.button.center)
+    pump(form, 1.0)
+    assert form.done and not form.skip_asked and not form.skip_confirmed
+    assert GODSPEED.participant_title == "Questions" and GODSPEED.title == "Perceived safety"
 
 
 def test_semantic_differential_by_keyboard() -> None:
@@ -111,14 +127,16 @@ def test_semantic_differential_by_keyboard() -> None:
     key(pygame.K_RIGHT)  # 4
     pump(form, 1.0)
     key(pygame.K_DOWN)
-    key(pygame.K_2)  # digit = shown box; moves the focus on
+    key(pygame.K_2)  # digit = shown box; the focus stays on the item
+    key(pygame.K_3)  # so a second digit corrects it
     pump(form, 2.0)
+    key(pygame.K_TAB)  # Tab moves on (the page's footer says so)
     key(pygame.K_KP5)
     pump(form, 3.0)
     key(pygame.K_RETURN)
     pump(form, 4.0)
     assert form.done
-    assert [a.value for a in form.answers()] == [4.0, 2.0, 5.0]
+    assert [a.value for a in form.answers()] == [4.0, 3.0, 5.0]
     assert [a.rt_s for a in form.answers()] == [1.0, 2.0, 3.0]
 
 
@@ -225,9 +243,11 @@ def test_terminal_questionnaire_with_invalid_input_and_flipped_poles() -> None:
     pres = Presentation(
         ["agitated_calm", "anxious_relaxed", "quiescent_surprised"], {"agitated_calm": True, "anxious_relaxed": False}
     )
-    answers = ask_terminal(GODSPEED, pres, io.StringIO("7\n1\n\nx\n4\n"), out, clock)
+    answers = ask_terminal(GODSPEED, pres, io.StringIO("7\n1\n\nn\n\ny\nx\n4\n"), out, clock)
     text = out.getvalue()
     assert "Calm  1 2 3 4 5  Agitated" in text and "not valid: '7'" in text and "not valid: 'x'" in text
+    assert text.count("leave this item empty?") == 2  # "n" re-asks the item, "y" skips it
+    assert "Perceived safety" not in text and "--- Questions ---" in text
     a = {x.item: x for x in answers}
     assert a["agitated_calm"].value == 5.0 and a["agitated_calm"].rt_s == 2.0  # shown 1 = "Calm" = 5
     assert a["anxious_relaxed"].value is None  # skipped (godspeed_v is not required)
@@ -250,3 +270,26 @@ def test_terminal_continuum_and_categorical_required() -> None:
 def test_answer_roundtrip() -> None:
     a = Answer("comfort_continuum", "comfort", -12.5, {"position": 0, "flipped": True}, 3.2, [(1.0, 4.0), (3.2, -12.5)])
     assert Answer.from_dict(a.to_dict()) == a
+
+
+def test_keyboard_help_is_drawn_on_every_page() -> None:
+    """The footer names the keys: a page with the help line differs from the same page without it."""
+    from experiment.ui import questionnaire as q
+
+    r = Renderer(DisplayConfig())
+    for inst in (GODSPEED, COMFORT, FORCE):
+        form = Form(inst, plan(inst), SIZE, onset=0.0)
+        with_help = pygame.Surface(SIZE)
+        form.draw(with_help, r)
+        saved = dict(q.KEY_HELP)
+        try:
+            q.KEY_HELP[inst.type] = ""
+            without = pygame.Surface(SIZE)
+            form.draw(without, r)
+        finally:
+            q.KEY_HELP.update(saved)
+        bottom = pygame.Rect(0, SIZE[1] - 40, SIZE[0], 40)
+        assert pygame.image.tobytes(with_help.subsurface(bottom), "RGB") != pygame.image.tobytes(
+            without.subsurface(bottom), "RGB"
+        )
+        assert "Enter continue" in q.KEY_HELP[inst.type]

@@ -61,7 +61,8 @@ class Instrument(_Strict):
 
     id: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
     version: int
-    title: str
+    title: str  # the construct's name: in the data and the docs, never on the participant's screen
+    participant_title: str = "Questions"  # what the participant reads above the page (neutral by default)
     instructions: str = ""
     type: Literal["semantic_differential", "continuum", "categorical"]
     scale: Scale | None = None

@@ -50,6 +50,7 @@ from experiment.rt.process import ConditionSpec, RTError, build_task
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
+from experiment.ui.render import END_MESSAGE, PAUSE, READY_FOOTER, STOP_MESSAGE, WELCOME_TITLE, block_title
 
 AnyProtocol = PulsesProtocol | TargetsProtocol
 Event = tuple[float, float, str, dict[str, Any]]
@@ -346,8 +347,6 @@ def _fault_name(code: int) -> str:
 
 
 DISPLAY_ESTOP_KEYS = ("e", "space", "escape")  # pygame key names of ESTOP_KEYS (the display forwards keys)
-STOP_MESSAGE = "The session has stopped. Please let go of the handle and wait for the experimenter."
-END_MESSAGE = "Thank you, this part is over. Please let go of the handle and wait for the experimenter."
 
 
 class RTExecutor:
@@ -610,8 +609,7 @@ class SessionRunner:
                     self.warn(w)
             if not self.resume and self.p.procedure.welcome and not self.virtual:
                 # a neutral title: the protocol's title names the study's aim, which the participant must not read
-                self._screen("instructions", title="Welcome", text=self.p.procedure.welcome,
-                             footer="The experimenter will start when you are ready.")  # fmt: skip
+                self._screen("instructions", title=WELCOME_TITLE, text=self.p.procedure.welcome, footer=READY_FOOTER)
                 with self.signals.interruptible():
                     self.console.wait_for_experimenter("welcome shown")
             first = True
@@ -682,8 +680,7 @@ class SessionRunner:
                 self.vt += pause
                 waited = pause
             else:
-                self._screen("pause", title="Break", text="Please let go of the handle and rest.",
-                             footer="The experimenter will continue.")  # fmt: skip
+                self._screen("pause", **PAUSE)
                 with self.signals.interruptible():
                     waited = self.console.countdown(pause)
             s.event(
@@ -695,8 +692,7 @@ class SessionRunner:
                 details={"planned_s": pause, "ended_early": waited < pause - 0.5},
             )
         text = p.instructions(cid)
-        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text,
-                     footer="The experimenter will start when you are ready.")  # fmt: skip
+        self._screen("instructions", title=block_title(cd.index, len(p.conditions)), text=text, footer=READY_FOOTER)
         row = self.sheet[cid]
         if not self.virtual:
             self.console.say(f"next [{cd.index}/{len(p.conditions)}]: {brief(row)} (attempt {attempt})")

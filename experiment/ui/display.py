@@ -105,7 +105,9 @@ class Display:
         self.frames, self.late, self.busy, self.draw_max, self.draw_sum = 0, 0, 0, 0.0, 0.0
         self.last_beat = -1e9
         self.reader: Any = None
-        self.win: Any = None
+        self.win: Any = None  # what every screen is drawn on, cfg.size
+        self.out: Any = None  # the window's own surface (the whole screen in fullscreen)
+        self.scale, self.offset, self.dst = 1.0, (0, 0), (0, 0)
         self.screen_index = 0  # the SDL display index the window opened on
 
     def open(self) -> None:
@@ -125,11 +127,16 @@ class Display:
                 f"display: screen: index {screen} but only {n_disp} screen(s) found "
                 "(use --screen last, or set display.screen in the lab config: docs/display.md)"
             )
-        # fullscreen: SDL scales the protocol's resolution to the whole screen (aspect kept, black bars) and maps
-        # mouse positions back, so every screen is drawn at cfg.size whatever the monitor's native mode
-        flags = (pygame.FULLSCREEN | pygame.SCALED) if cfg.fullscreen else 0
-        self.win = pygame.display.set_mode(cfg.size, flags, display=screen)
+        # fullscreen: the window takes the screen's own mode (no mode switch, which many X servers and drivers
+        # refuse or get wrong); every screen is drawn at cfg.size on ``win`` and presented scaled to fit, aspect
+        # kept, black bars (letterbox); mouse positions are mapped back to cfg.size
+        if cfg.fullscreen:
+            self.out = pygame.display.set_mode((0, 0), pygame.FULLSCREEN, display=screen)
+            self.win = pygame.Surface(cfg.size) if self.out.get_size() != cfg.size else self.out
+        else:
+            self.out = self.win = pygame.display.set_mode(cfg.size, 0, display=screen)
         self.screen_index = screen
+        self._fit()
         pygame.display.set_caption("pHRI study" + (" - PILOT" if cfg.pilot else ""))
         pygame.mouse.set_visible(False)
         self.renderer = Renderer(cfg)
@@ -138,6 +145,26 @@ class Display:
 
             self.reader = SharedState(self.shm_name)
         self.driver = pygame.display.get_driver()
+
+    def _fit(self) -> None:
+        """Where ``win`` (cfg.size) lands on the screen surface: scale factor and offset (px)."""
+        (w, h), (W, H) = self.win.get_size(), self.out.get_size()
+        self.scale = min(W / w, H / h)
+        self.dst = (round(w * self.scale), round(h * self.scale))
+        self.offset = ((W - self.dst[0]) // 2, (H - self.dst[1]) // 2)
+
+    def to_canvas(self, pos: tuple[int, int]) -> tuple[int, int]:
+        """A mouse position on the screen -> the drawing's pixel (cfg.size)."""
+        return (round((pos[0] - self.offset[0]) / self.scale), round((pos[1] - self.offset[1]) / self.scale))
+
+    def present(self) -> None:
+        """Show the frame drawn on ``win``: as it is in window mode, scaled and letterboxed in fullscreen."""
+        import pygame
+
+        if self.out is not self.win:
+            self.out.fill((0, 0, 0))
+            self.out.blit(pygame.transform.smoothscale(self.win, self.dst), self.offset)
+        pygame.display.flip()
 
     def close(self) -> None:
         import pygame
@@ -206,6 +233,9 @@ class Display:
             except Exception as exc:  # a bad command is reported; the display keeps going
                 _put(self.outbox, {"type": "error", "message": f"bad display command: {exc}", "fatal": False})
         for ev in pygame.event.get():
+            mouse = (pygame.MOUSEBUTTONDOWN, pygame.MOUSEBUTTONUP, pygame.MOUSEMOTION)
+            if self.out is not self.win and ev.type in mouse:
+                ev = pygame.event.Event(ev.type, {**ev.dict, "pos": self.to_canvas(ev.pos)})
             if ev.type == pygame.QUIT:
                 _put(self.outbox, {"type": "close_requested", "t": now})
             elif scr.form is not None and not scr.form.done:
@@ -218,6 +248,7 @@ class Display:
             _put(self.outbox, {
                 "type": "answers", "id": scr.request, "instrument": f.inst.id, "answers": answers,
                 "submitted_s": round(f.submitted_at - f.onset, 6), "refused": f.refused,
+                "skip_confirmed": f.skip_confirmed,
             })  # fmt: skip
             scr.sent = True  # a "thank you" page stays until the next command
         self._read_state()
@@ -236,7 +267,7 @@ class Display:
             r.text(win, scr.cmd.get("title", ""), scr.cmd.get("text", ""), scr.cmd.get("footer", ""))
         else:
             r.blank(win)
-        pygame.display.flip()
+        self.present()
         dt = time.perf_counter() - t0
         self.draw_max, self.draw_sum, self.frames = max(self.draw_max, dt), self.draw_sum + dt, self.frames + 1
         if self.shot is not None:
@@ -275,11 +306,9 @@ def run_display(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str,
     except Exception as exc:  # report why the display could not start (no X display, bad screen), then exit
         _put(outbox, {"type": "error", "message": f"display could not start: {exc}", "fatal": True})
         return 2
-    import pygame
-
     _put(outbox, {
         "type": "ready", "pid": os.getpid(), "driver": d.driver, "size": d.win.get_size(),
-        "window_size": pygame.display.get_window_size(), "screen": d.screen_index, "fullscreen": d.cfg.fullscreen,
+        "window_size": d.out.get_size(), "screen": d.screen_index, "fullscreen": d.cfg.fullscreen,
     })  # fmt: skip
     ppid, period, code = os.getppid(), 1.0 / d.cfg.fps, 0
     next_frame = time.monotonic()

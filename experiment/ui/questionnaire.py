@@ -9,8 +9,12 @@ Input:
 * keyboard: Tab / Shift+Tab move the focus (items, then "Continue"); Up / Down also move it, except in a
   categorical item where they move the choice; Left / Right change the focused item (a semantic differential or
   the continuum with nothing chosen yet starts at the middle, so the first key press is the participant's own
-  act); digits 1..9 pick a box / option by its shown position; Shift+Left/Right moves the continuum by 10;
-  Enter submits.
+  act); digits 1..9 pick a box / option by its shown position (the focus stays: Tab moves on);
+  Shift+Left/Right moves the continuum by 10; Enter submits. The page's footer says so.
+* an instrument that may be skipped (``required: false``) submitted with empty items asks once ("N item(s) left
+  empty: Continue again to skip them"); the second submit records them as skipped (value None,
+  ``skip_confirmed``).
+* the page's title is the instrument's neutral ``participant_title`` ("Questions"), never the construct.
 
 The continuum shows no marker until the participant places it, so the line's start never counts as an answer.
 A required instrument cannot be submitted with an unanswered item (the page says so and marks the items).
@@ -27,6 +31,11 @@ from experiment.ui.answers import Answer, Presentation, poles_shown, to_item_val
 from experiment.ui.render import Renderer, wrap
 
 _BOX = 44  # semantic-differential box side (px)
+KEY_HELP = {  # the keyboard line at the bottom of every questionnaire page
+    "semantic_differential": "Click a box, or: Tab next item, 1-5 or Left/Right choose, Enter continue",
+    "continuum": "Click or drag on the line, or: Left/Right move the mark (Shift: by 10), Enter continue",
+    "categorical": "Click an answer, or: digits or Up/Down choose, Enter continue",
+}
 _PITCH = 72  # distance between box centres (px)
 
 
@@ -68,6 +77,8 @@ class Form:
         self.done = False
         self.submitted_at: float | None = None
         self.refused = 0  # submit attempts refused because required items were missing
+        self.skip_asked = False  # an optional instrument submitted with empty items asked for confirmation
+        self.skip_confirmed = False  # ... and the participant confirmed: those items are recorded as skipped
         self.dragging: int | None = None
         self.button = pygame.Rect(0, 0, 240, 60)
         self._layout()
@@ -137,11 +148,16 @@ class Form:
         return to_item_value(self.inst, it.shown_value, it.flipped)
 
     def _submit(self, now: float) -> None:
-        if self.complete():
-            self.done = True
-            self.submitted_at = now
-        else:
+        if not self.complete():
             self.refused += 1
+            return
+        empty = [k for k in range(len(self.items)) if not self.answered(k)]
+        if empty and not self.skip_asked:
+            self.skip_asked = True  # ask once; the next submit confirms
+            return
+        self.skip_confirmed = bool(empty)
+        self.done = True
+        self.submitted_at = now
 
     def answers(self) -> list[Answer]:
         """The answers, one per item in the instrument's file order."""
@@ -259,8 +275,6 @@ class Form:
             j = (key - pygame.K_1) if key <= pygame.K_9 else (key - pygame.K_KP1)
             if t != "continuum" and j < len(self.items[k].boxes):
                 self._choose(k, j, now)
-                if t == "semantic_differential" and k + 1 < n:
-                    self.focus = k + 1
 
     # --- drawing -------------------------------------------------------------------------------------------
     def draw(self, surf: pygame.Surface, r: Renderer) -> None:
@@ -268,7 +282,7 @@ class Form:
         c = r.c
         surf.fill(c.background)
         w, h = surf.get_size()
-        r.blit_text(surf, self.inst.title, (w // 2, int(h * 0.10)), r.font_big)
+        r.blit_text(surf, self.inst.participant_title, (w // 2, int(h * 0.10)), r.font_big)
         y = int(h * 0.17)
         for line in wrap(r.font, self.inst.instructions, int(w * 0.8)):
             r.blit_text(surf, line, (w // 2, y), r.font, anchor="midtop")
@@ -309,3 +323,9 @@ class Form:
         r.blit_text(surf, "Continue", self.button.center, r.font, c.text if ok else c.muted)
         if self.refused and not ok:
             r.blit_text(surf, "Please answer every item.", (w // 2, self.button.top - 22), r.font_small, c.highlight)
+        elif self.skip_asked and not self.done:
+            empty = sum(1 for k in range(len(self.items)) if not self.answered(k))
+            if empty:
+                msg = f"{empty} item(s) left empty: press Continue again to skip, or answer them now."
+                r.blit_text(surf, msg, (w // 2, self.button.top - 22), r.font_small, c.highlight)
+        r.blit_text(surf, KEY_HELP[self.inst.type], (w // 2, h - 14), r.font_small, c.muted, anchor="midbottom")

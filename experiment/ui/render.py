@@ -337,19 +337,38 @@ class Renderer:
             self.pilot_marker(surf)
 
 
+# what the protocol process shows (experiment.protocol.runner); render_examples draws the same texts
+WELCOME_TITLE = "Welcome"  # neutral: the protocol's title names the study's aim, which participants must not read
+READY_FOOTER = "The experimenter will start when you are ready."
+PAUSE = {"title": "Break", "text": "Please let go of the handle and rest.", "footer": "The experimenter will continue."}
+STOP_MESSAGE = "The session has stopped. Please let go of the handle and wait for the experimenter."
+END_MESSAGE = "Thank you, this part is over. Please let go of the handle and wait for the experimenter."
+
+
+def block_title(index: int, n: int) -> str:
+    return f"Block {index} of {n}"
+
+
 EXAMPLE_STATE: dict[str, float] = {
     "t": 12.3, "px": 0.035, "py": 0.052, "target": 2.0, "targets_done": 2.0, "n_targets": 8.0,
     "feedback": 1.0, "feedback_t": 12.0, "running": 1.0,
 }  # fmt: skip
 
 
-def render_examples(out_dir: str | Path, cfg: DisplayConfig | None = None) -> list[Path]:
-    """Render one PNG of every screen into ``out_dir`` (the docs' screenshots); returns the paths written."""
+SHIPPED_PROTOCOL = Path(__file__).resolve().parents[2] / "protocols" / "exp2.yaml"
+
+
+def render_examples(out_dir: str | Path, protocol: str | Path = SHIPPED_PROTOCOL) -> list[Path]:
+    """Render one PNG of every screen into ``out_dir`` (the docs' screenshots) as ``phri run`` shows them with
+    ``protocol`` (default: the shipped protocols/exp2.yaml): its display settings, colours, target geometry and
+    texts, the runner's titles and footers. Returns the paths written."""
     from experiment.protocol.instruments import load_instrument
+    from experiment.protocol.loader import load_protocol
     from experiment.ui.answers import plan
     from experiment.ui.questionnaire import Form
 
-    cfg = cfg or DisplayConfig()
+    proto = load_protocol(protocol)
+    cfg = from_protocol(proto.display, proto.targets if proto.task == "targets" else None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     r, rp = Renderer(cfg), Renderer(cfg.model_copy(update={"pilot": True}))
@@ -360,22 +379,24 @@ def render_examples(out_dir: str | Path, cfg: DisplayConfig | None = None) -> li
         paths.append(out / f"{name}.png")
         pygame.image.save(surf, str(paths[-1]))
 
-    r.game(surf, EXAMPLE_STATE, {0: 1, 1: 2})
-
+    state = {**EXAMPLE_STATE, "px": 0.6 * cfg.radius_m, "py": 0.8 * cfg.radius_m}
+    r.game(surf, state, {0: 1, 1: 2})
     save("game")
-    rp.game(surf, EXAMPLE_STATE, {0: 1, 1: 2})
+    rp.game(surf, state, {0: 1, 1: 2})
     save("game_pilot")
     r.exp1(surf, {"px": 0.004, "py": -0.003})
     save("exp1")
-    r.text(
-        surf, "Instructions",
-        "Grasp the handle. Push it towards the highlighted red target, then return to the blue circle.\n\n"
-        "Hit every target once, one after the other.",
-        "The experimenter will start when you are ready.",
-    )  # fmt: skip
+    r.text(surf, WELCOME_TITLE, proto.procedure.welcome or "", READY_FOOTER)
+    save("welcome")
+    cid = proto.conditions[0].id
+    r.text(surf, block_title(1, len(proto.conditions)), proto.instructions(cid), READY_FOOTER)
     save("instructions")
-    r.text(surf, "Pause", "Please let go of the handle and rest.", "The experimenter will continue.")
+    r.text(surf, PAUSE["title"], PAUSE["text"], PAUSE["footer"])
     save("pause")
+    r.text(surf, "", STOP_MESSAGE)
+    save("stopped")
+    r.text(surf, "", END_MESSAGE)
+    save("end")
     for iid in ("godspeed_v", "comfort_continuum", "exp1_force_rating"):
         inst = load_instrument(iid)
         form = Form(inst, plan(inst, 7), cfg.size, 0.0, cfg.continuum_px)

@@ -67,7 +67,7 @@ def ask_terminal(
     inst = instrument
     n = len(pres.order)
     onset = clock()
-    print(f"--- {inst.title} ---", file=stdout)
+    print(f"--- {inst.participant_title} ---", file=stdout)
     if inst.instructions:
         print(inst.instructions, file=stdout)
     out: dict[str, Answer] = {}
@@ -82,8 +82,12 @@ def ask_terminal(
                 raise UserError(f"{getattr(stdin, 'name', '<input>')}: input ended before '{inst.id}' was complete")
             text = line.strip()
             if text == "" and not inst.required:
-                value, t = None, None
-                break
+                print("  leave this item empty? (y = skip it, anything else = answer it) > ", end="", file=stdout)
+                stdout.flush()
+                if stdin.readline().strip().lower() in ("y", "yes"):
+                    value, t = None, None
+                    break
+                continue
             shown = _parse(inst, text)
             if shown is None:
                 print(f"  not valid: {text!r}; expected {hint}", file=stdout)
