@@ -34,7 +34,7 @@ API (stable; ``phri population`` and ``phri power`` build on it):
   condition, columns ``participant, condition, position`` + one per questionnaire item (on the item's own
   orientation, NaN = missing), ``condition`` an ordered Categorical in protocol order, rows sorted by
   participant then condition -- the ``ratings`` frame of :class:`analysis.load.Study`. ``position`` is the
-  condition's place in the participant's order under the protocol's order policy (``draw(protocol, id)``); a
+  condition's place in the participant's order under the protocol's order policy (``draw_order(protocol, id)``); a
   stop rule of the protocol (Exp 1 "too high") leaves the later conditions unanswered, as in a session.
   Missing answers as the population's :class:`~experiment.humans.responses.ResponseConfig` (or the protocol's
   ``simulated_participant`` block) models them.
@@ -335,7 +335,7 @@ def simulate_ratings(
     from experiment.humans.population import participant_rng
     from experiment.humans.responses import simulated_participant
     from experiment.protocol.instruments import load_instrument
-    from experiment.protocol.ordering import draw
+    from experiment.protocol.ordering import draw_order
 
     proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)
     exp = proto.experiment
@@ -354,7 +354,7 @@ def simulate_ratings(
         part, cfg = simulated_participant(
             proto.simulated_participant, seed, pid, where=proto.path, population=population
         )
-        order = draw(proto, pid).order
+        order = draw_order(proto, pid)  # only the order: draw() costs ~10x the rest
         stopped = False
         for pos, cid in enumerate(order, 1):
             rec: dict[str, Any] = {"participant": pid, "condition": cid, "position": pos}
