@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("experiment.control.simulate", "closed-loop simulation of a scenario (paper Sec. IV)"),
     "identify": ("analysis.cmd_identify", "Experiment 1: derive force/velocity/acceleration limits"),
     "analyze": ("analysis.cmd_analyze", "Experiment 2: RM-ANOVA, Table II, figures"),
+    "power": ("analysis.cmd_power", "Experiment 2: simulated power and the n needed per contrast (fast path)"),
     "demo": ("analysis.cmd_demo", "the whole study headless: Exp 1 pilot, identify, Exp 2 pilot, analyze"),
     "bench": ("experiment.bench.cmd_bench", "benchmarks: controller latency, real-time loop"),
 }

@@ -2,7 +2,7 @@
 
 One way to run N independent, deterministic units: :func:`run_units`. ``--jobs 1`` (the default) calls them one
 after the other in this process; ``--jobs N`` starts an embedded :class:`distributed.LocalCluster` on this machine
-(N worker *processes*, one thread each, bound to 127.0.0.1, no dashboard) for the duration of the call;
+(N worker *processes*, one thread each, every port on 127.0.0.1 and random, no dashboard) for the duration of the call;
 ``--scheduler ADDRESS`` submits to an existing Dask scheduler instead (a lab cluster, dask-jobqueue on SLURM), so
 scaling out needs no code change. Every unit's random streams derive from its own (seed, participant, condition)
 tags, never from where or when it runs, so the results are the same in all three modes; they come back in input
@@ -81,6 +81,8 @@ def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
         processes=True,
         host="127.0.0.1",
         dashboard_address=None,
+        # no dashboard; the scheduler's small HTTP server (health routes) on a random loopback port, not 8787
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
     )
     try:
@@ -100,13 +102,15 @@ def run_units(
     unit: str = "unit",
     on_done: Callable[[int, Any], None] | None = None,
     line: Callable[[int, Any, int], str | None] | None = None,
+    client: Any = None,
 ) -> list[Any]:
     """``[fn(*u) for u in units]``, serially (``jobs == 1``, no scheduler) or as Dask tasks; input order.
 
     ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments.
     ``on_done(index, result)`` runs in this process as each unit finishes (completion order): the one place to
     write shared files. ``line(index, result, done_count)`` gives the plain progress line printed on stderr when it
-    is not a terminal. A unit's exception cancels the rest and is re-raised here.
+    is not a terminal. A unit's exception cancels the rest and is re-raised here. ``client`` (from
+    :func:`dask_client`) reuses an open client for several calls; ``jobs`` and ``scheduler`` are then ignored.
     """
     from tqdm import tqdm
 
@@ -125,7 +129,7 @@ def run_units(
                 print(text, file=sys.stderr, flush=True)
 
     try:
-        with dask_client(jobs, scheduler) as client:
+        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler) as client:
             if client is None:
                 for i, u in enumerate(units):
                     finished(i, fn(*u), i + 1)

@@ -60,6 +60,7 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         host="127.0.0.1",
         scheduler_port=0,
         dashboard_address=None,
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
     ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
