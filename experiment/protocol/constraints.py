@@ -20,8 +20,8 @@ from experiment.protocol.yamlpos import read_yaml
 FORMAT = "phri-constraints/1"
 #: the identification rule (docs/analysis.md): comfortable = at least ``min_fraction`` rated <= ``max_rating``;
 #: the limits are the ``statistic`` over participants on ``axis`` of the highest comfortable condition
-DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "mean", "axis": "max"}
-STATISTICS = ("mean", "median", "max")
+DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "paper", "axis": "x"}
+STATISTICS = ("paper", "mean", "median", "max")
 AXES = ("x", "y", "max")
 
 
@@ -49,9 +49,28 @@ def validate_rule(rule: dict, source: str = "--rule") -> dict:
     return out
 
 
+def check_plausible(doc: dict[str, Any], where: str) -> None:
+    """The limits must pass the protocol's plausibility ranges (``experiment.protocol.schema.Constraints``: force
+    within the device maximum, velocity within the supervisor's limit), exactly as a protocol's inline
+    constraints do; UserError naming the field otherwise (nothing is written)."""
+    from pydantic import ValidationError
+
+    from experiment.protocol.schema import Constraints
+
+    keys = ("force_N", "velocity_mps", "acceleration_mps2")
+    try:
+        Constraints.model_validate({k: doc.get(k) for k in keys})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"])
+        msg = f"identified {doc.get(field)!r} is implausible ({err['msg']}); not written"
+        raise UserError(f"{where}: {field}: {msg}") from None
+
+
 def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:
     """Write the constraint file; never replaces an existing file."""
     path = Path(path)
+    check_plausible(doc, str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     text = "# phri identify: Experiment 1 limits (force N, velocity m/s, acceleration m/s^2)\n" + yaml.safe_dump(
         doc, sort_keys=False, default_flow_style=None, width=120

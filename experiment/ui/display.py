@@ -105,7 +105,10 @@ class Display:
         self.frames, self.late, self.busy, self.draw_max, self.draw_sum = 0, 0, 0, 0.0, 0.0
         self.last_beat = -1e9
         self.reader: Any = None
-        self.win: Any = None
+        self.win: Any = None  # what every screen is drawn on, cfg.size
+        self.out: Any = None  # the window's own surface (the whole screen in fullscreen)
+        self.scale, self.offset, self.dst = 1.0, (0, 0), (0, 0)
+        self.screen_index = 0  # the SDL display index the window opened on
 
     def open(self) -> None:
         """Initialise SDL, open the window on the chosen screen, attach to the shared state."""
@@ -118,10 +121,22 @@ class Display:
         pygame.display.init()
         pygame.font.init()
         n_disp = pygame.display.get_num_displays()
-        if cfg.screen >= n_disp:
-            raise UserError(f"display: screen: index {cfg.screen} but only {n_disp} screen(s) found")
-        flags = pygame.FULLSCREEN if cfg.fullscreen else 0
-        self.win = pygame.display.set_mode(cfg.size, flags, display=cfg.screen)
+        screen = n_disp - 1 if cfg.screen == "last" else cfg.screen
+        if screen >= n_disp:
+            raise UserError(
+                f"display: screen: index {screen} but only {n_disp} screen(s) found "
+                "(use --screen last, or set display.screen in the lab config: docs/display.md)"
+            )
+        # fullscreen: the window takes the screen's own mode (no mode switch, which many X servers and drivers
+        # refuse or get wrong); every screen is drawn at cfg.size on ``win`` and presented scaled to fit, aspect
+        # kept, black bars (letterbox); mouse positions are mapped back to cfg.size
+        if cfg.fullscreen:
+            self.out = pygame.display.set_mode((0, 0), pygame.FULLSCREEN, display=screen)
+            self.win = pygame.Surface(cfg.size) if self.out.get_size() != cfg.size else self.out
+        else:
+            self.out = self.win = pygame.display.set_mode(cfg.size, 0, display=screen)
+        self.screen_index = screen
+        self._fit()
         pygame.display.set_caption("pHRI study" + (" - PILOT" if cfg.pilot else ""))
         pygame.mouse.set_visible(False)
         self.renderer = Renderer(cfg)
@@ -130,6 +145,26 @@ class Display:
 
             self.reader = SharedState(self.shm_name)
         self.driver = pygame.display.get_driver()
+
+    def _fit(self) -> None:
+        """Where ``win`` (cfg.size) lands on the screen surface: scale factor and offset (px)."""
+        (w, h), (W, H) = self.win.get_size(), self.out.get_size()
+        self.scale = min(W / w, H / h)
+        self.dst = (round(w * self.scale), round(h * self.scale))
+        self.offset = ((W - self.dst[0]) // 2, (H - self.dst[1]) // 2)
+
+    def to_canvas(self, pos: tuple[int, int]) -> tuple[int, int]:
+        """A mouse position on the screen -> the drawing's pixel (cfg.size)."""
+        return (round((pos[0] - self.offset[0]) / self.scale), round((pos[1] - self.offset[1]) / self.scale))
+
+    def present(self) -> None:
+        """Show the frame drawn on ``win``: as it is in window mode, scaled and letterboxed in fullscreen."""
+        import pygame
+
+        if self.out is not self.win:
+            self.out.fill((0, 0, 0))
+            self.out.blit(pygame.transform.smoothscale(self.win, self.dst), self.offset)
+        pygame.display.flip()
 
     def close(self) -> None:
         import pygame
@@ -198,6 +233,9 @@ class Display:
             except Exception as exc:  # a bad command is reported; the display keeps going
                 _put(self.outbox, {"type": "error", "message": f"bad display command: {exc}", "fatal": False})
         for ev in pygame.event.get():
+            mouse = (pygame.MOUSEBUTTONDOWN, pygame.MOUSEBUTTONUP, pygame.MOUSEMOTION)
+            if self.out is not self.win and ev.type in mouse:
+                ev = pygame.event.Event(ev.type, {**ev.dict, "pos": self.to_canvas(ev.pos)})
             if ev.type == pygame.QUIT:
                 _put(self.outbox, {"type": "close_requested", "t": now})
             elif scr.form is not None and not scr.form.done:
@@ -210,6 +248,7 @@ class Display:
             _put(self.outbox, {
                 "type": "answers", "id": scr.request, "instrument": f.inst.id, "answers": answers,
                 "submitted_s": round(f.submitted_at - f.onset, 6), "refused": f.refused,
+                "skip_confirmed": f.skip_confirmed,
             })  # fmt: skip
             scr.sent = True  # a "thank you" page stays until the next command
         self._read_state()
@@ -228,7 +267,7 @@ class Display:
             r.text(win, scr.cmd.get("title", ""), scr.cmd.get("text", ""), scr.cmd.get("footer", ""))
         else:
             r.blank(win)
-        pygame.display.flip()
+        self.present()
         dt = time.perf_counter() - t0
         self.draw_max, self.draw_sum, self.frames = max(self.draw_max, dt), self.draw_sum + dt, self.frames + 1
         if self.shot is not None:
@@ -267,7 +306,10 @@ def run_display(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str,
     except Exception as exc:  # report why the display could not start (no X display, bad screen), then exit
         _put(outbox, {"type": "error", "message": f"display could not start: {exc}", "fatal": True})
         return 2
-    _put(outbox, {"type": "ready", "pid": os.getpid(), "driver": d.driver, "size": d.win.get_size()})
+    _put(outbox, {
+        "type": "ready", "pid": os.getpid(), "driver": d.driver, "size": d.win.get_size(),
+        "window_size": d.out.get_size(), "screen": d.screen_index, "fullscreen": d.cfg.fullscreen,
+    })  # fmt: skip
     ppid, period, code = os.getppid(), 1.0 / d.cfg.fps, 0
     next_frame = time.monotonic()
     try:
@@ -292,6 +334,11 @@ def run_display(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str,
 
 
 def _entry(shm_name: str | None, inbox: Any, outbox: Any, config: dict[str, Any]) -> None:
+    import signal
+
+    # Ctrl-C in the experimenter's terminal reaches the whole process group: the protocol process handles it
+    # (e-stop, session aborted) and then tells this process to quit; here it must neither die nor print a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise SystemExit(run_display(shm_name, inbox, outbox, config))
 
 
@@ -324,7 +371,9 @@ class DisplayProcess:
         self.events: list[dict[str, Any]] = []
         self.death: dict[str, Any] | None = None
         self._answers: dict[Any, dict[str, Any]] = {}
+        self._keys: list[str] = []
         self._n = 0
+        self.ready: dict[str, Any] = {}
 
     def start(self, timeout_s: float = 20.0) -> dict[str, Any]:
         """Start the process and wait for its ``ready`` message; raises DisplayUnavailable."""
@@ -367,8 +416,19 @@ class DisplayProcess:
                 self.stats = m
             elif m["type"] == "answers":
                 self._answers[m["id"]] = m
+            elif m["type"] == "key":
+                self._keys.append(str(m["key"]))
+            elif m["type"] == "ready":
+                self.ready = m
             out.append(m)
         return out
+
+    def take_keys(self) -> list[str]:
+        """The pygame names of keys pressed on the participant window (outside questionnaires) since the last
+        call, oldest first (``e``, ``space``, ``escape``, ...)."""
+        self.poll()
+        keys, self._keys = self._keys, []
+        return keys
 
     def alive(self) -> bool:
         """False once the process has exited or its heartbeat went silent (records the death once)."""
