@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from experiment.devices.can_config import STATE_ACTIVE
 from experiment.devices.sim import HandleSim
 from experiment.errors import UserError
 from experiment.rt.clock import PERIOD_S
@@ -567,7 +568,7 @@ def _build(row: Row, seed: int, section: Any = None) -> Ctx:
     from experiment.devices.can_device import CanDevice
     from experiment.devices.emulator_process import EmulatorProcess
     from experiment.devices.firmware import FaultyBus, FirmwareEmulator
-    from experiment.rt.loop import LoopCore
+    from experiment.rt.rig import Rig, RigConfig
     from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
     log = ForceLog(60_000)
@@ -599,7 +600,7 @@ def _build(row: Row, seed: int, section: Any = None) -> Ctx:
     mpc.setdefault("budget_us", budget)
     chain = ControlChain(ChainConfig.from_dict({**row.chain, "mpc": mpc}), dt=PERIOD_S)
     sup = Supervisor(dev.spec, SupervisorConfig.from_dict(row.sup, where=f"fault row {row.key}: supervisor"))
-    core = LoopCore(dev, chain, sup)
+    core = Rig(RigConfig(device="can", period_s=PERIOD_S), device=dev, chain=chain, supervisor=sup).core
     ctx = Ctx(core=core, dev=dev, chain=chain, fw=fw, log=log)
     ctx.data["budget_us"] = budget
     ctx.data["bus"] = bus_kw
@@ -777,7 +778,7 @@ def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result
             res.after_ok = (
                 drv.summary is not None
                 and drv.summary.get("fault_cause", "") != ""
-                and ctx.fw.state != 1  # STATE_ACTIVE
+                and ctx.fw.state != STATE_ACTIVE
                 and not np.abs(ctx.log.rows()[-20:, 1:3]).any()
             )
         else:
@@ -898,15 +899,17 @@ def _host_gone_result(row: Row, ctx: Ctx, drv: _Driver, res: Result) -> Result:
     from experiment.control.chain import ChainConfig, ControlChain
     from experiment.devices.can_device import CanDevice
     from experiment.rt.clock import RealClock
-    from experiment.rt.loop import LoopCore, run
+    from experiment.rt.loop import run
     from experiment.rt.recorder import COL, Recorder
+    from experiment.rt.rig import Rig, RigConfig
 
     ok_after = False
     dev2 = CanDevice(**ctx.data["bus"])
     try:
         dev2.open()
         dev2.reset()
-        core2 = LoopCore(dev2, ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 5000.0}}), dt=PERIOD_S))
+        chain2 = ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 5000.0}}), dt=PERIOD_S)
+        core2 = Rig(RigConfig(device="can", period_s=PERIOD_S), device=dev2, chain=chain2).core
         rec = Recorder(None)
         core2.start_condition(recorder=rec, limits={"force_N": FORCE_N})
         d0 = fw.seq

@@ -66,20 +66,19 @@ def _display_reader(name: str, seconds: float, q: Any) -> None:
 
 def virtual_time_factor(seconds: float) -> dict[str, float]:
     """Run the full loop (sim backend, real chain, in-memory recording) in virtual time; ticks/s of wall / rate."""
-    from experiment.control.chain import ChainConfig, ControlChain
     from experiment.devices import open_device
     from experiment.rt.clock import VirtualClock
-    from experiment.rt.loop import LoopCore, run
     from experiment.rt.recorder import Recorder
+    from experiment.rt.rig import ConditionSpec, Rig, RigConfig
 
     dev = open_device("sim", human=BenchHuman(), seed=0)
-    core = LoopCore(dev, ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 1e9}}), dt=0.001))
-    core.start_condition(recorder=Recorder(None), limits={"force_N": 12.5})
+    rig = Rig(RigConfig(chain={"mpc": {"budget_us": 1e9}}), device=dev)
+    rig.start(ConditionSpec(limits={"force_N": 12.5}), Recorder(None))
     ticks = int(seconds * 1000)
     t0 = time.perf_counter()
-    run(core, VirtualClock(0.001), max_ticks=ticks)
+    rig.run(VirtualClock(0.001), max_ticks=ticks)
     wall = time.perf_counter() - t0
-    core.end_condition()
+    rig.stop()
     return {"ticks": ticks, "wall_s": wall, "factor": ticks / wall / 1000.0}
 
 

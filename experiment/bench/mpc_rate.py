@@ -16,10 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
-from experiment.control.chain import EXPERIMENT_MPC, ChainConfig, ControlChain
+from experiment.control.chain import EXPERIMENT_MPC
+from experiment.devices.base import DeviceSpec
 from experiment.devices.sim import SimDevice
+from experiment.rt.clock import PERIOD_S, VirtualClock
+from experiment.rt.recorder import COL, Recorder
+from experiment.rt.rig import ConditionSpec, Rig, RigConfig
 
 PERIODS_MS = (1, 2, 5, 10, 20, 50)
+#: the sim handle with a 1 m workspace: the study measures how far the pushes move the handle (beyond the real
+#: 0.15 m at the 12.5 N limit), so the supervisor's workspace monitor must not end the run; the limiter still clips
+STUDY_SPEC = DeviceSpec(name="sim", workspace_m=(1.0, 1.0))
 
 
 class Pushes:
@@ -29,27 +36,24 @@ class Pushes:
 
 
 def run_one(period_ms: int, force_N: float, seconds: float = 4.0) -> dict[str, float]:
-    cfg = ChainConfig.from_dict({"mpc": {**EXPERIMENT_MPC, "dt": period_ms / 1000.0}})
-    chain = ControlChain(cfg, dt=0.001)
-    chain.set_limits(force_N=force_N)
-    dev = SimDevice(human=Pushes(), seed=0)
+    """One closed loop through the :class:`~experiment.rt.rig.Rig` (supervisor and independent limiter included),
+    in virtual time, recorded to memory."""
+    dev = SimDevice(human=Pushes(), seed=0, spec=STUDY_SPEC)
     dev.open()
-    dev.enable()
-    r = np.zeros(2)
-    n = int(seconds / 0.001)
-    p = np.zeros((n, 2))
-    umax, slack, solve_us = 0.0, 0.0, 0.0
+    rig = Rig(RigConfig(chain={"mpc": {**EXPERIMENT_MPC, "dt": period_ms / 1000.0}}), device=dev)
+    rec = Recorder(None)
+    rig.start(ConditionSpec(limits={"force_N": force_N}), rec)
+    n = int(seconds / PERIOD_S)
     t0 = time.perf_counter()
-    for k in range(n):
-        s = dev.read()
-        o = chain.step(s.p, s.v, s.f, r)
-        dev.command(*o.u_c)
-        p[k] = s.p
-        umax = max(umax, float(np.abs(o.u_safe).max()))
-        slack = max(slack, o.slack)
-        solve_us += o.solve_us
+    rig.run(VirtualClock(PERIOD_S), max_ticks=n)
     wall = time.perf_counter() - t0
-    d = np.hypot(p[:, 0], p[:, 1])
+    summary = rig.stop()
+    a = rec.array()
+    chain = rig.chain
+    umax = float(np.abs(a[:, [COL["usx"], COL["usy"]]]).max())
+    slack = float(a[:, COL["slack"]].max())
+    solve_us = float(a[:, COL["solve_us"]].sum())
+    d = np.hypot(a[:, COL["px"]], a[:, COL["py"]])
     return {
         "period_ms": period_ms,
         "force_N": force_N,
@@ -61,6 +65,7 @@ def run_one(period_ms: int, force_N: float, seconds: float = 4.0) -> dict[str, f
         "mpc_us_per_tick": solve_us / n,
         "fallbacks": chain.fallbacks,
         "realtime_factor": seconds / wall,
+        "fault": summary["fault_cause"],
     }
 
 

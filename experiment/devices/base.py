@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from enum import IntFlag
+from enum import IntFlag, StrEnum
 from typing import Protocol
 
 import numpy as np
@@ -29,6 +29,16 @@ class Status(IntFlag):
     RANGE = 16  # a frame carried an out-of-range value and was rejected
     BUS_ERROR = 32
     HEARTBEAT = 64  # the device's heartbeat is overdue (set together with FAULT)
+
+
+class DeviceState(StrEnum):
+    """Lifecycle state of a device (ros2_control's hardware states, python-can's ``BusState`` in spirit)."""
+
+    UNCONFIGURED = "unconfigured"  # built, not opened
+    INACTIVE = "inactive"  # open, forces off
+    ACTIVE = "active"  # enabled: commands move the motor
+    ERROR = "error"  # a latched device fault: forces off until reset() and enable()
+    FINALIZED = "finalized"  # closed
 
 
 @dataclass(frozen=True)
@@ -86,6 +96,21 @@ class Device(ABC):
 
     def reset(self) -> None:
         """Clear a latched device fault (does not enable)."""
+
+    @property
+    @abstractmethod
+    def state(self) -> DeviceState:
+        """The lifecycle state (see the module docstring)."""
+
+    def drain(self, max_s: float = 5.0) -> None:
+        """Drop what the device queued while nothing ticked (idle), then read one fresh sample, so that ``enable()``
+        finds its answer in time; at most ``max_s`` s. Never raises (a failure shows in the next tick's read).
+        Default: nothing is queued."""
+
+    def attach_human(self, human: Human | None) -> bool:
+        """Let ``human`` (a simulated participant) hold the handle from now on; False when the backend has no
+        simulated handle of its own (real hardware, or a CAN device whose emulator lives elsewhere)."""
+        return False
 
     def __enter__(self) -> Device:
         self.open()

@@ -32,7 +32,7 @@ import can
 import numpy as np
 
 from experiment.devices import can_config as cc
-from experiment.devices.base import Device, DeviceSpec, Sample, Status
+from experiment.devices.base import Device, DeviceSpec, DeviceState, Sample, Status
 from experiment.errors import UserError
 
 _HALF = cc.SEQ_MOD // 2
@@ -159,6 +159,27 @@ class CanDevice(Device):
         self._hb_lost = False
 
     # ---------------------------------------------------------------- lifecycle
+    @property
+    def state(self) -> DeviceState:
+        """From the device's own last reported state (ACTIVE, ERROR, else INACTIVE) while open."""
+        if not self._opened:
+            return DeviceState.UNCONFIGURED
+        if self.device_state == cc.STATE_ERROR or self._hb_lost:
+            return DeviceState.ERROR
+        return DeviceState.ACTIVE if self.device_state == cc.STATE_ACTIVE else DeviceState.INACTIVE
+
+    def drain(self, max_s: float = 5.0) -> None:
+        """Stale frames are worthless: drop them straight from the bus (~5 us each), then read a fresh sample."""
+        if self.bus is None:
+            return
+        end = time.monotonic() + max_s
+        try:
+            while time.monotonic() < end and self.bus.recv(timeout=0.0) is not None:
+                pass
+            self.read()
+        except Exception:  # noqa: BLE001 - a bus failure here is seen again by the supervisor when ticking
+            return
+
     def open(self) -> None:
         """Open the bus (python-can configuration resolution) and ask the device for its state."""
         if self._opened:

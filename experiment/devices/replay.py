@@ -63,6 +63,7 @@ class ReplayDevice(SimDevice):
         positions: bool = False,
         hold_last: bool = True,
         sensor_noise: bool = False,
+        start_recorded: bool = False,
         seed: int = 0,
         spec: DeviceSpec | None = None,
         **physics,
@@ -85,6 +86,9 @@ class ReplayDevice(SimDevice):
         self.rows = len(df)
         self._pv = df[["px", "py", "vx", "vy"]].to_numpy(dtype=float) if positions else None
         self.positions = positions
+        if start_recorded:  # the handle starts where the recording started (needs px, py, vx, vy)
+            for i, (pc, vc) in enumerate((("px", "vx"), ("py", "vy"))):
+                self.sim.axes[i].p, self.sim.axes[i].v = float(df[pc].iloc[0]), float(df[vc].iloc[0])
 
     @property
     def finished(self) -> bool:

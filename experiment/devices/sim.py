@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from experiment.control.plant import AxisParams, AxisPlant
-from experiment.devices.base import Device, DeviceSpec, Human, Sample, Status
+from experiment.devices.base import Device, DeviceSpec, DeviceState, Human, Sample, Status
 
 HANDLE = AxisParams(M=2.0, D=5.0, K=0.0)
 
@@ -108,6 +108,16 @@ class SimDevice(Device):
     @human.setter
     def human(self, human: Human | None) -> None:
         self.sim.human = human
+
+    @property
+    def state(self) -> DeviceState:
+        if self.enabled:
+            return DeviceState.ACTIVE
+        return DeviceState.INACTIVE if self.opened else DeviceState.UNCONFIGURED
+
+    def attach_human(self, human: Human | None) -> bool:
+        self.sim.human = human
+        return True
 
     def open(self) -> None:
         self.opened = True

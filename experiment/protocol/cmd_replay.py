@@ -27,6 +27,7 @@ from typing import Any
 import yaml
 
 from experiment.errors import UserError
+from experiment.tasks.base import Task
 
 METRICS = (
     "peak_force_N",
@@ -136,12 +137,12 @@ def find_traces(source: Path) -> list[Path]:
     return [stem]
 
 
-class _Endless:
+class Endless(Task):
     """Wraps a task so that it never ends the run (the replay runs exactly the recorded number of ticks)."""
 
-    def __init__(self, task: Any) -> None:
+    def __init__(self, task: Task) -> None:
+        super().__init__()
         self.task = task
-        self.done = False
 
     def reset(self, t0: float) -> None:
         self.task.reset(t0)
@@ -186,9 +187,8 @@ def replay_trace(
     from experiment.devices import open_device
     from experiment.protocol.summary import json_safe, summarize_trace
     from experiment.rt.clock import VirtualClock
-    from experiment.rt.loop import LoopCore, run
     from experiment.rt.recorder import Recorder
-    from experiment.rt.supervisor import Supervisor
+    from experiment.rt.rig import ConditionSpec, Rig, RigConfig
     from experiment.storage.timeseries import read_timeseries, read_timeseries_meta
     from experiment.tasks.base import make_task
 
@@ -199,13 +199,11 @@ def replay_trace(
         raise UserError(f"{stem.with_suffix('.f64')}: no rows to replay")
     controller, limits, chain = configure(stem, sets, set_text)
     period = 1.0 / float(meta.get("rate_hz", 1000.0))
-    dev = open_device("replay", trace=df)
-    for i, (pc, vc) in enumerate((("px", "vx"), ("py", "vy"))):  # start where the recording started
-        dev.sim.axes[i].p, dev.sim.axes[i].v = float(df[pc].iloc[0]), float(df[vc].iloc[0])
-    core = LoopCore(dev, chain, Supervisor(dev.spec), None, period)
+    dev = open_device("replay", trace=df, start_recorded=True)  # the handle starts where the recording started
+    rig = Rig(RigConfig(device="replay", period_s=period), device=dev, chain=chain)
     task = None
     if meta.get("task") and isinstance(meta.get("task_params"), dict):
-        task = _Endless(make_task(meta["task"], meta["task_params"], where=str(where)))
+        task = Endless(make_task(meta["task"], meta["task_params"], where=str(where)))
     new_meta = {
         **{k: v for k, v in meta.items() if k not in ("format", "dtype", "rate_hz", "columns")},
         "replay_of": str(stem),
@@ -214,10 +212,10 @@ def replay_trace(
         "limits": limits,
     }
     rec = Recorder(out_stem, new_meta, rate_hz=1.0 / period)
-    # as in a run, the controller is reset at the handle's position (LoopCore resets the admittance at its last
-    # sample; in a session that is where the previous condition left the handle)
-    core._sample = dev.read()
-    core.start_condition(task, rec, int(meta.get("condition_index", -1) or -1), limits, meta.get("envelope_N"))
+    # as in a run, the controller is reset at the handle's position (the loop resets the admittance at its last
+    # sample; in a session that is where the previous condition left the handle): sync reads it first
+    index = int(meta.get("condition_index", -1) or -1)
+    rig.start(ConditionSpec(condition=index, limits=limits, envelope_N=meta.get("envelope_N"), task=task), rec, True)
     events: list = []
 
     def poll() -> bool:
@@ -225,10 +223,10 @@ def replay_trace(
             events.extend(task.drain_events())
         return False
 
-    run(core, VirtualClock(period), max_ticks=len(df), poll=poll, poll_every=100)
+    rig.run(VirtualClock(period), max_ticks=len(df), poll=poll, poll_every=100)
     if task is not None:
         events.extend(task.drain_events())
-    timing = core.end_condition()
+    timing = rig.stop(0)
     dev.close()
     rec_sum = summarize_trace(df, (), meta["limits"].get("force_N"), meta["limits"].get("velocity_mps"))
     new_sum = summarize_trace(read_timeseries(out_stem), events, limits.get("force_N"), limits.get("velocity_mps"))

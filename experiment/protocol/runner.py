@@ -46,7 +46,8 @@ from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.summary import json_safe, summarize_trace
 from experiment.protocol.yamlpos import read_yaml
-from experiment.rt.process import ConditionSpec, RTError, build_task
+from experiment.rt.process import RTError
+from experiment.rt.rig import ConditionSpec, build_task
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
@@ -276,29 +277,19 @@ class VirtualExecutor:
     this process, in virtual time (no sleeping). One instance per participant, like one RT process."""
 
     def __init__(self, device_kw: dict[str, Any], chain: dict[str, Any], progress: Callable[[float], None] | None):
-        from experiment.control.chain import ChainConfig, ControlChain
-        from experiment.devices import open_device
-        from experiment.rt.loop import LoopCore
-        from experiment.rt.supervisor import Supervisor
+        from experiment.rt.rig import Rig, RigConfig
 
-        self.device = open_device("sim", **device_kw)
-        self.core = LoopCore(self.device, ControlChain(ChainConfig.from_dict(chain), dt=PERIOD_S), None, None, PERIOD_S)
-        self.core.sup = Supervisor(self.device.spec)
+        self.rig = Rig(RigConfig(device="sim", device_kw=device_kw, chain=chain, period_s=PERIOD_S))
+        self.device = self.rig.device
         self.progress = progress
         self.sim_s = 0.0  # simulated time spent in conditions (s)
 
     def run_condition(self, spec: ConditionSpec, sink: Sink, onset_s: float) -> ConditionRun:
         from experiment.rt.clock import VirtualClock
-        from experiment.rt.loop import run
-        from experiment.rt.recorder import Recorder
 
-        core = self.core
-        task = build_task(spec.task)
-        if spec.human is not None:
-            self.device.human = spec.human
-        rec = Recorder(Path(spec.trace), {"condition": spec.condition, "name": spec.name, **spec.meta})
-        core.on_fault = lambda code, cause, t: sink.fault(t, code, _fault_name(code), cause)
-        core.start_condition(task, rec, spec.condition, spec.limits, spec.envelope_N)
+        rig = self.rig
+        rig.on_fault = lambda code, cause, t: sink.fault(t, code, _fault_name(code), cause)
+        task = rig.start(spec)
         sink.started(onset_s)
         clock = VirtualClock(PERIOD_S)
         state = {"stop": None, "last": 0}
@@ -315,21 +306,21 @@ class VirtualExecutor:
             why = sink.poll()
             if why is not None:
                 state["stop"] = why
-                core.estop(why)
+                rig.estop(why)
             return False
 
         try:
-            reason = run(core, clock, duration_s=spec.duration_s, poll=poll, poll_every=100)
+            reason = rig.run(clock, duration_s=spec.duration_s, poll=poll, poll_every=100)
         finally:
             if task is not None:
                 ev = task.drain_events()
                 if ev:
                     sink.task_events(ev)
-            summary = core.end_condition(clock.skipped)
+            summary = rig.stop(clock.skipped)
         if self.progress is not None:
             self.progress((clock.tick - state["last"]) * PERIOD_S)
         summary["reason"] = "stopped" if state["stop"] else reason
-        summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+        summary["events"] = summary.pop("events")
         self.sim_s += summary["ticks"] * PERIOD_S
         return ConditionRun(summary, onset_s, sink.events, state["stop"])
 

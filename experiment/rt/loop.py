@@ -262,7 +262,7 @@ class LoopCore:
 
     def end_condition(self, skipped: int = 0) -> dict:
         """Zero force, disable the device, close (fsync) the recorder; returns the timing statistics."""
-        self._safe_stop()
+        self.safe_stop()
         self.running = False
         self.stats.skipped = skipped
         summary = self.stats.summary()
@@ -282,12 +282,40 @@ class LoopCore:
         self.condition = -1
         return summary
 
-    def _safe_stop(self) -> None:
+    def safe_stop(self) -> None:
+        """Zero force, then disable the device; any device error is kept in ``events``, never raised."""
         for fn in (lambda: self.device.command(0.0, 0.0), self.device.disable):
             try:
                 fn()
             except Exception as exc:  # noqa: BLE001 - stopping must continue whatever the device does
                 self.events.append((self.t, int(Fault.BUS_ERROR), f"while stopping: {exc!r}"))
+
+    def sync(self) -> None:
+        """Read the device once outside a tick: the next :meth:`start_condition` resets the controller at this
+        sample (replay: where the recording started)."""
+        self._sample = self.device.read()
+
+    def trip(self, code: int, cause: str) -> None:
+        """Latch fault ``code`` at the current loop time; the next tick sends zero force and handles it."""
+        self.sup.trip(code, cause, self.t)
+
+    def fail_closed(self, code: int, cause: str) -> None:
+        """Outside a tick (the loop itself raised): latch ``code``, zero force and disable now, and do the first-
+        tick-of-a-fault work (flush, events, ``on_fault``) unless a tick already did."""
+        self.sup.trip(code, cause, self.t)
+        self.safe_stop()
+        if not self._fault_seen:
+            self._handle_fault()
+
+    def report_latch(self) -> None:
+        """Idle (no condition ticking): report a fault latched between conditions (an e-stop) now, once: events
+        kept and ``on_fault`` called; the device is already disabled and nothing records."""
+        if self._fault_seen or not self.sup.fault:
+            return
+        self._fault_seen = True
+        self.events.extend(self.sup.drain_events())
+        if self.on_fault is not None:
+            self.on_fault(self.sup.fault, self.sup.cause, self.t)
 
     def estop(self, cause: str = "e-stop") -> None:
         """Latch the e-stop; the next tick (or the current one, if in progress) sends zero force."""

@@ -47,35 +47,12 @@ import time
 import traceback
 from collections import deque
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 from experiment.errors import UserError
+from experiment.rt.rig import ConditionSpec, Rig, RigConfig
 from experiment.rt.shared_state import INDEX, SharedState
 from experiment.rt.supervisor import Fault
-
-
-@dataclass
-class ConditionSpec:
-    """One condition for the RT process (picklable). Times in s, forces in N.
-
-    ``task``: None (hold the centre), a mapping ``{"experiment": "exp1"|"exp2", "params": {...}, "seed": int}``
-    (built with :func:`experiment.tasks.base.make_task`), a picklable zero-argument factory, or a task object.
-    ``human``: for the ``sim``/``replay`` backends, a picklable simulated human to attach for this condition.
-    ``trace``: the trace stem (``.../cond-01_a``) or None for no recording; never overwritten.
-    """
-
-    condition: int = -1
-    name: str = ""
-    trace: str | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-    limits: dict[str, float | None] = field(default_factory=dict)  # ControlChain.set_limits keywords
-    envelope_N: float | None = None  # supervisor force envelope per axis
-    task: Any = None
-    human: Any = None
-    duration_s: float | None = None  # end the condition after this long (None: when the task is done / stop)
-    virtual: bool = False  # run in virtual time (no sleeping)
-    empty: bool = False  # benchmark baseline: the clock only, no device/chain/recorder work
 
 
 @dataclass
@@ -102,21 +79,6 @@ class RTConfig:
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
 
 
-def build_task(spec: Any) -> Any:
-    """A task object from a :class:`ConditionSpec` ``task`` field (see there)."""
-    if spec is None:
-        return None
-    if isinstance(spec, dict):
-        from experiment.tasks.base import make_task
-
-        return make_task(spec["experiment"], spec.get("params", {}), spec.get("seed"), spec.get("where", ""))
-    if hasattr(spec, "step") and hasattr(spec, "reset"):
-        return spec
-    if callable(spec):
-        return spec()
-    raise UserError(f"condition task: cannot build a task from {type(spec).__name__}")
-
-
 class _RTServer:
     """The RT process's side: command handling around the loop (runs in the child)."""
 
@@ -129,7 +91,7 @@ class _RTServer:
         self.pending_stop = 0  # ticks left before a fail-closed stop (the fault tick must run first)
         self.stop_requested = False
         self.shutdown_requested = False
-        self.core: Any = None
+        self.rig: Rig | None = None
         self.state: SharedState | None = None
         self.emulator: Any = None
 
@@ -152,27 +114,21 @@ class _RTServer:
 
     @property
     def condition(self) -> int:
-        return -1 if self.core is None else self.core.condition
+        return -1 if self.rig is None else self.rig.condition
 
     # -- start-up ------------------------------------------------------------------------------------------
     def build(self) -> dict[str, Any]:
-        from experiment.control.chain import ChainConfig, ControlChain
-        from experiment.devices import open_device
-        from experiment.rt.loop import LoopCore
         from experiment.rt.realtime import apply_realtime
-        from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
         cfg = self.cfg
         if cfg.emulator is not None:  # in-process virtual bus only: RTProcess.start runs any other in its own process
             from experiment.devices.firmware import FirmwareEmulator
 
             self.emulator = FirmwareEmulator(**cfg.emulator).start()
-        device = open_device(cfg.device, **cfg.device_kw)
-        chain = ControlChain(ChainConfig.from_dict(cfg.chain), dt=cfg.period_s)
-        sup = Supervisor(device.spec, SupervisorConfig.from_dict(cfg.supervisor))
         self.state = SharedState(cfg.state_name) if cfg.state_name else None
-        self.core = LoopCore(device, chain, sup, self.state, cfg.period_s)
-        self.core.on_fault = self._on_fault
+        rig_cfg = RigConfig(cfg.device, cfg.device_kw, cfg.chain, cfg.supervisor, cfg.period_s)
+        self.rig = Rig(rig_cfg, self.state)
+        self.rig.on_fault = self._on_fault
         if cfg.realtime:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
             if self.emulator is not None:
@@ -218,30 +174,16 @@ class _RTServer:
                     return "shutdown"
             self._heartbeat()
 
-    def _drain_device(self, max_s: float = 5.0) -> None:
-        """Consume the frames a bus device queued while nothing ticked (idle, empty-loop baseline), so that
-        ``enable()`` finds its answer in time. Only for devices with a ``bus`` (the sim has nothing queued)."""
-        dev = self.core.device
-        if getattr(dev, "bus", None) is None:
-            return
-        end = time.monotonic() + max_s
-        try:  # stale frames are worthless: drop them straight from the bus (~5 us each), then read a fresh sample
-            while time.monotonic() < end and dev.bus.recv(timeout=0.0) is not None:
-                pass
-            dev.read()
-        except Exception:  # noqa: BLE001 - a bus failure here is seen again by the supervisor when ticking
-            return
-
     def _heartbeat(self) -> None:
-        self._drain_device(0.005)
+        self.rig.device.drain(0.005)
         st = self.state
         if st is None:
             return
         a = st.begin()
         a[INDEX["running"]] = 0.0
         a[INDEX["condition"]] = -1.0
-        a[INDEX["fault"]] = self.core.sup.fault
-        a[INDEX["estop"]] = 1.0 if self.core.sup.fault == Fault.ESTOP else 0.0
+        a[INDEX["fault"]] = self.rig.fault
+        a[INDEX["estop"]] = 1.0 if self.rig.fault == Fault.ESTOP else 0.0
         a[INDEX["ux"]] = 0.0
         a[INDEX["uy"]] = 0.0
         a[INDEX["heartbeat"]] = time.monotonic()
@@ -249,21 +191,17 @@ class _RTServer:
 
     def handle(self, msg: Any, running: bool) -> None:
         cmd = msg[0] if isinstance(msg, tuple) and msg else repr(msg)
-        core = self.core
+        rig = self.rig
         try:
             if cmd == "ping":
-                self.send("ok", cmd, {"running": running, "fault": core.sup.fault})
+                self.send("ok", cmd, {"running": running, "fault": rig.fault})
             elif cmd == "estop":
                 cause = msg[1] if len(msg) > 1 else "e-stop"
-                core.estop(str(cause))
-                if not running and not core._fault_seen:  # idle: nothing ticks, report the latch now
-                    core._fault_seen = True
-                    core.events.extend(core.sup.drain_events())
-                    self._on_fault(core.sup.fault, core.sup.cause, core.t)
-                self.send("ok", cmd, {"fault": core.sup.fault})
+                rig.estop(str(cause))  # idle: nothing ticks, the rig reports the latch now
+                self.send("ok", cmd, {"fault": rig.fault})
             elif cmd == "reset":
-                core.reset()
-                self.send("ok", cmd, {"fault": core.sup.fault})
+                rig.reset()
+                self.send("ok", cmd, {"fault": rig.fault})
             elif cmd == "stop":
                 self.stop_requested = running
                 self.send("ok", cmd, {"running": running})
@@ -286,35 +224,22 @@ class _RTServer:
     # -- one condition -------------------------------------------------------------------------------------
     def run_condition(self, spec: ConditionSpec) -> None:
         from experiment.rt.clock import RealClock, VirtualClock
-        from experiment.rt.loop import run, run_empty
+        from experiment.rt.loop import run_empty
         from experiment.rt.realtime import gc_pause
-        from experiment.rt.recorder import Recorder
 
-        core = self.core
+        rig = self.rig
         cfg = self.cfg
         clock = VirtualClock(cfg.period_s) if spec.virtual else RealClock(cfg.period_s, spin_s=cfg.spin_s)
-        core.chain.set_budget(None if spec.virtual else cfg.mpc_budget_us)  # virtual time stays deterministic
+        rig.chain.set_budget(None if spec.virtual else cfg.mpc_budget_us)  # virtual time stays deterministic
         if spec.empty:
             self.send("ok", "start", {"condition": spec.condition, "empty": True})
             with gc_pause():
                 reason, stats = run_empty(clock, spec.duration_s or 1.0, poll=self._poll_empty)
             self.send("done", {**stats.summary(), "reason": reason, "condition": spec.condition, "empty": True})
             return
-        task = build_task(spec.task)
-        if spec.human is not None:
-            if hasattr(core.device, "human"):
-                core.device.human = spec.human
-            elif self.emulator is not None:
-                self.emulator.set_human(spec.human)
-        meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
-        recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
-        self._drain_device()
-        try:
-            core.start_condition(task, recorder, spec.condition, spec.limits, spec.envelope_N)
-        except Exception:
-            if recorder is not None:
-                recorder.close()
-            raise
+        if spec.human is not None and not rig.attach_human(spec.human) and self.emulator is not None:
+            self.emulator.set_human(spec.human)  # the CAN device's simulated handle is the emulator's
+        rig.start(spec)
         self.stop_requested = False
         self.pending_stop = 0
         self.send("ok", "start", {"condition": spec.condition, "trace": spec.trace})
@@ -322,33 +247,30 @@ class _RTServer:
         reason = "exception"
         try:
             with gc_pause():
-                reason = run(core, clock, duration_s=spec.duration_s, poll=self._poll)
+                reason = rig.run(clock, duration_s=spec.duration_s, poll=self._poll)
         except BaseException as exc:  # an exception in the loop itself: fail closed, then report
-            core.sup.trip(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}", core.t)
-            core._safe_stop()
-            if not core._fault_seen:
-                core._handle_fault()
+            rig.fail_closed(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}")
             self.send("loop_exception", traceback.format_exc())
             reason = "exception"
         finally:
             self._flush_task_events()
-            summary = core.end_condition(clock.skipped)
+            summary = rig.stop(clock.skipped)
             summary["reason"] = reason
             summary["condition"] = spec.condition
-            summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+            summary["events"] = summary.pop("events")  # last, as the parent reads it
             self.send("done", summary)
 
     def _flush_task_events(self) -> None:
-        task = self.core.task
-        if task is not None and hasattr(task, "drain_events"):
+        task = self.rig.task
+        if task is not None:
             ev = task.drain_events()
             if ev:
-                self.send("task_events", {"condition": self.core.condition, "events": ev})
+                self.send("task_events", {"condition": self.rig.condition, "events": ev})
 
     def _fail_closed(self, code: int, cause: str) -> None:
         """Latch a fault and stop after the next tick (which sends zero force, disables and flushes)."""
         if self.pending_stop == 0:
-            self.core.sup.trip(code, cause, self.core.t)
+            self.rig.trip(code, cause)
             self.pending_stop = 1
 
     def _poll(self) -> bool:
@@ -385,12 +307,11 @@ class _RTServer:
         return self.stop_requested
 
     def shutdown(self) -> None:
-        core = self.core
-        if core is None:
+        rig = self.rig
+        if rig is None:
             return
-        core._safe_stop()
         try:
-            core.device.close()
+            rig.close()  # zero force, disable, close
         except Exception as exc:  # noqa: BLE001
             self.send("error", "shutdown", f"device close failed: {exc!r}")
         if self.emulator is not None:
