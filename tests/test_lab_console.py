@@ -18,10 +18,11 @@ import pytest
 
 from experiment.errors import UserError
 from experiment.protocol.console import Console, fault_name
+from experiment.protocol.executors import Sink
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.protocol.plausibility import limit_warnings, protocol_warnings, trace_warnings
-from experiment.protocol.runner import Sink, participant_kind
+from experiment.protocol.runner import participant_kind
 from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, Session, StudyTree, read_tsv
 from experiment.ui.lab_config import load_lab_config, resolve_display

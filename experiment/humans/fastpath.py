@@ -179,16 +179,12 @@ def closed_loop_participant(
 ) -> dict[str, Any]:
     """Run one simulated participant's whole session in virtual time, as ``phri pilot`` does; return what the
     response model needs (see the module docstring). Picklable inputs and output: usable as a Dask task."""
+    from experiment.humans.participant import simulated
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import (
-        SessionRunner,
-        Signals,
-        VirtualExecutor,
-        chain_config,
-        device_settings,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     proto = load_with_overrides(protocol_path, overrides)

@@ -60,11 +60,13 @@ def pilot_participant(
 ) -> dict[str, Any]:
     """One simulated participant's whole session into ``data`` (a Dask unit). Returns ``{participant, status,
     reason, sim_s}``; status ``not started`` when a signal stopped the serial pilot before this participant."""
+    from experiment.humans.participant import simulated as simulated_participant
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import SessionRunner, Signals, VirtualExecutor, chain_config, device_settings
-    from experiment.protocol.runner import simulated as simulated_participant
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     signals = SIGNALS if SIGNALS is not None else Signals()
@@ -112,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     global SIGNALS
     from experiment import parallel
     from experiment.protocol.loader import load_protocol
-    from experiment.protocol.runner import Signals
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     if not 1 <= args.participants <= 9999:

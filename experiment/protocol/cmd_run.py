@@ -157,20 +157,14 @@ def sim_supervisor(backend: str, emulated: bool = False) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiment.humans.participant import simulated
+    from experiment.protocol.answers_file import ScriptedAnswers
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import RTExecutor, device_settings
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.ordering import Draws, draw
-    from experiment.protocol.runner import (
-        Interrupted,
-        RTExecutor,
-        ScriptedAnswers,
-        SessionRunner,
-        Signals,
-        chain_config,
-        device_settings,
-        runsheet_text,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config, runsheet_text
+    from experiment.protocol.signals import Interrupted, Signals
     from experiment.rt.process import RTConfig
     from experiment.storage.ids import validate_participant_id
     from experiment.storage.session import Session, StudyTree

@@ -28,26 +28,28 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import signal
-import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from experiment.errors import UserError
-from experiment.protocol.console import ESTOP_KEYS, Console
+from experiment.humans.participant import BoundTask, Participant, make_human
+from experiment.protocol.answers_file import ScriptedAnswers, answers_from_values, presentation_of
+from experiment.protocol.console import Console
+from experiment.protocol.executors import Sink
 from experiment.protocol.instruments import Instrument, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.plausibility import protocol_warnings, trace_warnings
 from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
+from experiment.protocol.signals import Interrupted, Signals
 from experiment.protocol.summary import json_safe, summarize_trace
-from experiment.protocol.yamlpos import read_yaml
+from experiment.rt.clock import PERIOD_S
 from experiment.rt.process import RTError
-from experiment.rt.rig import ConditionSpec, build_task
+from experiment.rt.rig import ConditionSpec
+from experiment.rt.supervisor import fault_name
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
@@ -55,409 +57,9 @@ from experiment.ui.render import END_MESSAGE, PAUSE, READY_FOOTER, STOP_MESSAGE,
 
 AnyProtocol = PulsesProtocol | TargetsProtocol
 Event = tuple[float, float, str, dict[str, Any]]
-PERIOD_S = 0.001
-ANSWERS_FORMAT = "phri-answers/1"
-
-
-# ----------------------------------------------------------------------------------------------- signals
-class Interrupted(BaseException):
-    """Raised (only inside :meth:`Signals.interruptible`) when SIGINT/SIGTERM arrived."""
-
-    def __init__(self, reason: str, signum: int) -> None:
-        super().__init__(reason)
-        self.reason, self.signum = reason, signum
-
-
-class Signals:
-    """SIGINT/SIGTERM handlers: remember the first signal; raise :class:`Interrupted` only where waiting is
-    safe to abandon (input, breaks), so no session write is ever cut in half."""
-
-    def __init__(self) -> None:
-        self.reason: str | None = None
-        self.signum = 0
-        self._raise = 0
-        self._old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.reason is None:
-            self.reason, self.signum = f"received {signal.Signals(signum).name}", signum
-        if self._raise:
-            raise Interrupted(self.reason, self.signum)
-
-    def install(self) -> Signals:
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def restore(self) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-        self._old.clear()
-
-    def check(self) -> None:
-        if self.reason is not None:
-            raise Interrupted(self.reason, self.signum)
-
-    @contextlib.contextmanager
-    def interruptible(self) -> Iterator[None]:
-        self.check()
-        self._raise += 1
-        try:
-            yield
-        finally:
-            self._raise -= 1
-
-
-# ------------------------------------------------------------------------------------------------ answers
-class ScriptedAnswers:
-    """Answers from a YAML/JSON file (``--answers``)::
-
-        format: phri-answers/1
-        default: {godspeed_v: {anxious_relaxed: 4, agitated_calm: 4, quiescent_surprised: 2},
-                  comfort_continuum: {comfort: 30}}
-        conditions:                       # per condition id, replacing the default's instruments
-          d: {comfort_continuum: {comfort: -80}}
-        participants:                     # per participant, then per condition id
-          P02: {a: {comfort_continuum: {comfort: 10}}}
-
-    A value may be null (not answered; refused for required instruments). Values are on the item's own
-    orientation and checked against the instrument.
-    """
-
-    def __init__(self, path: Path | str) -> None:
-        self.path = Path(path)
-        text, doc = read_yaml(self.path, "answers file")
-        assert isinstance(doc, dict)
-        if doc.get("format") != ANSWERS_FORMAT:
-            raise UserError(f"{self.path}: format: must be {ANSWERS_FORMAT!r}, got {doc.get('format')!r}")
-        unknown = set(doc) - {"format", "default", "conditions", "participants"}
-        if unknown:
-            raise UserError(f"{self.path}: {sorted(unknown)[0]}: unknown key")
-        self.default = self._block(doc.get("default") or {}, "default")
-        self.conditions = {str(c): self._block(b, f"conditions.{c}") for c, b in (doc.get("conditions") or {}).items()}
-        self.participants: dict[str, dict[str, dict]] = {}
-        for p, conds in (doc.get("participants") or {}).items():
-            if not isinstance(conds, dict):
-                raise UserError(f"{self.path}: participants.{p}: expected a mapping of condition ids")
-            self.participants[str(p)] = {str(c): self._block(b, f"participants.{p}.{c}") for c, b in conds.items()}
-        self.sha256 = __import__("hashlib").sha256(text.encode()).hexdigest()
-
-    def _block(self, block: Any, loc: str) -> dict[str, dict[str, float | None]]:
-        if not isinstance(block, dict):
-            raise UserError(f"{self.path}: {loc}: expected a mapping instrument -> {{item: value}}")
-        out: dict[str, dict[str, float | None]] = {}
-        for qid, items in block.items():
-            try:
-                inst = load_instrument(str(qid))
-            except UserError as exc:
-                raise UserError(f"{self.path}: {loc}.{qid}: unknown instrument ({exc})") from None
-            if not isinstance(items, dict):
-                raise UserError(f"{self.path}: {loc}.{qid}: expected a mapping item -> value")
-            ids = {i.id for i in inst.items}
-            vals: dict[str, float | None] = {}
-            for item, v in items.items():
-                where = f"{self.path}: {loc}.{qid}.{item}"
-                if item not in ids:
-                    raise UserError(f"{where}: {qid} has no item {item!r}")
-                if v is None:
-                    if inst.required:
-                        raise UserError(f"{where}: {qid} must be answered (required)")
-                    vals[item] = None
-                    continue
-                if isinstance(v, bool) or not isinstance(v, int | float) or not inst.valid(float(v)):
-                    raise UserError(f"{where}: {v!r} is not a valid answer of {qid}")
-                vals[item] = float(v)
-            out[str(qid)] = vals
-        return out
-
-    def values(self, participant: str, cid: str, inst: Instrument) -> dict[str, float | None]:
-        """The scripted answers of one administration; every item must be given somewhere."""
-        for src, name in (
-            (self.participants.get(participant, {}).get(cid, {}), f"participants.{participant}.{cid}"),
-            (self.conditions.get(cid, {}), f"conditions.{cid}"),
-            (self.default, "default"),
-        ):
-            if inst.id in src:
-                vals = src[inst.id]
-                missing = [i.id for i in inst.items if i.id not in vals]
-                if missing:
-                    raise UserError(f"{self.path}: {name}.{inst.id}: missing item(s) {', '.join(missing)}")
-                return vals
-        raise UserError(f"{self.path}: no answers for {inst.id} (condition {cid}); add it to default or conditions")
-
-
-def presentation_of(cd: ConditionDraw, qid: str, inst: Instrument) -> Presentation:
-    """The drawn presentation (item order, flipped poles) of instrument ``qid`` in condition ``cd``."""
-    for q in cd.questionnaires:
-        if q.instrument == qid:
-            ids = [i.id for i in inst.items]  # QuestionnaireDraw.flipped is in the instrument's file order
-            return Presentation(order=list(q.item_order), flipped=dict(zip(ids, q.flipped, strict=True)))
-    ids = [i.id for i in inst.items]
-    return Presentation(order=ids, flipped=dict.fromkeys(ids, False))
-
-
-def _answers_from_values(
-    inst: Instrument, pres: Presentation, values: Mapping[str, float | None], medium: str
-) -> list[Answer]:
-    out = []
-    for item in inst.items:
-        v = values.get(item.id)
-        shown = {
-            "position": pres.order.index(item.id) if item.id in pres.order else None,
-            "flipped": bool(pres.flipped.get(item.id, False)),
-            "order": list(pres.order),
-            "medium": medium,
-        }
-        out.append(Answer(inst.id, item.id, None if v is None else float(v), shown, None, []))
-    return out
-
-
-# ------------------------------------------------------------------------------------------------ tasks
-class BoundTask:
-    """Picklable task factory that binds a simulated human to the task it builds (in the RT process the
-    human is attached to the device separately; one pickle keeps both references to the same human)."""
-
-    def __init__(self, experiment: str, params: dict[str, Any], human: Any = None, where: str = "") -> None:
-        self.experiment, self.params, self.human, self.where = experiment, params, human, where
-
-    def __call__(self) -> Any:
-        task = build_task({"experiment": self.experiment, "params": self.params, "where": self.where})
-        if self.human is not None and hasattr(self.human, "bind"):
-            self.human.bind(task)
-        return task
-
-
-# -------------------------------------------------------------------------------------------- executors
-@dataclass
-class ConditionRun:
-    """What an executor reports for one condition."""
-
-    summary: dict[str, Any]  # the RT "done" summary (timing statistics, reason, fault, rows, ...)
-    onset_s: float  # session time at which the condition's t = 0 was (s)
-    events: list[Event] = field(default_factory=list)  # task events (condition time)
-    stop_cause: str | None = None  # why we stopped it (signal, e-stop key), None if it ended by itself
-
-
-class Sink:
-    """Callbacks of an executor into the runner while a condition runs."""
-
-    def __init__(self, runner: SessionRunner, cid: str) -> None:
-        self.runner, self.cid = runner, cid
-        self.onset = 0.0
-        self.events: list[Event] = []
-        self.faults: set[tuple[int, str]] = set()
-
-    def started(self, onset_s: float) -> None:
-        self.onset = onset_s
-
-    def task_events(self, events: list[Event]) -> None:
-        s = self.runner.session
-        for onset, dur, kind, details in events:
-            self.events.append((onset, dur, kind, details))
-            s.event(kind, onset_s=self.onset + onset, duration_s=dur, condition_id=self.cid, details=details)
-
-    def fault(self, t: float, code: int, name: str, cause: str) -> None:
-        """One events.tsv row per latched fault. The RT process reports a latch twice (live, with the tick it was
-        handled on, and in the condition's summary, with the time it tripped); a latch stays until a reset, so
-        within one condition attempt (code, cause) identifies it."""
-        if (code, cause) in self.faults:
-            return
-        self.faults.add((code, cause))
-        self.runner.session.event(
-            "fault", onset_s=self.onset + t, condition_id=self.cid, details={"code": code, "name": name, "cause": cause}
-        )
-
-    def poll(self) -> str | None:
-        """A reason to stop the condition now (signal, e-stop key) or None."""
-        return self.runner.stop_request()
-
-
-class VirtualExecutor:
-    """``phri pilot``: the same objects as the RT process (sim device, chain, supervisor, recorder, task), in
-    this process, in virtual time (no sleeping). One instance per participant, like one RT process."""
-
-    def __init__(self, device_kw: dict[str, Any], chain: dict[str, Any], progress: Callable[[float], None] | None):
-        from experiment.rt.rig import Rig, RigConfig
-
-        self.rig = Rig(RigConfig(device="sim", device_kw=device_kw, chain=chain, period_s=PERIOD_S))
-        self.device = self.rig.device
-        self.progress = progress
-        self.sim_s = 0.0  # simulated time spent in conditions (s)
-
-    def run_condition(self, spec: ConditionSpec, sink: Sink, onset_s: float) -> ConditionRun:
-        from experiment.rt.clock import VirtualClock
-
-        rig = self.rig
-        rig.on_fault = lambda code, cause, t: sink.fault(t, code, _fault_name(code), cause)
-        task = rig.start(spec)
-        sink.started(onset_s)
-        clock = VirtualClock(PERIOD_S)
-        state = {"stop": None, "last": 0}
-
-        def poll() -> bool:
-            ev = task.drain_events() if task is not None else []
-            if ev:
-                sink.task_events(ev)
-            if self.progress is not None:
-                self.progress((clock.tick - state["last"]) * PERIOD_S)
-                state["last"] = clock.tick
-            if state["stop"] is not None:
-                return True  # the e-stop tick (zero force) has run
-            why = sink.poll()
-            if why is not None:
-                state["stop"] = why
-                rig.estop(why)
-            return False
-
-        try:
-            reason = rig.run(clock, duration_s=spec.duration_s, poll=poll, poll_every=100)
-        finally:
-            if task is not None:
-                ev = task.drain_events()
-                if ev:
-                    sink.task_events(ev)
-            summary = rig.stop(clock.skipped)
-        if self.progress is not None:
-            self.progress((clock.tick - state["last"]) * PERIOD_S)
-        summary["reason"] = "stopped" if state["stop"] else reason
-        summary["events"] = summary.pop("events")
-        self.sim_s += summary["ticks"] * PERIOD_S
-        return ConditionRun(summary, onset_s, sink.events, state["stop"])
-
-    def close(self) -> None:
-        self.device.close()
-
-
-def _fault_name(code: int) -> str:
-    from experiment.rt.supervisor import Fault
-
-    try:
-        return Fault(code).name
-    except ValueError:
-        return str(code)
-
-
-DISPLAY_ESTOP_KEYS = ("e", "space", "escape")  # pygame key names of ESTOP_KEYS (the display forwards keys)
-
-
-class RTExecutor:
-    """``phri run``: the RT process (experiment.rt.process) runs each condition; this side relays its
-    messages into the session, draws the status line and turns a signal or the e-stop key into an e-stop."""
-
-    def __init__(self, config: Any, console: Console, display: Any = None) -> None:
-        from experiment.rt.process import RTProcess
-
-        self.rt = RTProcess(config)
-        self.info = self.rt.start()
-        self.console = console
-        self.display = display
-
-    @property
-    def state(self) -> Any:
-        return self.rt.state
-
-    def run_condition(self, spec: ConditionSpec, sink: Sink, label: str, clock: Callable[[], float]) -> ConditionRun:
-        from experiment.rt.process import RTError
-
-        if self.display is not None:
-            self.display.take_keys()  # keys pressed before the condition started must not stop it
-        self.rt.start_condition(spec)
-        sink.started(clock())
-        stop_cause: str | None = None
-        done: dict[str, Any] | None = None
-        stop_sent_at = math.inf
-        nfaults = 0
-        with self.console.keys() as key:
-            while done is None:
-                for m in self.rt.messages(timeout=0.02):
-                    kind = m[0]
-                    if kind == "task_events":
-                        sink.task_events(m[1]["events"])
-                    elif kind == "fault":
-                        f = m[1]
-                        nfaults += 1
-                        sink.fault(f["t"], f["code"], f["name"], f["cause"])
-                    elif kind == "done":
-                        done = m[1]
-                    elif kind == "loop_exception":
-                        sink.runner.session.event("loop_exception", condition_id=sink.cid, details={"tb": m[1][-500:]})
-                    elif kind in ("crash", "exit") and done is None:
-                        raise RTError(f"RT process ended during condition {sink.cid}: {m[1:]}")
-                    # an "exit" after "done": it reported the condition, then ended (its own SIGINT/SIGTERM, e.g. a
-                    # Ctrl-C to the whole process group); the signal is handled below
-                if done is not None:
-                    break
-                k = key()
-                why = sink.poll() or (f"e-stop key {k!r} pressed by the experimenter" if k in ESTOP_KEYS else None)
-                if why is None and self.display is not None:  # the participant window forwards its keys
-                    pressed = [d for d in self.display.take_keys() if d in DISPLAY_ESTOP_KEYS]
-                    if pressed:
-                        why = f"e-stop key {pressed[0]!r} pressed on the participant display"
-                if why is not None and stop_cause is None:
-                    stop_cause = why
-                    stop_sent_at = time.monotonic()
-                    try:
-                        self.rt.conn.send(("estop", why))
-                        self.rt.conn.send(("stop",))
-                    except (OSError, BrokenPipeError):
-                        pass
-                died = self.rt.death()  # pipe EOF or the process gone: noticed within one 20 ms poll
-                if died is not None:
-                    sink.runner.session.event("rt_process_lost", condition_id=sink.cid, details={"cause": died})
-                    raise RTError(f"RT process died during condition {sink.cid} ({died})")
-                if time.monotonic() - stop_sent_at > 10.0:
-                    raise RTError(f"RT process did not stop condition {sink.cid} within 10 s")
-                if self.display is not None and not self.display.alive() and self.display.events:
-                    for e in self.display.events:
-                        sink.runner.session.event("display_died", condition_id=sink.cid, details=e)
-                    self.display.events.clear()
-                self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults)
-        if stop_cause is None and sink.poll() is not None:  # signalled while the RT process ended the condition
-            stop_cause = sink.poll()
-        for e in done.get("events", []):
-            sink.fault(e["t"], e["code"], _fault_name(e["code"]), e["cause"])
-        if stop_cause is not None:
-            done["reason"] = "stopped"
-        self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults, force=True)
-        self.console.say("")
-        return ConditionRun(done, sink.onset, sink.events, stop_cause)
-
-    def close(self) -> None:
-        self.rt.shutdown()
 
 
 # ------------------------------------------------------------------------------------------------ runner
-@dataclass
-class Participant:
-    """A simulated participant (pilot, --simulate-participant): drawn parameters and the response config."""
-
-    params: Any  # experiment.humans.population.Participant
-    config: Any  # experiment.humans.responses.ResponseConfig
-    seed: int  # the study seed the draws come from
-
-
-def simulated(protocol: AnyProtocol, seed: int, participant: str) -> Participant:
-    """Draw the simulated participant of ``participant`` under ``seed`` (protocol's simulated_participant)."""
-    from experiment.humans.responses import simulated_participant
-
-    part, cfg = simulated_participant(protocol.simulated_participant, seed, participant, where=protocol.path)
-    return Participant(part, cfg, seed)
-
-
-def make_human(protocol: AnyProtocol, sp: Participant, cid: str) -> Any:
-    """The task's simulated human for condition ``cid`` (motor noise seeded per participant and condition)."""
-    from experiment.humans.population import participant_rng
-
-    rng = participant_rng(sp.seed, sp.params.participant_id, protocol.experiment, cid, "human")
-    if isinstance(protocol, PulsesProtocol):
-        from experiment.humans.exp1 import Exp1Human
-
-        return Exp1Human.from_participant(sp.params, dt=PERIOD_S, rng=rng)
-    from experiment.humans.exp2 import Exp2Human
-
-    return Exp2Human.from_participant(sp.params, None, dt=PERIOD_S, rng=rng)
-
-
 def condition_limits(protocol: AnyProtocol, cd: ConditionDraw) -> dict[str, float]:
     """``ControlChain.set_limits`` keywords of a condition (Exp 2: force, velocity, acceleration bounds)."""
     if isinstance(protocol, TargetsProtocol):
@@ -698,7 +300,7 @@ class SessionRunner:
     def _spec(self, cd: ConditionDraw, stem: Path, attempt: int) -> ConditionSpec:
         p, cid = self.p, cd.condition
         params = task_params(p, cd)
-        human = make_human(p, self.sim, cid) if self.sim_handle else None
+        human = make_human(p, self.sim, cid, PERIOD_S) if self.sim_handle else None
         where = f"{p.path}: conditions[{[c.id for c in p.conditions].index(cid)}]"
         limits = condition_limits(p, cd)
         meta = {
@@ -766,7 +368,7 @@ class SessionRunner:
                 return status, reason
             raise Interrupted(reason, self.signals.signum)
         if timing.get("fault"):
-            reason = f"fault {_fault_name(int(timing['fault']))}: {timing.get('fault_cause', '')}"
+            reason = f"fault {fault_name(int(timing['fault']))}: {timing.get('fault_cause', '')}"
             s.finish_condition(cid, "faulted", timing=timing, reason=reason, summary=summary, onset_s=end)
             self.running_cid = None
             self.console.say(f"{label}: FAULT - {reason}")
@@ -816,11 +418,11 @@ class SessionRunner:
             pres = presentation_of(cd, qid, inst)
             s.event("questionnaire_start", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
             if self.scripted is not None:
-                out += _answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
+                out += answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
             elif self.sim_answers:
                 if model is None:
                     model = self._model_answers(cd, summary)
-                out += _answers_from_values(inst, pres, model.get(qid, {}), "simulated")
+                out += answers_from_values(inst, pres, model.get(qid, {}), "simulated")
             else:
                 out += self._ask(inst, pres)
             s.event("questionnaire_end", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
@@ -876,48 +478,6 @@ def participant_kind(simulated_handle: bool, simulated_answers: bool) -> str:
 def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None = None) -> str:
     """The run sheet the console shows before the first condition."""
     return format_runsheet(build_runsheet(protocol, participant, draws))
-
-
-def device_settings(
-    protocol: AnyProtocol,
-    backend: str,
-    cd0: ConditionDraw,
-    human: Any = None,
-    can_given: dict[str, Any] | None = None,
-    can_config: Any = None,
-) -> dict[str, Any]:
-    """``RTConfig`` device name and keywords for ``backend`` (sim | can) from the protocol's device block.
-
-    ``can``: the bus settings are resolved the python-can way
-    (:func:`experiment.devices.can_device.resolve_bus_config`: protocol ``device.can`` overridden by ``can_given``
-    -- the ``phri run --can-*`` options -- then the environment, then ``can_config`` or python-can's config file).
-    On an emulated interface the firmware emulator is started too: ``virtual`` (python-can's in-process bus) as a
-    thread of the RT process, ``udp_multicast`` in its own process (docs/can-bus.md); its human is set per
-    condition. ``can`` in the result is the resolved configuration (recorded in session.json).
-    """
-    d = protocol.device
-    if backend == "sim":
-        kw = {
-            "seed": int(cd0.device_seed),
-            "force_noise_N": d.sim.force_noise_N,
-            "pos_noise_m": d.sim.pos_noise_m,
-            "vel_noise_mps": d.sim.vel_noise_mps,
-        }
-        return {"device": "sim", "device_kw": kw, "emulator": None}
-    if backend == "can":
-        from experiment.devices.can_device import EMULATED_INTERFACES, resolve_bus_config
-
-        given = {**d.can.given(), **{k: v for k, v in (can_given or {}).items() if v is not None}}
-        kw = resolve_bus_config(given, can_config)
-        emu = None
-        if kw["interface"] in EMULATED_INTERFACES:
-            if kw["interface"] == "virtual" and kw.get("channel") is None:
-                kw["channel"] = "phri-emulated"
-            emu = {"mode": "realtime", "seed": int(cd0.device_seed)}
-            if kw["interface"] == "virtual":
-                emu["channel"] = kw["channel"]
-        return {"device": "can", "device_kw": kw, "emulator": emu, "can": dict(kw)}
-    raise UserError(f"--device: unknown backend {backend!r} (sim or can)")
 
 
 def jsonable(obj: Any) -> Any:

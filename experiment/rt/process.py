@@ -461,6 +461,10 @@ class RTProcess:
             if reply[0] in ("crash", "exit"):
                 raise RTError(f"RT process ended while waiting for {msg[0]!r}: {reply[1:]}")
 
+    def post(self, *msg: Any) -> None:
+        """Send a command without waiting for its reply (the reply arrives with :meth:`messages`)."""
+        self.conn.send(msg)
+
     def start_condition(self, spec: ConditionSpec, timeout: float = 30.0) -> Any:
         if self.emulator is not None and spec.human is not None:  # the human pushes the emulated handle
             self.emulator.set_human(spec.human)

@@ -59,6 +59,14 @@ class Fault(IntEnum):
     CHATTER = 17  # the command flips sign at full strength (unstable gains, chattering controller)
 
 
+def fault_name(code: int) -> str:
+    """The :class:`Fault` name of ``code`` (the number itself for a code this version does not know)."""
+    try:
+        return Fault(code).name
+    except ValueError:
+        return str(code)
+
+
 _DEVICE_FAULT_FLAGS = int(Status.FAULT | Status.WATCHDOG)
 
 
