@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from analysis.identify import write_constraints
 from experiment.errors import UserError
-from experiment.protocol.cmd_replay import check_ranges
+from experiment.protocol.constraints import write_constraints
 from experiment.protocol.loader import load_protocol, parse_protocol
+from experiment.protocol.replay import check_ranges
 from experiment.protocol.schema import controller_range_problems
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -132,8 +132,8 @@ def load_with_overrides(protocol_path: str | Path, overrides: Sequence[str] = ()
     """Load the protocol and apply ``controller.<path>=VALUE`` overrides (``phri replay --set`` syntax) to its
     controller mapping; UserError for a bad override or a controller the chain rejects."""
     from experiment.control.chain import ChainConfig
-    from experiment.protocol.cmd_replay import apply_sets, parse_sets
     from experiment.protocol.loader import load_protocol
+    from experiment.protocol.replay import apply_sets, parse_sets
 
     proto = load_protocol(protocol_path)
     sets = parse_sets(list(overrides))

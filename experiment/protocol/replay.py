@@ -1,4 +1,4 @@
-"""``phri replay SESSION_DIR_OR_TRACE [--set controller.mpc.lam=0.7 ...] --out DIR``.
+"""The replay of a recorded session through a (changed) controller; the CLI is :mod:`experiment.protocol.cmd_replay`.
 
 Re-drives the recorded measured human force (trace columns ``fx, fy``) through the (changed) controller and the
 simulated handle, using the ``replay`` device (experiment.devices.replay), the same control chain, supervisor and
@@ -16,9 +16,7 @@ error, hits and misses), and prints the comparison.
 
 from __future__ import annotations
 
-import argparse
 import copy
-import csv
 import json
 import math
 from pathlib import Path
@@ -42,14 +40,6 @@ METRICS = (
 )
 ALIASES = {("controller", "lambda"): ("controller", "mpc", "lam"), ("controller", "lam"): ("controller", "mpc", "lam")}
 LIMIT_KEYS = ("force_N", "velocity_mps", "acceleration_mps2", "position_m")
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", type=Path, help="session folder (sub-P07/exp2) or one trace (.f64/.json/stem)")
-    parser.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
-    )
-    parser.add_argument("--out", type=Path, required=True, help="output folder (replayed traces, comparison)")
 
 
 def parse_sets(items: list[str]) -> list[tuple[tuple[str, ...], Any]]:
@@ -234,7 +224,7 @@ def replay_trace(
     return json_safe(rec_sum), json_safe(new_sum), info
 
 
-def _session_summary(stem: Path) -> dict[str, Any]:
+def session_summary(stem: Path) -> dict[str, Any]:
     """hits/misses of the recorded attempt from session.json next to the trace (if there is one)."""
     sj = stem.parent / "session.json"
     try:
@@ -246,52 +236,3 @@ def _session_summary(stem: Path) -> dict[str, Any]:
             if a.get("stem") == stem.name:
                 return dict(a.get("summary") or {})
     return {}
-
-
-def _fmt(v: Any) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "-"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def run(args: argparse.Namespace) -> int:
-    sets = parse_sets(args.set)
-    stems = find_traces(args.source)
-    out: Path = args.out
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: not a directory")
-    targets = [out / "comparison.csv", out / "comparison.json"]
-    targets += [out / (s.name + ext) for s in stems for ext in (".f64", ".json")]
-    for t in targets:
-        if t.exists():
-            raise UserError(f"{t}: exists; refusing to overwrite (choose another --out)")
-    for stem in stems:  # every trace's controller is checked before anything is written
-        configure(stem, sets, args.set)
-    out.mkdir(parents=True, exist_ok=True)
-    rows, conds = [], []
-    for stem in stems:
-        rec, new, info = replay_trace(stem, out / stem.name, sets, args.set)
-        recorded_events = _session_summary(stem)
-        for k in ("hits", "misses"):
-            rec[k] = recorded_events.get(k, rec.get(k))
-        conds.append({"trace": str(stem), "replayed": str(out / stem.name), "recorded": rec, "replay": new, **info})
-        for m in METRICS:
-            a, b = rec.get(m), new.get(m)
-            diff = b - a if isinstance(a, int | float) and isinstance(b, int | float) else None
-            rows.append({"trace": stem.name, "metric": m, "recorded": a, "replayed": b, "difference": diff})
-    with open(targets[0], "x", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=["trace", "metric", "recorded", "replayed", "difference"])
-        w.writeheader()
-        w.writerows(rows)
-    with open(targets[1], "x", encoding="utf-8") as fh:
-        json.dump({"source": str(args.source), "set": list(args.set), "conditions": conds}, fh, indent=2)
-        fh.write("\n")
-    print(f"replay of {args.source} with {' '.join(args.set) or 'the recorded controller'}")
-    print(f"{'trace':<16} {'metric':<26} {'recorded':>11} {'replayed':>11} {'difference':>11}")
-    for r in rows:
-        print(
-            f"{r['trace']:<16} {r['metric']:<26} {_fmt(r['recorded']):>11} {_fmt(r['replayed']):>11} "
-            f"{_fmt(r['difference']):>11}"
-        )
-    print(f"wrote {targets[0]}, {targets[1]} and {len(stems)} replayed trace(s) in {out}")
-    return 0
