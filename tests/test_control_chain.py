@@ -63,7 +63,8 @@ def test_position_loop_tracks_the_admittance():
 
 
 def test_override_replaces_mpc_and_reset_clears_state():
-    chain = ControlChain(ChainConfig(), dt=0.001)
+    # the admittance pulse drive integrates the override (the motor drive bypasses it: test_tasks / chain docs)
+    chain = ControlChain(ChainConfig(pulse_drive="admittance"), dt=0.001)
     z = np.zeros(2)
     o = chain.step(z, z, z, z, u_override=np.array([4.0, -4.0]))
     assert list(o.u_safe) == [4.0, -4.0] and o.solver == NOT_SOLVED

@@ -26,7 +26,8 @@ def test_exp1_matches_paper() -> None:
     assert p.order.policy == "fixed"
     assert p.questionnaires("1") == ["exp1_force_rating"]
     assert [(r.instrument, r.item, r.values) for r in p.stop_on] == [("exp1_force_rating", "force", [4.0])]
-    assert p.pulses.jitter_s > 0 and p.pulses.directions == "balanced"
+    # the paper's periodic schedule, one direction sequence for everyone (protocols/exp1.yaml says why)
+    assert p.pulses.jitter_s == 0 and isinstance(p.pulses.directions, list) and len(set(p.pulses.directions)) == 4
 
 
 def test_exp2_matches_paper() -> None:

@@ -10,10 +10,10 @@ import signal
 import time
 from pathlib import Path
 
-from experiment.bench.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
 from experiment.rt.shared_state import SHM_DIR, SharedState, creator_pid, release_stale
 from experiment.storage.session import EVENT_COLUMNS, read_tsv
+from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
 
 class SteadyPush:
