@@ -21,6 +21,7 @@ force), on ``axis`` (``x``, ``y`` or ``max`` = the larger of the two axes per pa
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -123,11 +124,37 @@ def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -
 
 
 def find_trace(session_dir: Path, condition: str) -> Path | None:
-    """The ``cond-NN_<condition>`` stem of a session folder (None when not recorded)."""
-    hits = sorted(Path(session_dir).glob(f"cond-[0-9]*_{condition}.json"))
-    if len(hits) > 1:
-        raise UserError(f"{session_dir}: condition {condition}: {len(hits)} traces ({hits[0].name}, ...)")
-    return hits[0].with_suffix("") if hits else None
+    """The counted trace stem of ``condition`` in a session folder, or None.
+
+    Only counted data: the ``completed_attempt`` of a completed condition of a *completed* session, read from its
+    session.json (a re-run attempt ``cond-02_b-r2`` included); an interrupted, aborted or faulted attempt is never
+    read, so it can neither feed the limits nor block the tree. A session still running in another process is a
+    UserError (identify after it ends); a trace that resolves outside the study tree is refused.
+    """
+    from experiment.storage.session import session_in_use, within
+
+    d = Path(session_dir)
+    sj = d / "session.json"
+    try:
+        meta = json.loads(sj.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{sj}: cannot read ({exc})") from None
+    status = meta.get("status")
+    if status == "running" and session_in_use(d):
+        raise UserError(f"{sj}: status: the session is still running; run phri identify after it ends")
+    if status != "completed":
+        return None
+    for c in meta.get("conditions", []):
+        if not isinstance(c, dict) or str(c.get("id")) != condition or c.get("status") != "completed":
+            continue
+        k, atts = c.get("completed_attempt"), c.get("attempts", [])
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(atts) or "stem" not in atts[k - 1]:
+            raise UserError(f"{sj}: conditions[{condition}].completed_attempt: {k!r} is not a recorded attempt")
+        stem = d / str(atts[k - 1]["stem"])
+        within(d.parent.parent, stem.with_suffix(".json"), "trace")
+        within(d.parent.parent, stem.with_suffix(".f64"), "trace")
+        return stem if stem.with_suffix(".json").exists() else None
+    return None
 
 
 def exp1_metrics(study: Study) -> pd.DataFrame:

@@ -21,7 +21,7 @@ import pandas as pd
 
 from experiment.errors import UserError, where
 from experiment.protocol.instruments import Instrument, load_instrument
-from experiment.storage.session import unstarted_leftover
+from experiment.storage.session import unstarted_leftover, within
 
 PARTICIPANT_RE = re.compile(r"^P[0-9]{2,4}$")
 
@@ -343,6 +343,7 @@ def session_dirs(data: Path, experiment: str) -> list[Path]:
             raise UserError(f"{sub}: folder name is not sub-<participant id>")
         d = sub / experiment
         if (d / "session.json").exists():
+            within(data, d / "session.json", "session folder")  # a symlink out of the tree is refused
             out.append(d)
         elif d.is_dir() and unstarted_leftover(d) is None:  # data without its session.json: never skipped silently
             raise UserError(f"{d / 'session.json'}: missing, but the folder holds recorded files; left untouched")

@@ -44,6 +44,13 @@ def write_session(
     value-text)``, empty text = skipped) and ``cond-NN_<id>`` traces (``(n, len(TRACE_COLUMNS))`` arrays)."""
     d = root / f"sub-{participant}" / experiment
     d.mkdir(parents=True)
+    conditions = [dict(c) for c in conditions]
+    for c in conditions:  # as experiment.storage writes them: the traced conditions completed in attempt 1
+        if traces and str(c["id"]) in traces:
+            stem = f"cond-{order.index(str(c['id'])) + 1:02d}_{c['id']}"
+            c.update(
+                status="completed", completed_attempt=1, attempts=[{"attempt": 1, "stem": stem, "status": "completed"}]
+            )
     session = {
         "participant": participant,
         "experiment": experiment,

@@ -277,6 +277,31 @@ def unstarted_leftover(d: Path) -> list[str] | None:
     return names
 
 
+def session_in_use(d: Path) -> bool:
+    """True while another process holds the session's lock (a live ``phri run``/``--resume``); a crashed run's
+    lock is released by the kernel, so its ``running`` session.json reads as not in use. Creates nothing."""
+    try:
+        fd = os.open(d / ".lock", os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def within(root: Path, path: Path, what: str = "file") -> Path:
+    """``path`` resolved, refused (one-line UserError) unless it lies inside ``root`` (no symlink leaves the tree)."""
+    r = Path(root).resolve()
+    p = Path(path).resolve()
+    if not p.is_relative_to(r):
+        raise UserError(f"{path}: {what} resolves outside the study tree {r} (symlink?); refused")
+    return p
+
+
 def _acquire_lock(d: Path) -> int:
     """An exclusive ``flock`` on ``d/.lock`` (released by the kernel when the process dies); UserError if held."""
     with writing(d / ".lock"):
