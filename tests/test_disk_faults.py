@@ -88,7 +88,7 @@ def test_full_disk_refuses_to_start_and_writes_nothing(tmp_path: Path, mnt: Path
     assert r.returncode == 2, r.stderr[-2000:]
     line = error_line(r)
     assert str(mnt / "data") in line and "No space left on device" in line
-    assert not (mnt / "data" / "sub-P01").exists(), files(mnt)
+    assert not (mnt / "data").exists(), files(mnt)  # not even an empty tree is left
     assert_no_corrupt_file(mnt)
 
 
@@ -111,7 +111,7 @@ def test_full_disk_before_the_session_folder_leaves_no_half_session(tmp_path: Pa
 
 
 def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -> None:
-    _mount(mnt, "700k")  # the three 1.3 s traces need ~800 kB: the disk fills during condition 3 (or 2)
+    _mount(mnt, "400k")  # 128 kB session reserve + the three 1.3 s traces (~800 kB): fills during condition 2 (or 1)
     data = mnt / "data"
     r = run_phri(tmp_path, data)
     assert r.returncode == 2, r.stderr[-3000:]
@@ -120,8 +120,10 @@ def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -
     sdir = data / "sub-P01" / "exp1"
     assert_no_corrupt_file(mnt)
     meta = json.loads((sdir / "session.json").read_text())
-    running = [c for c in meta["conditions"] if c["status"] == "running"]
-    assert len(running) == 1 and all(c["status"] in ("completed", "pending", "running") for c in meta["conditions"])
+    # the session is closed "faulted" with the cause although the disk is full (the session's reserve)
+    assert meta["status"] == "faulted" and "No space left on device" in meta["reason"], meta["status"]
+    running = [c for c in meta["conditions"] if c["status"] == "faulted"]
+    assert len(running) == 1 and all(c["status"] in ("completed", "pending", "faulted") for c in meta["conditions"])
     events = read_tsv(sdir / "events.tsv", EVENT_COLUMNS)
     faults = [json.loads(e["details"]) for e in events if e["type"] == "fault"]
     if faults:  # the loop failed closed on the recorder error, with the cause

@@ -310,14 +310,16 @@ S.Session.create(S.StudyTree({str(root)!r}, pilot=False), "P03", "exp2", P.text,
 
 def test_a_start_killed_before_session_json_is_started_again_and_says_so(tmp_path: Path) -> None:
     d = _killed_start(tmp_path)
-    assert sorted(p.name for p in d.iterdir()) == [".lock", "events.tsv", "ratings.tsv"]
+    assert sorted(p.name for p in d.iterdir()) == [".lock", ".reserve", "events.tsv", "ratings.tsv"]
     tree = StudyTree(tmp_path, pilot=False)
     with pytest.raises(UserError, match=r"session\.json: missing -- the session's start was interrupted"):
         Session.resume(tree, "P03", "exp2")
     s = _create(tree)
     ev = read_tsv(d / "events.tsv", EVENT_COLUMNS)
     assert [e["type"] for e in ev] == ["session_start", "start_recovered"]
-    assert json.loads(ev[1]["details"]) == {"left_by_an_interrupted_start": [".lock", "events.tsv", "ratings.tsv"]}
+    assert json.loads(ev[1]["details"]) == {
+        "left_by_an_interrupted_start": [".lock", ".reserve", "events.tsv", "ratings.tsv"]
+    }
     s.release()
     assert Session.open(tree, "P03", "exp2").status == "running"
 

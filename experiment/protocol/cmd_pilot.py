@@ -54,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seed: must be >= 0, got {args.seed}")
     proto = load_protocol(args.protocol)
     pids = participant_ids(args.participants)
+    simulated(proto, args.seed, pids[0])  # simulated_participant is validated before the tree is touched
     tree = StudyTree(args.data, pilot=True)
     for pid in pids:  # refuse before writing anything
         d = tree.session_dir(pid, proto.experiment)

@@ -126,13 +126,6 @@ def run(args: argparse.Namespace) -> int:
         )
     pid = validate_participant_id(args.participant, where="--participant")
     scripted = ScriptedAnswers(args.answers) if args.answers is not None else None
-    tree = StudyTree(args.data, pilot=False)
-    sdir = tree.session_dir(pid, proto.experiment)
-    if sdir.exists() and not args.resume:
-        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
-    if args.resume and not sdir.exists():
-        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
-    draws = Draws.from_dict(Session.open(tree, pid, proto.experiment).draws) if args.resume else draw(proto, pid)
     backend = args.device or proto.device.backend
     sim = None
     if args.simulate_participant:
@@ -142,6 +135,15 @@ def run(args: argparse.Namespace) -> int:
                 f"({args.protocol}: device.can.interface is {proto.device.can.interface!r})"
             )
         sim = simulated(proto, proto.seed, pid)
+    sim_supervisor(backend)
+    # every input is validated above: only now is the study tree touched (created on a first start)
+    tree = StudyTree(args.data, pilot=False, create=not args.resume)
+    sdir = tree.session_dir(pid, proto.experiment)
+    if sdir.exists() and not args.resume:
+        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
+    if args.resume and not sdir.exists():
+        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
+    draws = Draws.from_dict(Session.open(tree, pid, proto.experiment).draws) if args.resume else draw(proto, pid)
     dev = device_settings(proto, backend, draws.conditions[0])
     realtime = os.environ.get("PHRI_RT_REALTIME", "1") not in ("0", "false", "no")
     cfg = RTConfig(

@@ -611,6 +611,7 @@ class SessionRunner:
         s = self.session
         if s is None or not s.writable:
             return
+        s.release_reserve()  # a full disk (the usual cause here) still takes the closing "faulted" session.json
         if self.running_cid is not None:
             with contextlib.suppress(Exception):
                 s.finish_condition(self.running_cid, status, reason=reason, onset_s=self.clock())

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import fcntl
 import io
 import json
@@ -54,6 +55,8 @@ RATING_COLUMNS = (
     "pilot",
 )
 SESSION_STATUS = ("running", "completed", "aborted", "faulted")
+RESERVE = ".reserve"  # space held back while a session is open, so that a full disk can still record "faulted"
+RESERVE_BYTES = 128 * 1024
 CONDITION_STATUS = ("pending", "running", "completed", "aborted", "faulted", "interrupted", "skipped")
 
 
@@ -87,6 +90,8 @@ def writing(path: Path) -> Iterator[None]:
         raise
     except OSError as exc:
         name = exc.filename or path
+        if exc.errno == errno.ELOOP:
+            raise UserError(f"{name}: is a symbolic link; refusing to write through it (real files only)") from exc
         raise UserError(f"{name}: cannot write ({exc.strerror or exc}); data recorded so far are kept") from exc
 
 
@@ -139,9 +144,9 @@ class TsvAppender:
         self._fd = -1
         with writing(path):
             if create:  # header written to a temporary file, then linked in: never an empty or half header
-                tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+                tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
                 try:
-                    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
                     try:
                         os.write(fd, ("\t".join(self.columns) + "\n").encode())
                         os.fsync(fd)
@@ -151,10 +156,10 @@ class TsvAppender:
                 finally:
                     with contextlib.suppress(FileNotFoundError):
                         os.unlink(tmp)
-                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-            else:
+                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
+            else:  # never through a symlink: O_NOFOLLOW first, then read what we opened
+                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
                 self.rows = len(read_tsv(path, self.columns))
-                self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         self.rows = 0 if create else self.rows
 
     def append(self, values: Sequence[object]) -> None:
@@ -188,7 +193,26 @@ class StudyTree:
         root = Path(root)
         self.pilot = bool(pilot)
         ds = root / "dataset.json"
+        if root.is_symlink() and not root.exists():
+            raise UserError(f"{root}: a symbolic link to {os.readlink(root)!r}, which does not exist; create it first")
+        if not ds.exists() and create:
+            if root.exists() and not root.is_dir():
+                raise UserError(f"{root}: not a directory")
+            made = not root.exists()
+            try:
+                with writing(root):
+                    root.mkdir(parents=True, exist_ok=True)
+                    # atomic create: of concurrent first starts exactly one writes it, the others read it below
+                    with contextlib.suppress(FileExistsError):
+                        write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()}, True)
+            except UserError:
+                if made:  # a full disk or a read-only parent: leave no empty tree behind
+                    with contextlib.suppress(OSError):
+                        root.rmdir()
+                raise
         if ds.exists():
+            if ds.is_symlink():
+                raise UserError(f"{ds}: is a symbolic link; refusing to use it (the tree must hold real files)")
             meta = _read_json(ds)
             if meta.get("format") != DATASET_FORMAT:
                 raise UserError(f"{ds}: format: expected {DATASET_FORMAT!r}, got {meta.get('format')!r}")
@@ -198,20 +222,17 @@ class StudyTree:
                     f"{ds}: pilot: {root} is {kind} study tree; refusing to open it as "
                     f"{'pilot' if self.pilot else 'real'} (pilot data go to a separate tree)"
                 )
-        elif create:
-            if root.exists() and not root.is_dir():
-                raise UserError(f"{root}: not a directory")
-            with writing(root):
-                root.mkdir(parents=True, exist_ok=True)
-                write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()})
         else:
             raise UserError(f"{root}: not a study tree (no dataset.json)")
         self.root = root.resolve()
         self.participants_path = self.root / "participants.tsv"
         if not self.participants_path.exists():
-            TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=True).close()
-        else:
-            self.participants()  # validate
+            try:
+                TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=True).close()
+            except UserError:
+                if not self.participants_path.exists():  # another first start linked it in first: that is fine
+                    raise
+        self.participants()  # validate
 
     def inside(self, *parts: str) -> Path:
         """``root / parts`` resolved, refused unless it lies inside the tree (no ``..``, no symlink escape)."""
@@ -240,7 +261,9 @@ class StudyTree:
             return
         app = TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=False)
         try:
-            app.append((participant, self.pilot, _now()))
+            fcntl.flock(app._fd, fcntl.LOCK_EX)  # concurrent starts of one participant: one row, checked under it
+            if participant not in self.participants():
+                app.append((participant, self.pilot, _now()))
         finally:
             with contextlib.suppress(UserError):
                 app.close()
@@ -265,7 +288,7 @@ def unstarted_leftover(d: Path) -> list[str] | None:
     if "session.json" in names:
         return None
     for n in names:
-        if n.endswith(".tmp") or n == ".lock":
+        if n.endswith(".tmp") or n in (".lock", RESERVE):
             continue
         if n not in ("events.tsv", "ratings.tsv"):
             return None
@@ -305,7 +328,7 @@ def within(root: Path, path: Path, what: str = "file") -> Path:
 def _acquire_lock(d: Path) -> int:
     """An exclusive ``flock`` on ``d/.lock`` (released by the kernel when the process dies); UserError if held."""
     with writing(d / ".lock"):
-        fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError as exc:
@@ -437,7 +460,7 @@ class Session:
         """Undo a ``create`` that failed (disk full, read-only) before its first condition: only the files it
         made itself (session.json, empty TSVs, temporaries; the lock unless ``keep_dir``) are removed, then the
         folder, so that the participant can be started again; anything else in the folder keeps it as it is."""
-        mine = {"session.json", "events.tsv", "ratings.tsv"} | (set() if keep_dir else {".lock"})
+        mine = {"session.json", "events.tsv", "ratings.tsv", RESERVE} | (set() if keep_dir else {".lock"})
         with contextlib.suppress(OSError):
             for p in d.iterdir():
                 if p.name in mine or p.name.endswith(".tmp"):
@@ -486,6 +509,7 @@ class Session:
         }
         s = cls(tree, d, meta, writable=True)
         s._lock_fd = lock_fd
+        s._reserve()
         # the TSVs first, session.json last: a start killed before it completes leaves no session.json, which
         # the next start recognises (``unstarted_leftover``) and cleans up, saying so in events.tsv
         s._events = TsvAppender(d / "events.tsv", EVENT_COLUMNS, create=True)
@@ -508,6 +532,9 @@ class Session:
                 f"{d / 'session.json'}: missing -- the session's start was interrupted before anything ran; "
                 "start it again without --resume"
             )
+        for name in ("session.json", "events.tsv", "ratings.tsv", ".lock"):
+            if (d / name).is_symlink():
+                raise UserError(f"{d / name}: is a symbolic link; refusing to use it (the tree must hold real files)")
         meta = _read_json(d / "session.json")
         cls._validate(d / "session.json", meta, tree, participant, experiment)
         read_tsv(d / "events.tsv", EVENT_COLUMNS)
@@ -538,9 +565,10 @@ class Session:
         s._t0 = time.monotonic()
         s.meta["resumes"].append({"at": _now(), "onset_s": s._offset, "previous_status": s.meta["status"]})
         s.meta.update(status="running", reason=None, ended=None)
-        s._save()
-        s._events = TsvAppender(s.dir / "events.tsv", EVENT_COLUMNS, create=False)
+        s._events = TsvAppender(s.dir / "events.tsv", EVENT_COLUMNS, create=False)  # refused before any write
         s._ratings = TsvAppender(s.dir / "ratings.tsv", RATING_COLUMNS, create=False)
+        s._reserve()
+        s._save()
         s.event("session_resume", details={"next_condition": s.next_condition})
         return s
 
@@ -645,6 +673,23 @@ class Session:
         self.meta["updated"] = _now()
         with writing(self.json_path):
             write_json_atomic(self.json_path, self.meta)
+
+    def _reserve(self) -> None:
+        """Hold :data:`RESERVE_BYTES` of disk in the session folder (released by :meth:`release_reserve` when a
+        write fails for lack of space, and at :meth:`close`): the final ``faulted`` session.json always fits."""
+        path = self.dir / RESERVE
+        with writing(path):
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
+            try:
+                os.write(fd, b"\0" * RESERVE_BYTES)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def release_reserve(self) -> None:
+        """Free the held-back space (then the closing writes fit on a full disk)."""
+        with contextlib.suppress(OSError):
+            os.unlink(self.dir / RESERVE)
 
     def _lock(self) -> None:
         self._lock_fd = _acquire_lock(self.dir)
@@ -772,6 +817,7 @@ class Session:
         self._events.close()
         self._ratings.close()
         self.meta.update(status=status, reason=reason, ended=_now())
+        self.release_reserve()
         self._save()
         self.writable = False
         if self._lock_fd >= 0:

@@ -26,16 +26,40 @@ from experiment.errors import UserError
 FORMAT = "phri-timeseries/1"
 
 
-def write_json_atomic(path: Path, obj: object) -> None:
-    """Write JSON via a temporary file, fsync and rename, so a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
+def strict_json(obj: object) -> object:
+    """``obj`` with every non-finite float (and numpy scalar) made JSON-standard: NaN/inf -> None, numpy -> Python,
+    so that no ``NaN``/``Infinity`` token ever reaches a file (RFC 8259)."""
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json_atomic(path: Path, obj: object, exclusive: bool = False) -> None:
+    """Write strict JSON via a uniquely named temporary (``O_EXCL | O_NOFOLLOW``), fsync, then ``rename`` (or, with
+    ``exclusive``, ``link``: FileExistsError if ``path`` exists, the atomic create), so a reader never sees half
+    a file and concurrent writers never share a temporary. ``path`` itself must not be a symbolic link."""
+    path = Path(path)
+    if path.is_symlink():
+        raise OSError(40, "is a symbolic link; refusing to replace it", str(path))  # ELOOP
+    text = json.dumps(strict_json(obj), indent=2, sort_keys=False, default=str, allow_nan=False) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
     try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=False, default=str)
-            fh.write("\n")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+        with open(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if exclusive:
+            os.link(tmp, path)
+            os.unlink(tmp)
+        else:
+            os.replace(tmp, path)
     except BaseException:  # disk full, read-only: the old file stays as it was, no half temporary is left
         with contextlib.suppress(OSError):
             os.unlink(tmp)
