@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from analysis.identify import find_trace, identify
-from experiment.bench.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 from experiment.errors import UserError
 from experiment.storage.timeseries import read_timeseries
+from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
 
 def run_until(inp, pid: str, condition: float, resume: bool = False) -> PhriProcess:
