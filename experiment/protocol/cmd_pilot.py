@@ -113,6 +113,7 @@ def pilot_participant(
 def run(args: argparse.Namespace) -> int:
     global SIGNALS
     from experiment import parallel
+    from experiment.humans.participant import simulated
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
@@ -124,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     parallel.check_jobs(args.jobs, args.scheduler)
     proto = load_protocol(args.protocol)
     pids = participant_ids(args.participants)
+    simulated(proto, args.seed, pids[0])  # simulated_participant is validated before the tree is touched
     tree = StudyTree(args.data, pilot=True)  # dataset.json and participants.tsv: created here, by one writer
     for pid in pids:  # refuse before writing anything
         d = tree.session_dir(pid, proto.experiment)
