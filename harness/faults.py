@@ -51,8 +51,8 @@ import numpy as np
 
 from experiment.devices.sim import HandleSim
 from experiment.errors import UserError
+from experiment.rt.clock import PERIOD_S
 
-PERIOD_S = 0.001
 WATCHDOG_PERIODS = 50  # firmware watchdog (device periods without a fresh command)
 FORCE_N = 12.5  # per-condition MPC force limit (the experiments' value)
 # protocol process death: the OS closes the dead parent's pipe end (EOF, seen in the next tick's poll) once it has
@@ -171,7 +171,7 @@ def _set_fault(name: str) -> Callable[[Ctx], None]:
 
 def _osqp_max_iter(c: Ctx, n: int) -> None:
     for g in c.chain.gpc:
-        g._osqp.update_settings(max_iter=n)  # noqa: SLF001 - the live OSQP workspace
+        g.update_solver_settings(max_iter=n)  # the live OSQP workspace
 
 
 def _solver_fails(c: Ctx) -> None:
@@ -194,7 +194,7 @@ def _solver_raises(c: Ctx) -> None:
     def boom() -> tuple[bool, Any, int]:
         raise RuntimeError("injected solver crash")
 
-    c.chain.gpc[0]._solve_backend = boom  # noqa: SLF001 - the GPC's own try/except must catch it
+    c.chain.gpc[0].solve_backend = boom  # the GPC's own try/except must catch it
 
 
 def _solver_slow(c: Ctx) -> None:
@@ -207,6 +207,15 @@ def _controller_raises(c: Ctx) -> None:
 
     c.data["position_step"] = c.chain.position.step
     c.chain.position.step = boom
+
+
+def _chatter(c: Ctx) -> None:
+    """Position-loop gains that validation refuses (kp 1e6 N/m, kd 1e4 N s/m: kd dt / m = 5 on the 2 kg handle),
+    put straight into the running chain: the command flips between the +-limits every tick."""
+    from experiment.control.position import PositionGains
+
+    c.data["position_g"] = c.chain.position.g
+    c.chain.position.g = PositionGains(kp=1.0e6, kd=1.0e4)
 
 
 def _overruns(c: Ctx) -> None:
@@ -232,10 +241,12 @@ def _clear_all(c: Ctx) -> None:
     chain = c.chain
     if "position_step" in c.data:
         chain.position.step = c.data.pop("position_step")
+    if "position_g" in c.data:
+        chain.position.g = c.data.pop("position_g")
     for g in chain.gpc:
-        g.__dict__.pop("_solve_backend", None)
+        g.__dict__.pop("solve_backend", None)
         if g.params.backend == "osqp":
-            g._osqp.update_settings(max_iter=400)  # noqa: SLF001
+            g.update_solver_settings(max_iter=400)
     chain.set_budget(c.data.get("budget_us", 1e9))
 
 
@@ -442,6 +453,17 @@ ROWS: tuple[Row, ...] = (
         "injected position-loop failure",
         "chain catches -> supervisor",
         0,
+    ),
+    Row(
+        "chatter",
+        "command chatter (position gains beyond validation)",
+        "loop",
+        "lockstep",
+        _chatter,
+        "CHATTER",
+        "flips sign",
+        "sign-flip count (8, tau 20 ticks)",
+        20,
     ),
     Row(
         "overruns",
