@@ -71,8 +71,8 @@ def test_rt_process_runs_the_emulated_device_in_its_own_process() -> None:
 
     cfg = RTConfig(
         device="can",
-        device_kw={"interface": "udp_multicast"},
-        # plumbing, not timing (the shared CI machine stalls): a tolerant supervisor and firmware watchdog
+        # plumbing, not timing (the shared CI machine stalls): a tolerant supervisor, firmware watchdog and enable wait
+        device_kw={"interface": "udp_multicast", "enable_timeout_s": 3.0},
         emulator={"mode": "realtime", "seed": 0, "watchdog_periods": 5000},
         supervisor={"max_overruns": 1_000_000, "max_stall_s": 5.0, "max_lost_frames": 1000},
         realtime=False,

@@ -471,6 +471,7 @@ class RTProcess:
         over: dict[str, Any] = {"state_name": self.state.name}
         emu = self.cfg.emulator
         with contextlib.ExitStack() as scope:
+            scope.callback(self._cleanup_if_not_started)
             notes: list[str] = []
             if emu is not None and self.cfg.device_kw.get("interface") != "virtual":
                 from experiment.devices.netns import private_netns
@@ -505,6 +506,17 @@ class RTProcess:
             self.info["realtime"]["applied"].extend(notes)
             self.info["realtime_note"] += "; " + "; ".join(notes)
         return self.info
+
+    def _cleanup_if_not_started(self) -> None:
+        """Start-up failed before the RT process was spawned (no namespace, emulator did not start): release."""
+        if self.proc is not None:
+            return
+        if self.emulator is not None:
+            self.emulator.stop()
+            self.emulator = None
+        if self.state is not None:
+            self.state.close()
+            self.state = None
 
     def _spawn_emulator(self, emu: dict[str, Any]) -> Any:
         from experiment.devices.emulator_process import EmulatorProcess
