@@ -194,10 +194,15 @@ def run(args: argparse.Namespace) -> int:
             f"{r.get('max_input_bound_violation', 0.0):12.2e}{r['max_du_error_vs_daqp']:13.2e}"
         )
     c, x = results["controller"], results.get("cvxpy")
+    floor = results["closed_form"]["p99_us"]
+    ratio = c["p99_us"] / floor if floor > 0 else float("inf")
+    print(f"controller p99 / closed-form floor p99 (same run): {ratio:.2f}x "
+          f"(target <= 2.5x: {'met' if ratio <= 2.5 else 'NOT met'})")  # fmt: skip
     if x:
         speedup = x["p99_us"] / c["p99_us"]
         print(f"controller p99 {c['p99_us']:.1f} us (target <= 60), {speedup:.0f}x faster than cvxpy at p99 "
-              f"(target >= 20x); input bounds exact to {c['max_input_bound_violation']:.1e} N")  # fmt: skip
+              f"(target >= 20x: {'met' if speedup >= 20 else 'NOT met'}); input bounds exact to "
+              f"{c['max_input_bound_violation']:.1e} N")  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     return 0

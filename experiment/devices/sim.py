@@ -56,21 +56,23 @@ class HandleSim:
 
     def sample(self, out: Sample) -> None:
         """Fill ``out`` with the noisy measurement at the current time (the human force is evaluated here)."""
-        for i, ax in enumerate(self.axes):
-            self._p[i] = ax.p
-            self._v[i] = ax.v
+        a0, a1 = self.axes
+        p0, p1, v0, v1 = a0.p, a1.p, a0.v, a1.v  # plain floats (numpy item arithmetic costs several times more)
+        tp, tv = self._p, self._v
+        tp[0], tp[1], tv[0], tv[1] = p0, p1, v0, v1
         if self.human is not None:
-            self.human.force(self.t, self._p, self._v, self.f_h)
+            self.human.force(self.t, tp, tv, self.f_h)
         if self._noise_i == 1024:
             self.rng.standard_normal(out=self._noise_block)
             self._noise_i = 0
-        n = self._noise_block[self._noise_i]
+        n0, n1, n2, n3, n4, n5 = self._noise_block[self._noise_i].tolist()
         self._noise_i += 1
         sp, sv, sf = self.noise
-        for i in range(2):
-            out.p[i] = self._p[i] + sp * n[i]
-            out.v[i] = self._v[i] + sv * n[2 + i]
-            out.f[i] = self.f_h[i] + sf * n[4 + i]
+        f0, f1 = self.f_h.tolist()
+        op, ov, of = out.p, out.v, out.f
+        op[0], op[1] = p0 + sp * n0, p1 + sp * n1
+        ov[0], ov[1] = v0 + sv * n2, v1 + sv * n3
+        of[0], of[1] = f0 + sf * n4, f1 + sf * n5
         out.t = self.t
         out.seq = self.seq
 

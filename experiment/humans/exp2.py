@@ -146,9 +146,12 @@ class Exp2Human:
         self.effort_N = 0.0
 
     def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+        # plain floats throughout (numpy item arithmetic on 2-element arrays costs several times more; same IEEE
+        # operations in the same order, so the results are identical)
         new_tick = t > self._t_last
         h = self.dt if self._t_last == -math.inf else max(t - self._t_last, 0.0)
-        self.line.push(t, p, v)
+        line = self.line
+        line.push(t, p, v)
         task = self.task
         shown = task.current_target if task is not None else -1
         if shown != self._seen:
@@ -157,27 +160,34 @@ class Exp2Human:
         if self._seen != self._acting and t - self._seen_t >= self.delay_s - 1e-9:
             self._start_reach(t, self._seen)
         s = min_jerk((t - self._t_move) / self.mt)
-        g, f0 = self._goal, self._from
-        self.x_eq[0] = f0[0] + s * (g[0] - f0[0])
-        self.x_eq[1] = f0[1] + s * (g[1] - f0[1])
+        g, f0, xe = self._goal, self._from, self.x_eq
+        g0, g1, f00, f01 = float(g[0]), float(g[1]), float(f0[0]), float(f0[1])
+        xe0 = f00 + s * (g0 - f00)
+        xe1 = f01 + s * (g1 - f01)
+        xe[0] = xe0
+        xe[1] = xe1
         ux = uy = 0.0
         if self._acting >= 0 and t - self._t_move >= self.mt:
-            i = self.line.delayed(t, self.delay_s)
-            dx = g[0] - self.line.p[i, 0]
-            dy = g[1] - self.line.p[i, 1]
+            i = line.delayed(t, self.delay_s)
+            lp = line.p[i]
+            dx = g0 - float(lp[0])
+            dy = g1 - float(lp[1])
             d = math.hypot(dx, dy)
             if task is not None and d > task.target_radius_m and d > 0.0:
                 ux, uy = dx / d, dy / d
                 if new_tick:
                     # progress deficit: +1 when stuck, 0 at the wanted speed, < 0 (ease off) when faster
-                    toward = ux * self.line.v[i, 0] + uy * self.line.v[i, 1]
+                    lv = line.v[i]
+                    toward = ux * float(lv[0]) + uy * float(lv[1])
                     deficit = min(1.0, max(-1.0, 1.0 - toward / self.push_speed_mps))
                     e = self.effort_N + deficit * self.effort_rate * self.strength_N * h
                     self.effort_N = min(max(e, 0.0), self.strength_N)
+        n = self._n
         if new_tick:
-            self.noise.next(self._n)
+            self.noise.next(n)
             self._t_last = t
         e = self.effort_N
-        out[0] = self.kp * (self.x_eq[0] - p[0]) - self.kd * v[0] + e * ux + self._n[0]
-        out[1] = self.kp * (self.x_eq[1] - p[1]) - self.kd * v[1] + e * uy + self._n[1]
+        kp, kd = self.kp, self.kd
+        out[0] = kp * (xe0 - float(p[0])) - kd * float(v[0]) + e * ux + float(n[0])
+        out[1] = kp * (xe1 - float(p[1])) - kd * float(v[1]) + e * uy + float(n[1])
         saturate(out, self.strength_N)

@@ -228,6 +228,7 @@ class LoopCore:
         self.t = 0.0
         self.tick_index = 0
         self._ts = [0] * (len(STAGES) + 1)
+        self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
 
     # -- condition lifecycle ---------------------------------------------------------------------------------
     def start_condition(
@@ -424,7 +425,8 @@ class LoopCore:
         stats = self.stats
         solve_us = out.solve_us if out.solver else 0.0
         stats.add(late, solve_us, (t_end - t_start) * 1e-3)
-        stats.add_stages(ts, int(solve_us * 1e3))
+        if self.time_stages:
+            stats.add_stages(ts, int(solve_us * 1e3))
         return sup.fault
 
     def _handle_fault(self) -> None:
@@ -470,6 +472,7 @@ def run(
     ``poll`` is called every ``poll_every`` ticks between ticks (the RT process reads its command pipe there).
     ``clock.skipped`` is copied into the core's statistics.
     """
+    core.time_stages = not getattr(clock, "virtual", False)
     clock.start()
     n = 0
     end_tick = None
