@@ -12,6 +12,7 @@ BENCHES = {
     "faults": ("experiment.bench.faults", "fault matrix on the device path: time to zero force per fault"),
     "crash": ("experiment.bench.crash", "seeded SIGKILLs of headless sessions: data survived / samples lost"),
     "analysis": ("experiment.bench.analysis", "wall time of the Exp. 2 analysis of a session tree"),
+    "power": ("experiment.bench.power", "phri power (10 sizes x 1000 studies) and the pilot --jobs 2 speed-up"),
 }
 
 

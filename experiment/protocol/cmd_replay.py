@@ -6,7 +6,9 @@ recorder as a run, in virtual time, for exactly as many ticks as were recorded. 
 condition's MPC limits and the task (Exp 1 pulses replace u_safe) come from the trace's column dictionary, which
 ``phri run`` / ``phri pilot`` fill. ``--set`` changes them: ``controller.<path>=VALUE`` (e.g.
 ``controller.mpc.lam=0.7``; ``controller.lambda`` is an alias of ``controller.mpc.lam``) or ``limits.<name>=VALUE``
-(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML.
+(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML. ``--grid KEY=V1,V2,...``
+(repeatable) sweeps instead: one replay per combination, as Dask tasks (``--jobs``, ``--scheduler``), written by
+:mod:`experiment.protocol.replay_grid` (``grid.csv``: one row per grid point).
 
 Writes, into ``--out`` (never replacing a file): the replayed trace per condition (same format, same name as the
 recording) and ``comparison.csv`` / ``comparison.json`` (per condition and metric: recorded, replayed, difference:
@@ -49,6 +51,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (replayed traces, comparison)")
+    parser.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="sweep: one replay per combination of the values (repeatable; e.g. controller.mpc.lam=0.3,0.5,0.7)",
+    )
+    from experiment import parallel
+
+    parallel.add_arguments(parser, "grid points")
 
 
 def parse_sets(items: list[str]) -> list[tuple[tuple[str, ...], Any]]:
@@ -214,7 +226,7 @@ def replay_trace(
     return json_safe(rec_sum), json_safe(new_sum), info
 
 
-def _session_summary(stem: Path) -> dict[str, Any]:
+def session_summary(stem: Path) -> dict[str, Any]:
     """hits/misses of the recorded attempt from session.json next to the trace (if there is one)."""
     sj = stem.parent / "session.json"
     try:
@@ -235,6 +247,10 @@ def _fmt(v: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.grid:
+        from experiment.protocol.replay_grid import run_grid
+
+        return run_grid(args)
     sets = parse_sets(args.set)
     stems = find_traces(args.source)
     out: Path = args.out
@@ -251,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
     rows, conds = [], []
     for stem in stems:
         rec, new, info = replay_trace(stem, out / stem.name, sets, args.set)
-        recorded_events = _session_summary(stem)
+        recorded_events = session_summary(stem)
         for k in ("hits", "misses"):
             rec[k] = recorded_events.get(k, rec.get(k))
         conds.append({"trace": str(stem), "replayed": str(out / stem.name), "recorded": rec, "replay": new, **info})
