@@ -16,6 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "statistic (mean|median|max), axis (x|y|max)",
     )
     parser.add_argument("--include-pilot", action="store_true", help="use pilot data (refused otherwise)")
+    parser.add_argument(
+        "--include-simulated", action="store_true", help="count sessions with a simulated handle or answers"
+    )
+    parser.add_argument("--previous", type=Path, help="an earlier constraints file: warn when the limits moved")
     parser.add_argument("--fig", type=Path, help="write Fig. 8 to this stem (.png + .pdf); default beside --out")
     parser.add_argument("--no-figure", action="store_true", help="skip Fig. 8")
 
@@ -30,8 +34,18 @@ def run(args: argparse.Namespace) -> int:
     for target in targets:
         if target.exists():
             raise UserError(f"{target}: already exists; refusing to overwrite (choose another --out / --fig)")
-    res = identify(args.data, rule, include_pilot=args.include_pilot)
+    from analysis.identify import load_constraints
+    from experiment.protocol.plausibility import limit_warnings
+
+    res = identify(args.data, rule, include_pilot=args.include_pilot, include_simulated=args.include_simulated)
     study = res["study"]
+    if study.excluded:
+        names = ", ".join(f"{p} ({k})" for p, k in study.excluded)
+        print(f"left out, simulated ({len(study.excluded)}): {names}; --include-simulated counts them", file=sys.stderr)
+    previous = load_constraints(args.previous) if args.previous is not None else None
+    res["warnings"] = limit_warnings(res["limits"], previous)
+    for w in res["warnings"]:
+        print(f"WARNING: {w}", file=sys.stderr)
     if len(study.incomplete):
         print(f"incomplete participants ({len(study.incomplete)}):", file=sys.stderr)
         for _, r in study.incomplete.iterrows():
@@ -56,6 +70,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_figure:
         from analysis.figures import fig8
 
-        figs = fig8(force_average(study), fig_stem, study.conditions)
+        figs = fig8(force_average(study), fig_stem, study.conditions, pilot=bool(study.pilot))
         print("wrote " + ", ".join(str(p) for p in figs))
     return 0

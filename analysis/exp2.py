@@ -16,8 +16,9 @@ from analysis.tables import measure_labels, write_tables
 def analyze_study(study: Study) -> dict:
     """Score, then per measure RM-ANOVA + planned comparisons + descriptives, and Cronbach's alpha.
 
-    Returns ``{"scored", "long", "omnibus", "table2", "descriptives", "alpha", "measures", "labels",
-    "conditions"}``; conditions in protocol order.
+    Returns ``{"scored", "long", "omnibus", "table2", "descriptives", "untested", "alpha", "measures", "tested",
+    "labels", "conditions", "pilot"}``; conditions in protocol order; ``tested`` are the measures with enough
+    complete participants for the RM-ANOVA (the others are in ``untested`` with the reason).
     """
     scored = add_scores(study.ratings, study.instruments)
     measures = measure_names(study.instruments)
@@ -32,10 +33,13 @@ def analyze_study(study: Study) -> dict:
         if multi
         else pd.DataFrame(columns=["instrument", "scope", "condition", "n", "k", "alpha"])
     )
+    tested = set(res["omnibus"]["measure"])
     res.update(
         scored=scored,
         long=long,
         measures=measures,
+        tested=[m for m in measures if m in tested],
+        pilot=bool(study.pilot),
         labels=measure_labels(study.instruments, measures),
         conditions=study.conditions,
     )
@@ -49,9 +53,15 @@ def write_results(res: dict, out: Path, overwrite: bool = False, figures: bool =
     out = Path(out)
     fig_paths = [out / "fig9.png", out / "fig9.pdf"] if figures else []
     check_writable(fig_paths, overwrite)
-    paths = write_tables(out, res, res["measures"], res["labels"], overwrite=overwrite)
+    paths = write_tables(out, res, res["tested"], res["labels"], overwrite=overwrite, pilot=res.get("pilot", False))
     if figures:
         from analysis.figures import fig9
 
-        paths += fig9(res["descriptives"], res["labels"], out / "fig9", conditions=res["conditions"])
+        paths += fig9(
+            res["descriptives"],
+            res["labels"],
+            out / "fig9",
+            conditions=res["conditions"],
+            pilot=res.get("pilot", False),
+        )
     return paths

@@ -253,11 +253,13 @@ def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
 
 
 # ----------------------------------------------------------------------------------------------- whole pipeline
-def identify(data: str | Path, rule: dict | None = None, include_pilot: bool = False) -> dict[str, Any]:
-    """Read the Exp 1 sessions of ``data`` and apply ``rule``; returns ``{"study", "metrics", "distribution",
-    "summary", "limits", "rule"}``."""
+def identify(
+    data: str | Path, rule: dict | None = None, include_pilot: bool = False, include_simulated: bool = False
+) -> dict[str, Any]:
+    """Read the Exp 1 sessions of ``data`` (simulated participants only with ``include_simulated``) and apply
+    ``rule``; returns ``{"study", "metrics", "distribution", "summary", "limits", "rule"}``."""
     rule = validate_rule(rule or {})
-    study = load_sessions(data, experiment="exp1", include_pilot=include_pilot)
+    study = load_sessions(data, experiment="exp1", include_pilot=include_pilot, include_simulated=include_simulated)
     for c in study.conditions:
         if "peak_N" not in c:
             raise UserError(f"{study.sessions[0]['path']}/session.json: conditions[{c['id']}].peak_N: missing")
@@ -300,6 +302,7 @@ def constraints_document(result: dict[str, Any]) -> dict[str, Any]:
             "acceleration_mps2": lim["acceleration_mps2"],
             "rule": {**result["rule"], "chosen_condition": lim["condition"]},
             "per_condition": summary,
+            "warnings": list(result.get("warnings", [])),
             "provenance": {
                 "sessions": [
                     {
@@ -354,7 +357,7 @@ def load_constraints(path: str | Path) -> dict[str, Any]:
     for key in required:
         if key not in doc:
             raise UserError(f"{path}:1: {key}: missing")
-    unknown = sorted(set(doc) - {"format", *required})
+    unknown = sorted(set(doc) - {"format", "warnings", *required})  # warnings: plausibility, optional
     if unknown:
         raise UserError(f"{path}:{line(unknown[0])}: {unknown[0]}: unknown key")
     for key in ("force_N", "velocity_mps", "acceleration_mps2"):

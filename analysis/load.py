@@ -54,6 +54,7 @@ class Study:
     incomplete: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=["participant", "status", "missing"]))
     pilot: bool = False
     source: str = ""
+    excluded: list[tuple[str, str]] = field(default_factory=list)  # (participant, kind) of simulated sessions left out
 
     @property
     def condition_ids(self) -> list[str]:
@@ -349,8 +350,20 @@ def session_dirs(data: Path, experiment: str) -> list[Path]:
     return out
 
 
-def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: bool = False) -> Study:
+def session_kind(sj: dict) -> str:
+    """A session's participant kind (``person``, ``simulated_handle``, ``simulated_answers``, ``simulated``); a
+    session.json written before the field existed is ``simulated`` when it carries ``simulated_participant``."""
+    return str(sj.get("participant_kind") or ("simulated" if "simulated_participant" in sj else "person"))
+
+
+def load_sessions(
+    data: str | Path, experiment: str = "exp2", include_pilot: bool = False, include_simulated: bool = False
+) -> Study:
     """Read every ``sub-*/<experiment>/`` session of a study tree (``docs/data-layout.md``).
+
+    Sessions whose participant was not a person (a simulated handle or simulated/scripted answers:
+    :func:`session_kind`) are left out, named in ``Study.excluded``, unless ``include_simulated`` (pilot sessions
+    are simulated by design and count with ``include_pilot``).
 
     Pilot data (``dataset.json``, any session.json or any ratings row marked pilot) are refused unless
     ``include_pilot``. Sessions that did not complete are kept (their ratings count where present) and listed in
@@ -372,6 +385,7 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
     conditions: list[dict] | None = None
     first_conditions_at: Path | None = None
     sessions, records, status = [], [], {}
+    excluded: list[tuple[str, str]] = []
     for d in dirs:
         sj_path = d / "session.json"
         sj = _read_json(sj_path)
@@ -396,6 +410,10 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
                 raise UserError(f"{sj_path}: pilot: pilot session; pass --include-pilot to analyse it")
         if inst_names is None:
             raise UserError(f"{sj_path}: experiment: no analysis is defined for {experiment!r}")
+        kind = session_kind(sj)
+        if kind != "person" and not include_simulated and not _is_pilot(sj.get("pilot", False)):
+            excluded.append((participant, kind))
+            continue
         insts, item_of = _instruments(inst_names)
         cond_ids = [str(c["id"]) for c in conds]
         counted = {str(c["id"]): c.get("completed_attempt") for c in conds if "completed_attempt" in c}
@@ -421,6 +439,9 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
                 "session": sj,
             }
         )
+    if not sessions:
+        names = ", ".join(f"{p} ({k})" for p, k in excluded)
+        raise UserError(f"{data}: only simulated sessions ({names}); pass --include-simulated to analyse them")
     assert conditions is not None
     insts, item_of = _instruments(inst_names)
     items = list(item_of)
@@ -437,4 +458,5 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
         incomplete=_incomplete_table(df, cond_ids, items, status),
         pilot=pilot,
         source=str(data),
+        excluded=excluded,
     )

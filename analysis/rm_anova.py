@@ -184,20 +184,36 @@ def analyze_measures(
 ) -> dict[str, pd.DataFrame]:
     """Run :func:`rm_anova`, :func:`planned_comparisons` and :func:`descriptives` for each measure of a long table.
 
-    Returns ``{"omnibus", "table2", "descriptives"}`` tidy DataFrames with a leading ``measure`` column, measures
-    in the given order.
+    Returns ``{"omnibus", "table2", "descriptives", "untested"}`` tidy DataFrames with a leading ``measure``
+    column, measures in the given order. Descriptives are computed for every measure with ratings; a measure
+    whose tests cannot run (too few complete participants, no error variance) is left out of ``omnibus`` and
+    ``table2`` and named in ``untested`` (``measure, n, reason``) instead of stopping the analysis.
     """
-    omni, pairs, desc = [], [], []
+    omni, pairs, desc, untested = [], [], [], []
     for m in measures:
         d = long[long[measure_col].astype(str) == m]
         if d.empty:
-            raise UserError(f"{m}: no ratings for this measure")
-        for frame, fn in ((omni, rm_anova), (pairs, planned_comparisons), (desc, descriptives)):
-            r = fn(d, value, within, subject, order)
-            r.insert(0, "measure", m)
-            frame.append(r)
+            untested.append({"measure": m, "n": 0, "reason": "no ratings for this measure"})
+            continue
+        r = descriptives(d, value, within, subject, order)
+        r.insert(0, "measure", m)
+        desc.append(r)
+        try:
+            tests = [(omni, rm_anova(d, value, within, subject, order))]
+            tests.append((pairs, planned_comparisons(d, value, within, subject, order)))
+        except UserError as exc:
+            untested.append({"measure": m, "n": int(r["n"].iloc[0]) if len(r) else 0, "reason": str(exc)})
+            continue
+        for frame, t in tests:
+            t.insert(0, "measure", m)
+            frame.append(t)
     return {
-        "omnibus": pd.concat(omni, ignore_index=True),
-        "table2": pd.concat(pairs, ignore_index=True),
-        "descriptives": pd.concat(desc, ignore_index=True),
+        "omnibus": pd.concat(omni, ignore_index=True) if omni else pd.DataFrame(columns=["measure", *OMNIBUS_COLUMNS]),
+        "table2": pd.concat(pairs, ignore_index=True)
+        if pairs
+        else pd.DataFrame(columns=["measure", *CONTRAST_COLUMNS]),
+        "descriptives": pd.concat(desc, ignore_index=True)
+        if desc
+        else pd.DataFrame(columns=["measure", "condition", "n", "mean", "sd", "sem"]),
+        "untested": pd.DataFrame(untested, columns=["measure", "n", "reason"]),
     }

@@ -187,26 +187,39 @@ def check_writable(paths: list[Path], overwrite: bool) -> None:
         raise UserError(f"{existing[0]}: already exists; choose another --out or pass --force")
 
 
+PILOT_MARK = "PILOT DATA (simulated participants): not results"
+
+
 def write_tables(
     out: Path,
     results: dict[str, pd.DataFrame],
     measures: list[str],
     labels: dict[str, str],
     overwrite: bool = False,
+    pilot: bool = False,
 ) -> list[Path]:
-    """Write table2.csv, omnibus.csv, descriptives.csv, alpha.csv, table2.md and table2.tex into ``out``."""
+    """Write table2.csv, omnibus.csv, descriptives.csv, alpha.csv, table2.md and table2.tex into ``out`` (Table II
+    and the omnibus table for ``measures``: those tested). From a pilot tree every CSV gets a ``pilot`` column
+    and the Markdown / LaTeX tables a first line :data:`PILOT_MARK`."""
     out.mkdir(parents=True, exist_ok=True)
+    if pilot:
+        results = {k: (v.assign(pilot=True) if isinstance(v, pd.DataFrame) else v) for k, v in results.items()}
+    mark_md = f"**{PILOT_MARK}**\n\n" if pilot else ""
+    mark_tex = f"% {PILOT_MARK}\n" if pilot else ""
+    cols = ["pilot"] if pilot else []
     files = {
         "table2.csv": lambda p: results["table2"][
-            ["measure", "contrast", "n", "df1", "df2", "F", "p", "p_holm"]
+            ["measure", "contrast", "n", "df1", "df2", "F", "p", "p_holm", *cols]
         ].to_csv(p, index=False),
-        "omnibus.csv": lambda p: results["omnibus"][["measure", *OMNIBUS_COLUMNS]].to_csv(p, index=False),
+        "omnibus.csv": lambda p: results["omnibus"][["measure", *OMNIBUS_COLUMNS, *cols]].to_csv(p, index=False),
         "descriptives.csv": lambda p: results["descriptives"].to_csv(p, index=False),
         "alpha.csv": lambda p: results["alpha"].to_csv(p, index=False),
         "table2.md": lambda p: p.write_text(
-            table2_markdown(results["table2"], results["omnibus"], measures, labels), encoding="utf-8"
+            mark_md + table2_markdown(results["table2"], results["omnibus"], measures, labels), encoding="utf-8"
         ),
-        "table2.tex": lambda p: p.write_text(table2_latex(results["table2"], measures, labels), encoding="utf-8"),
+        "table2.tex": lambda p: p.write_text(
+            mark_tex + table2_latex(results["table2"], measures, labels), encoding="utf-8"
+        ),
     }
     paths = [out / name for name in files]
     check_writable(paths, overwrite)

@@ -102,8 +102,10 @@ def test_constraint_file_round_trip_and_no_overwrite(result: dict, tmp_path: Pat
         "acceleration_mps2",
         "rule",
         "per_condition",
+        "warnings",
         "provenance",
     ]
+    assert raw["warnings"] == []  # plausibility warnings (none without --previous and near the paper's limits)
     assert doc["force_N"] == pytest.approx(result["limits"]["force_N"])
     assert doc["rule"]["chosen_condition"] == "1" and len(doc["per_condition"]) == 3
     prov = doc["provenance"]

@@ -54,6 +54,13 @@ RATING_COLUMNS = (
     "rt_s",
     "pilot",
 )
+# pandas dtypes of ratings.tsv (``ratings_frame``): a header-only file (a session aborted before any rating) reads as
+# typed empty columns, so concatenating the files of a study never turns the numeric columns into ``object``
+RATING_DTYPES = {
+    "participant": "string", "experiment": "string", "condition_index": "Int64", "condition": "string",
+    "attempt": "Int64", "instrument": "string", "item": "string", "value": "float64", "shown": "string",
+    "rt_s": "float64", "pilot": "Int64",
+}  # fmt: skip
 SESSION_STATUS = ("running", "completed", "aborted", "faulted")
 CONDITION_STATUS = ("pending", "running", "completed", "aborted", "faulted", "interrupted", "skipped")
 
@@ -104,6 +111,23 @@ def _cell(v: object) -> str:
     if "\t" in s or "\n" in s or "\r" in s:
         raise ValueError(f"TSV cell must not contain tabs or newlines: {s!r}")
     return s
+
+
+def rating_cell(value: float | None) -> int | float | None:
+    """A rating as stored: an integral value as an integer (``2``, not ``2.0``), else the float; None empty."""
+    if value is None:
+        return None
+    v = float(value)
+    return int(v) if v.is_integer() else v
+
+
+def ratings_frame(path: Path) -> Any:
+    """One ratings.tsv as a pandas DataFrame with :data:`RATING_DTYPES` (header-only files included)."""
+    import pandas as pd
+
+    return pd.read_csv(
+        path, sep="\t", dtype=RATING_DTYPES, keep_default_na=False, na_values={"value": [""], "rt_s": [""]}
+    )
 
 
 def read_tsv(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
@@ -764,7 +788,7 @@ class Session:
                 len(c["attempts"]),
                 instrument,
                 item,
-                None if value is None else float(value),
+                rating_cell(value),
                 dict(shown or {}),
                 None if rt_s is None else float(rt_s),
                 self.pilot,
