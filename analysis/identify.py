@@ -316,11 +316,13 @@ def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
 
 
 # ----------------------------------------------------------------------------------------------- whole pipeline
-def identify(data: str | Path, rule: dict | None = None, include_pilot: bool = False) -> dict[str, Any]:
-    """Read the Exp 1 sessions of ``data`` and apply ``rule``; returns ``{"study", "metrics", "distribution",
-    "summary", "limits", "rule"}``."""
+def identify(
+    data: str | Path, rule: dict | None = None, include_pilot: bool = False, include_simulated: bool = False
+) -> dict[str, Any]:
+    """Read the Exp 1 sessions of ``data`` (simulated participants only with ``include_simulated``) and apply
+    ``rule``; returns ``{"study", "metrics", "distribution", "summary", "limits", "rule"}``."""
     rule = validate_rule(rule or {})
-    study = load_sessions(data, experiment="exp1", include_pilot=include_pilot)
+    study = load_sessions(data, experiment="exp1", include_pilot=include_pilot, include_simulated=include_simulated)
     for c in study.conditions:
         if "peak_N" not in c:
             raise UserError(f"{study.sessions[0]['path']}/session.json: conditions[{c['id']}].peak_N: missing")
@@ -363,6 +365,7 @@ def constraints_document(result: dict[str, Any]) -> dict[str, Any]:
             "acceleration_mps2": lim["acceleration_mps2"],
             "rule": {**result["rule"], "chosen_condition": lim["condition"]},
             "per_condition": summary,
+            "warnings": list(result.get("warnings", [])),
             "provenance": {
                 "sessions": [
                     {

@@ -101,7 +101,7 @@ def load_constraints(path: str | Path) -> dict[str, Any]:
     for key in required:
         if key not in doc:
             raise UserError(f"{path}:1: {key}: missing")
-    unknown = sorted(set(doc) - {"format", *required})
+    unknown = sorted(set(doc) - {"format", "warnings", *required})  # warnings: plausibility, optional
     if unknown:
         raise UserError(f"{path}:{line(unknown[0])}: {unknown[0]}: unknown key")
     for key in ("force_N", "velocity_mps", "acceleration_mps2"):
