@@ -23,6 +23,7 @@ BENCHES = {
     "faults": ("harness.faults", "fault matrix on the device path: time to zero force per fault"),
     "crash": ("harness.crash", "seeded SIGKILLs of headless sessions: data survived / samples lost"),
     "analysis": ("experiment.bench.analysis", "wall time of the Exp. 2 analysis of a session tree"),
+    "power": ("experiment.bench.power", "phri power (10 sizes x 1000 studies) and the pilot --jobs 2 speed-up"),
 }
 
 

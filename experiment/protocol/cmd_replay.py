@@ -22,6 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (replayed traces, comparison)")
+    parser.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="sweep: one replay per combination of the values (repeatable; e.g. controller.mpc.lam=0.3,0.5,0.7)",
+    )
+    from experiment import parallel
+
+    parallel.add_arguments(parser, "grid points")
 
 
 def _fmt(v: Any) -> str:
@@ -31,6 +41,10 @@ def _fmt(v: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.grid:
+        from experiment.protocol.replay_grid import run_grid
+
+        return run_grid(args)
     sets = parse_sets(args.set)
     stems = find_traces(args.source)
     out: Path = args.out

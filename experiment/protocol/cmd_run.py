@@ -193,18 +193,21 @@ def run(args: argparse.Namespace) -> int:
             why = available()
             if why is not None:
                 raise NetnsUnavailable(why)
-    tree = StudyTree(args.data, pilot=False)
-    sdir = tree.session_dir(pid, proto.experiment)
-    if sdir.exists() and not args.resume:
-        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
-    if args.resume and not sdir.exists():
-        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
     from experiment.protocol.runner import participant_kind
     from experiment.ui.lab_config import default_lab_config_path, parse_resolution, parse_screen
 
     sim_handle = args.simulate_handle or args.simulate_participant
     sim_answers = args.simulate_answers or args.simulate_participant
     kind = participant_kind(sim_handle, sim_answers or scripted is not None)
+    if sim_handle or sim_answers:
+        simulated(proto, proto.seed, pid)  # simulated_participant validated before the tree is touched
+    # only now is the study tree touched (created on a first start; a resume needs an existing one)
+    tree = StudyTree(args.data, pilot=False, create=not args.resume)
+    sdir = tree.session_dir(pid, proto.experiment)
+    if sdir.exists() and not args.resume:
+        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
+    if args.resume and not sdir.exists():
+        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
     if args.resume:
         stored = Session.open(tree, pid, proto.experiment)
         if stored.meta.get("participant_kind", "person") != kind:  # refused before anything is written

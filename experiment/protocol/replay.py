@@ -6,7 +6,9 @@ recorder as a run, in virtual time, for exactly as many ticks as were recorded. 
 condition's MPC limits and the task (Exp 1 pulses replace u_safe) come from the trace's column dictionary, which
 ``phri run`` / ``phri pilot`` fill. ``--set`` changes them: ``controller.<path>=VALUE`` (e.g.
 ``controller.mpc.lam=0.7``; ``controller.lambda`` is an alias of ``controller.mpc.lam``) or ``limits.<name>=VALUE``
-(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML.
+(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML. ``--grid KEY=V1,V2,...``
+(repeatable) sweeps instead: one replay per combination, as Dask tasks (``--jobs``, ``--scheduler``), written by
+:mod:`experiment.protocol.replay_grid` (``grid.csv``: one row per grid point).
 
 Writes, into ``--out`` (never replacing a file): the replayed trace per condition (same format, same name as the
 recording) and ``comparison.csv`` / ``comparison.json`` (per condition and metric: recorded, replayed, difference:
