@@ -28,6 +28,9 @@ device:
 controller:
   mpc: {dt: 0.01, N: 30, Nc: 20, Nm: 2, lam: 0.3, q: 10000.0, du_min: -20.0, du_max: 20.0, y_min: -0.1, y_max: 0.1}
   admittance: {enabled: true}
+  # the peak-force bound per axis (|u_x|, |u_y| <= F; the felt force can reach sqrt(2) F diagonally), as the
+  # identified limit is per axis; `force_bound: norm` bounds |u| <= F instead (docs/controller.md)
+  force_bound: axis
 
 # The identified limits of Experiment 1 (Sec. V.B): 12.5 N, 0.6 m/s, 0.3 m/s^2.
 # To use your own Exp 1 results replace this block by `constraints_file: ../data/identify/constraints.json`.

@@ -30,7 +30,7 @@ import numpy as np
 
 from experiment.control.admittance import Admittance
 from experiment.control.estimator import EstimatorMode, HumanForceEstimator
-from experiment.control.gpc import FALLBACK, NOT_SOLVED, SOLVED, AxisGPC, GPCParams
+from experiment.control.gpc import FALLBACK, NOT_SOLVED, SOLVED, AxisGPC, GPCParams, PlanarGPC
 from experiment.control.plant import AxisParams
 from experiment.control.position import PositionGains, PositionLoop
 
@@ -70,8 +70,12 @@ class ChainConfig:
     admittance: tuple[AxisParams, AxisParams] = (AxisParams(), AxisParams())
     position: PositionGains = PositionGains()
     pulse_drive: str = "motor"  # Exp 1 pulses: "motor" (u_c = pulse) or "admittance" (pulse as a virtual force)
+    force_bound: str = "axis"  # "axis": |u_x|, |u_y| <= u_max (two QPs); "norm": |u| <= u_max (PlanarGPC)
+    norm_sides: int = 16  # polygon sides of the norm bound
 
     def __post_init__(self) -> None:
+        if self.force_bound not in ("axis", "norm"):
+            raise ValueError(f"force_bound must be axis or norm, got {self.force_bound!r}")
         if self.pulse_drive not in PULSE_DRIVES:
             raise ValueError(f"pulse_drive must be one of {', '.join(PULSE_DRIVES)}, got {self.pulse_drive!r}")
 
@@ -82,6 +86,7 @@ class ChainConfig:
         pulse_drive}``."""
         d = dict(d or {})
         allowed = {"mpc", "mpc_axes", "mpc_enabled", "estimator", "admittance", "position", "pulse_drive"}
+        allowed |= {"force_bound", "norm_sides"}
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"unknown controller key(s): {', '.join(sorted(unknown))}")
@@ -92,7 +97,7 @@ class ChainConfig:
             if not (isinstance(axes, list | tuple) and len(axes) == 2):
                 raise ValueError("mpc_axes must be a list of two mappings (x, y)")
             kw["mpc_axes"] = (dict(axes[0] or {}), dict(axes[1] or {}))
-        for key in ("mpc_enabled", "estimator", "pulse_drive"):
+        for key in ("mpc_enabled", "estimator", "pulse_drive", "force_bound", "norm_sides"):
             if key in d:
                 kw[key] = d[key]
         adm = dict(d.get("admittance") or {})
@@ -146,6 +151,8 @@ class ControlChain:
         for g in self.gpc[1:]:
             if g.params.dt != self.cfg.mpc.dt:
                 raise ValueError("both axes must use the same MPC period")
+        norm = self.cfg.force_bound == "norm" and self.cfg.mpc_enabled
+        self.planar = PlanarGPC(self.gpc[0], self.gpc[1], self.cfg.norm_sides) if norm else None
         self.estimator = HumanForceEstimator(self.cfg.estimator)
         self.admittance = Admittance(self.cfg.admittance, dt)
         self.position = PositionLoop(self.cfg.position)
@@ -165,6 +172,8 @@ class ControlChain:
         position ``p`` and velocity ``v`` so nothing jumps on restart."""
         for g in self.gpc:
             g.reset()
+        if self.planar is not None:
+            self.planar.reset()
         self.estimator.reset()
         self.admittance.reset(p, v)
         o = self.out
@@ -235,7 +244,21 @@ class ControlChain:
         elif cfg.mpc_enabled and self.tick % self.mpc_every == 0:
             fh_mean = self.estimator.take_mean()
             worst, slack, us = SOLVED, 0.0, 0.0
-            for i, g in enumerate(self.gpc):
+            if self.planar is not None:
+                refs: list[float | np.ndarray] = []
+                for i, g in enumerate(self.gpc):
+                    if r_preview is not None:
+                        self._r[i][:] = r_preview[i, : g.params.N]
+                        refs.append(self._r[i])
+                    else:
+                        refs.append(float(r[i]))
+                pl = self.planar
+                worst = pl.solve(p, v, o.u_safe, fh_mean, refs)
+                o.u_safe += pl.du
+                if worst == FALLBACK:
+                    o.event = f"axes xy: {pl.event}"
+                slack, us = pl.slack, pl.solve_us
+            for i, g in enumerate(self.gpc if self.planar is None else ()):
                 if r_preview is not None:
                     ri = self._r[i]
                     ri[:] = r_preview[i, : g.params.N]

@@ -438,3 +438,146 @@ class AxisGPC:
         z = self._z_cf
         z[0] = -float(self._K @ self.f[:Nc])
         return True, z, 0
+
+
+class PlanarGPC:
+    """The two axes' GPC QPs solved as one, with the force bound on the 2-D norm (``force_bound: norm``).
+
+    The per-axis QPs bound each axis, ``|u_x|, |u_y| <= u_max``, so the force the participant feels can reach
+    ``sqrt(2) u_max``. Here the joint QP over ``z = (z_x, z_y)`` (block-diagonal cost and per-axis rows, built
+    from the two :class:`AxisGPC`) adds, for every step ``j`` of the control horizon, the ``sides`` linear rows
+    of a regular polygon inscribed in the circle of radius ``u_max``::
+
+        cos(t_k) u_x,j + sin(t_k) u_y,j <= u_max cos(pi / sides),   t_k = 2 pi (k + 1/2) / sides
+
+    so that ``|u_j| <= u_max`` for every planned force (at worst ``cos(pi/sides)`` u_max along a vertex-free
+    direction: 98.1 % with 16 sides). After the solve the first move is clipped per axis (as in AxisGPC) and
+    radially to ``|u| <= u_max`` (exact, counted). daqp backend only; the per-axis path is unchanged when the
+    option is off. Fallback: both axes decay toward zero (``AxisGPC.safe_du``).
+    """
+
+    def __init__(self, x: AxisGPC, y: AxisGPC, sides: int = 16) -> None:
+        if x.params.backend != "daqp" or y.params.backend != "daqp":
+            raise ValueError("force_bound: norm needs the daqp backend")
+        if x.params.Nc != y.params.Nc:
+            raise ValueError("force_bound: norm needs the same Nc on both axes")
+        if sides < 4:
+            raise ValueError("norm_sides must be >= 4")
+        self.ax, self.sides = (x, y), int(sides)
+        Nc, nx, ny = x.params.Nc, x.n, y.n
+        self.nx, self.n = nx, nx + ny
+        self.H = np.zeros((self.n, self.n))
+        self.H[:nx, :nx], self.H[nx:, nx:] = x.H, y.H
+        t = 2.0 * np.pi * (np.arange(self.sides) + 0.5) / self.sides  # vertices on the axes and the diagonals
+        self._cs = np.stack([np.cos(t), np.sin(t)], axis=1)  # (sides, 2)
+        L = np.tril(np.ones((Nc, Nc)))
+        poly = np.zeros((self.sides * Nc, self.n))
+        for k, (c, s) in enumerate(self._cs):
+            poly[k * Nc : (k + 1) * Nc, :Nc] = c * L
+            poly[k * Nc : (k + 1) * Nc, nx : nx + Nc] = s * L
+        self._poly_scale = 1.0 / np.linalg.norm(poly, axis=1)
+        rows_x, rows_y = x.A, y.A
+        A = np.zeros((rows_x.shape[0] + rows_y.shape[0] + poly.shape[0], self.n))
+        A[: rows_x.shape[0], :nx] = rows_x
+        A[rows_x.shape[0] : rows_x.shape[0] + rows_y.shape[0], nx:] = rows_y
+        A[rows_x.shape[0] + rows_y.shape[0] :] = poly * self._poly_scale[:, None]
+        self.A = A
+        self.n_poly = poly.shape[0]
+        m = self.n + A.shape[0]
+        self.f, self.ub, self.lb = np.zeros(self.n), np.zeros(m), np.zeros(m)
+        self._sense = np.zeros(m, dtype=np.int32)
+        self.du = np.zeros(2)
+        self.slack = 0.0
+        self.event = ""
+        self.solve_us = 0.0
+        self.clip_count = 0
+        self._fill(np.zeros(2))
+        self._model = self._setup()
+
+    def _setup(self) -> Any:
+        import daqp
+
+        d = daqp.Model()
+        d.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
+        return d
+
+    def reset(self) -> None:
+        for g in self.ax:
+            g.reset()
+        self._model = self._setup()
+
+    @property
+    def u_max(self) -> float:
+        return min(self.ax[0].params.u_max, self.ax[1].params.u_max, -self.ax[0].params.u_min, -self.ax[1].params.u_min)
+
+    def _fill(self, u_prev: np.ndarray) -> None:
+        """Joint f, ub, lb from the axes' (already updated) vectors and the polygon's bounds."""
+        x, y = self.ax
+        nx, n = self.nx, self.n
+        self.f[:nx], self.f[nx:] = x.f, y.f
+        # simple bounds of z first, then the x rows, the y rows, the polygon rows (daqp's layout)
+        rx, ry = x.n_rows, y.n_rows
+        for buf, bx, by in ((self.ub, x.ub, y.ub), (self.lb, x.lb, y.lb)):
+            buf[:nx], buf[nx:n] = bx[: x.n], by[: y.n]
+            buf[n : n + rx], buf[n + rx : n + rx + ry] = bx[x.n :], by[y.n :]
+        o = n + rx + ry
+        r = self.u_max * np.cos(np.pi / self.sides)
+        Nc = x.params.Nc
+        for k, (c, s) in enumerate(self._cs):
+            rows = slice(o + k * Nc, o + (k + 1) * Nc)
+            self.ub[rows] = (r - c * u_prev[0] - s * u_prev[1]) * self._poly_scale[k * Nc : (k + 1) * Nc]
+            self.lb[rows] = -INF
+        # the previous force outside the polygon (a bound just lowered): the du limits may not reach it at once
+        if np.hypot(*u_prev) > r:
+            self.ub[o:] = np.maximum(self.ub[o:], 0.0)
+
+    def solve(self, p: np.ndarray, v: np.ndarray, u_prev: np.ndarray, f_h: np.ndarray, r: Any) -> int:
+        """One joint solve; ``r`` per axis (floats or horizon arrays, as AxisGPC.solve). Sets ``du`` (2,)."""
+        t0 = time.perf_counter_ns()
+        self.event = ""
+        x, y = self.ax
+        ok, z = False, None
+        try:
+            for i, g in enumerate(self.ax):
+                g._update_vectors(float(p[i]), float(v[i]), float(u_prev[i]), float(f_h[i]), r[i])
+            self._fill(u_prev)
+            d = self._model
+            d.update(f=self.f, bupper=self.ub, blower=self.lb)
+            z, _fval, exitflag, _info = d.solve()
+            ok = exitflag == 1
+        except Exception as exc:  # noqa: BLE001 - a solver that raises must never take the tick down
+            self.event = f"solver exception: {type(exc).__name__}: {exc}"
+        self.solve_us = (time.perf_counter_ns() - t0) / 1e3
+        budget = x.params.budget_us
+        if ok and budget is not None and self.solve_us > budget:
+            ok, self.event = False, f"solve over budget: {self.solve_us:.0f} us > {budget:.0f} us"
+        if not ok:
+            self.event = self.event or "solver did not converge"
+            self.reset()
+            self.du[:] = (x.safe_du(float(u_prev[0])), y.safe_du(float(u_prev[1])))
+            self.slack = 0.0
+            return FALLBACK
+        assert z is not None
+        nc, nx = x.params.Nc, self.nx
+        self.slack = max(
+            0.0,
+            *(float(z[nc + k]) * x.sigma[k] for k in range(3)),
+            *(float(z[nx + nc + k]) * y.sigma[k] for k in range(3)),
+        )
+        du = np.array([float(z[0]), float(z[nx])])
+        out = du.copy()
+        for i, g in enumerate(self.ax):
+            P = g.params
+            lo, hi = max(P.du_min, P.u_min - u_prev[i]), min(P.du_max, P.u_max - u_prev[i])
+            if lo > hi:
+                lo = hi = P.du_min if u_prev[i] > P.u_max else P.du_max
+            out[i] = min(max(out[i], lo), hi)
+        u = u_prev + out
+        norm = float(np.hypot(*u))
+        if norm > self.u_max and norm > np.hypot(*u_prev):  # never grow beyond the bound
+            out = u * (max(self.u_max, 0.0) / norm) - u_prev
+        self.du[:] = out
+        if float(np.abs(out - du).max()) > CLIP_TOL:
+            self.clip_count += 1
+            return SOLVED_CLIPPED
+        return SOLVED
