@@ -13,7 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rule",
         help="rule: key=value,... or a YAML file; keys max_rating (2), min_fraction (0.5), "
-        "statistic (mean|median|max), axis (x|y|max)",
+        "statistic (paper = of the participant-averaged traces, the default | mean|median|max of the "
+        "per-participant peaks), axis (x = horizontal, the default | y | max)",
     )
     parser.add_argument("--include-pilot", action="store_true", help="use pilot data (refused otherwise)")
     parser.add_argument(
@@ -25,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.identify import constraints_document, force_average, identify, parse_rule, write_constraints
+    from analysis.identify import constraints_document, force_average, identify, parse_rule
     from experiment.errors import UserError
+    from experiment.protocol.constraints import write_constraints
 
     rule = parse_rule(args.rule)
     fig_stem = args.fig or args.out.with_name(args.out.stem + "_fig8")

@@ -12,67 +12,57 @@ Per participant x condition, from the 1 kHz trace (``docs/data-layout.md``):
   would amplify sensor noise by ``1/dt``;
 * ``rating``: the ``exp1_force_rating`` answer (1 weak, 2 normal, 3 high, 4 too high).
 
-The rule (configurable, :data:`DEFAULT_RULE`): a condition is *comfortable* when at least ``min_fraction`` of
-the participants who rated it gave a rating <= ``max_rating``; the identified limits are the ``statistic`` (mean,
-median or max over participants) of the per-participant peaks of the highest comfortable condition (by peak
-force), on ``axis`` (``x``, ``y`` or ``max`` = the larger of the two axes per participant).
+The rule (configurable, :data:`DEFAULT_RULE`), the paper's (Sec. V.B): a condition is *comfortable* when at
+least ``min_fraction`` of the participants who rated it gave a rating <= ``max_rating`` (2 = normal), i.e. when
+not most of them rated it high or worse; conditions are walked in order of peak force and the chosen one is the
+last comfortable condition before the first that is not (the paper: 64 % rated condition 2 high, so condition 1
+is reported). If the lowest condition is already not comfortable, nothing is identified (an error).
+
+The identified limits (``statistic``):
+
+* ``paper`` (default): as the paper computes them from Fig. 8, ``max(|F_max|, |F_min|)`` of the
+  *participant-averaged* force trace of the chosen condition on ``axis`` (default ``x``, the horizontal axis;
+  ``y``, or ``max`` = the larger of the two axes' values), and the same of the averaged velocity trace and of the
+  acceleration of the averaged velocity (filtered as above). Traces are averaged sample by sample on the common
+  1 kHz grid from the condition's start up to the shortest trace, so the statistic keeps the pulses' shape only
+  when every participant had the same schedule (``protocols/exp1.yaml``'s periodic pulses);
+* ``mean``, ``median``, ``max``: that statistic over participants of the per-participant peaks on ``axis``
+  (``max`` = the larger of the two axes per participant).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-import yaml
 from scipy import signal
 
 from analysis.load import Study, load_sessions
 from experiment import __version__
 from experiment.errors import UserError
+from experiment.protocol.constraints import (
+    DEFAULT_RULE,
+    FORMAT,
+    validate_rule,
+)
 from experiment.protocol.yamlpos import read_yaml
 from experiment.storage.timeseries import read_timeseries
 
-FORMAT = "phri-constraints/1"
 ACC_CUTOFF_HZ = 10.0
 ACC_FILTER_ORDER = 2
 CENTER_M = (0.0, 0.0)
-DEFAULT_RULE: dict[str, Any] = {"max_rating": 2, "min_fraction": 0.5, "statistic": "mean", "axis": "max"}
-STATISTICS = ("mean", "median", "max")
-AXES = ("x", "y", "max")
+AVERAGE_DT_S = 0.001  # grid of the participant-averaged traces of the paper statistic (s)
 METRICS = ("force", "velocity", "acceleration")
 UNITS = {"force": "N", "velocity": "mps", "acceleration": "mps2"}
 LIMIT_KEYS = {"force": "force_N", "velocity": "velocity_mps", "acceleration": "acceleration_mps2"}
 
 
 # ----------------------------------------------------------------------------------------------------- the rule
-def validate_rule(rule: dict, source: str = "--rule") -> dict:
-    """Complete ``rule`` with defaults and check it; UserError names ``source`` and the key."""
-    if not isinstance(rule, dict):
-        raise UserError(f"{source}: expected a mapping of rule keys")
-    unknown = sorted(set(rule) - set(DEFAULT_RULE))
-    if unknown:
-        raise UserError(f"{source}: {unknown[0]}: unknown rule key (known: {', '.join(DEFAULT_RULE)})")
-    out = {**DEFAULT_RULE, **rule}
-    try:
-        out["max_rating"] = int(out["max_rating"])
-        out["min_fraction"] = float(out["min_fraction"])
-    except (TypeError, ValueError):
-        raise UserError(f"{source}: max_rating / min_fraction: must be numbers") from None
-    if not 1 <= out["max_rating"] <= 4:
-        raise UserError(f"{source}: max_rating: must be 1..4 (1 weak, 2 normal, 3 high, 4 too high)")
-    if not 0.0 < out["min_fraction"] <= 1.0:
-        raise UserError(f"{source}: min_fraction: must be in (0, 1]")
-    if out["statistic"] not in STATISTICS:
-        raise UserError(f"{source}: statistic: must be one of {', '.join(STATISTICS)}")
-    if out["axis"] not in AXES:
-        raise UserError(f"{source}: axis: must be one of {', '.join(AXES)}")
-    return out
-
-
 def parse_rule(text: str | None) -> dict:
     """``--rule``: None (defaults), a YAML file path, or ``key=value,key=value`` (e.g. ``axis=x,min_fraction=0.6``)."""
     if text is None:
@@ -123,11 +113,37 @@ def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -
 
 
 def find_trace(session_dir: Path, condition: str) -> Path | None:
-    """The ``cond-NN_<condition>`` stem of a session folder (None when not recorded)."""
-    hits = sorted(Path(session_dir).glob(f"cond-[0-9]*_{condition}.json"))
-    if len(hits) > 1:
-        raise UserError(f"{session_dir}: condition {condition}: {len(hits)} traces ({hits[0].name}, ...)")
-    return hits[0].with_suffix("") if hits else None
+    """The counted trace stem of ``condition`` in a session folder, or None.
+
+    Only counted data: the ``completed_attempt`` of a completed condition of a *completed* session, read from its
+    session.json (a re-run attempt ``cond-02_b-r2`` included); an interrupted, aborted or faulted attempt is never
+    read, so it can neither feed the limits nor block the tree. A session still running in another process is a
+    UserError (identify after it ends); a trace that resolves outside the study tree is refused.
+    """
+    from experiment.storage.session import session_in_use, within
+
+    d = Path(session_dir)
+    sj = d / "session.json"
+    try:
+        meta = json.loads(sj.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{sj}: cannot read ({exc})") from None
+    status = meta.get("status")
+    if status == "running" and session_in_use(d):
+        raise UserError(f"{sj}: status: the session is still running; run phri identify after it ends")
+    if status != "completed":
+        return None
+    for c in meta.get("conditions", []):
+        if not isinstance(c, dict) or str(c.get("id")) != condition or c.get("status") != "completed":
+            continue
+        k, atts = c.get("completed_attempt"), c.get("attempts", [])
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(atts) or "stem" not in atts[k - 1]:
+            raise UserError(f"{sj}: conditions[{condition}].completed_attempt: {k!r} is not a recorded attempt")
+        stem = d / str(atts[k - 1]["stem"])
+        within(d.parent.parent, stem.with_suffix(".json"), "trace")
+        within(d.parent.parent, stem.with_suffix(".f64"), "trace")
+        return stem if stem.with_suffix(".json").exists() else None
+    return None
 
 
 def exp1_metrics(study: Study) -> pd.DataFrame:
@@ -179,11 +195,57 @@ def rating_distribution(metrics: pd.DataFrame, study: Study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def average_traces(study: Study, condition: str, columns: tuple[str, ...], dt_s: float) -> dict[str, np.ndarray]:
+    """Traces of ``condition`` averaged over participants on a common grid ``t`` (step ``dt_s``, s, from 0 up to
+    the shortest trace): ``{"t": grid, "n": participants, column: mean, column + "_sd": SD (ddof 1)}``; empty
+    without traces."""
+    traces = []
+    for s in study.sessions:
+        stem = find_trace(Path(s["path"]), condition)
+        if stem is not None:
+            tr = read_timeseries(stem)
+            if len(tr) >= 2:
+                traces.append(tr)
+    if not traces:
+        return {}
+    t_end = min(float(tr["t"].iloc[-1]) for tr in traces)
+    grid = np.arange(0.0, t_end + 1e-12, dt_s)
+    out: dict[str, Any] = {"t": grid, "n": len(traces)}
+    for col in columns:
+        stack = np.vstack([np.interp(grid, tr["t"].to_numpy(), tr[col].to_numpy()) for tr in traces])
+        out[col] = stack.mean(axis=0)
+        out[col + "_sd"] = stack.std(axis=0, ddof=1) if len(traces) > 1 else np.zeros_like(grid)
+    return out
+
+
+def paper_statistic(study: Study, condition: str, axis: str) -> dict[str, float]:
+    """The paper's limits of ``condition``: ``max(|max|, |min|)`` of the participant-averaged force and velocity
+    traces and of the acceleration of the averaged velocity, on ``axis`` (x, y or max of both); NaN without
+    traces."""
+    avg = average_traces(study, condition, ("fx", "fy", "vx", "vy"), AVERAGE_DT_S)
+    if not avg:
+        return {LIMIT_KEYS[m]: math.nan for m in METRICS}
+    t = avg["t"]
+    per_axis = {}
+    for ax in ("x", "y"):
+        f, v = avg[f"f{ax}"], avg[f"v{ax}"]
+        per_axis[ax] = {
+            "force_N": float(max(abs(f.max()), abs(f.min()))),
+            "velocity_mps": float(np.abs(v).max()),
+            "acceleration_mps2": float(np.abs(acceleration(t, v)).max()),
+        }
+    if axis == "max":
+        return {k: max(per_axis["x"][k], per_axis["y"][k]) for k in per_axis["x"]}
+    return per_axis[axis]
+
+
 def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFrame:
-    """Per-condition summary the rule chooses from: the rule's statistic of the per-participant peaks, the mean
-    disturbance, the rating counts and whether the condition counts as comfortable."""
+    """Per-condition summary the rule chooses from: the rule's statistic (``paper``: of the participant-averaged
+    traces; else over the per-participant peaks), the mean disturbance, the rating counts and whether the
+    condition counts as comfortable."""
     inst = study.instruments["exp1_force_rating"]
-    agg = {"mean": np.mean, "median": np.median, "max": np.max}[rule["statistic"]]
+    paper = rule["statistic"] == "paper"
+    agg = None if paper else {"mean": np.mean, "median": np.median, "max": np.max}[rule["statistic"]]
     rows = []
     for cond in study.conditions:
         c = str(cond["id"])
@@ -196,9 +258,14 @@ def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFra
             "n_traces": len(traced),
             "n_ratings": len(rated),
         }
-        for m in METRICS:
-            vals = _axis_value(traced, m, rule["axis"]).to_numpy() if len(traced) else np.zeros(0)
-            row[LIMIT_KEYS[m]] = float(agg(vals)) if len(vals) else math.nan
+        if paper:
+            row.update(
+                paper_statistic(study, c, rule["axis"]) if len(traced) else {LIMIT_KEYS[m]: math.nan for m in METRICS}
+            )
+        else:
+            for m in METRICS:
+                vals = _axis_value(traced, m, rule["axis"]).to_numpy() if len(traced) else np.zeros(0)
+                row[LIMIT_KEYS[m]] = float(agg(vals)) if len(vals) else math.nan
         row["disturbance_m"] = float(traced["disturbance_m"].mean()) if len(traced) else math.nan
         row["ratings"] = {o.label: int((rated == o.value).sum()) for o in inst.options}
         frac = float((rated <= rule["max_rating"]).mean()) if len(rated) else math.nan
@@ -209,20 +276,25 @@ def per_condition(metrics: pd.DataFrame, study: Study, rule: dict) -> pd.DataFra
 
 
 def choose_limits(summary: pd.DataFrame, rule: dict, source: str = "") -> dict[str, Any]:
-    """The limits of the highest comfortable condition (by ``peak_N``, else protocol order)."""
-    ok = summary[summary["comfortable"]]
-    if ok.empty:
+    """The limits of the last comfortable condition before the first one that is not (by ``peak_N``, else
+    protocol order); see the module docstring."""
+    ordered = summary.sort_values("peak_N", kind="stable") if summary["peak_N"].notna().all() else summary
+    chosen = None
+    for r in ordered.itertuples():
+        if not r.comfortable:
+            break
+        chosen = r
+    if chosen is None:
         fr = ", ".join(f"{r.condition}: {r.fraction_comfortable:.2f}" for r in summary.itertuples())
         raise UserError(
-            f"{source}: no condition meets the rule (>= {rule['min_fraction']:g} of ratings <= {rule['max_rating']});"
-            f" fractions {fr}"
+            f"{source}: the lowest condition already fails the rule (>= {rule['min_fraction']:g} of ratings <= "
+            f"{rule['max_rating']}); fractions {fr}"
         )
-    chosen = ok.sort_values("peak_N", kind="stable").iloc[-1] if ok["peak_N"].notna().all() else ok.iloc[-1]
-    limits = {LIMIT_KEYS[m]: float(chosen[LIMIT_KEYS[m]]) for m in METRICS}
+    limits = {LIMIT_KEYS[m]: float(getattr(chosen, LIMIT_KEYS[m])) for m in METRICS}
     bad = [k for k, v in limits.items() if not (math.isfinite(v) and v > 0)]
     if bad:
-        raise UserError(f"{source}: condition {chosen['condition']}: {', '.join(bad)} not positive/finite")
-    return {"condition": str(chosen["condition"]), **limits}
+        raise UserError(f"{source}: condition {chosen.condition}: {', '.join(bad)} not positive/finite")
+    return {"condition": str(chosen.condition), **limits}
 
 
 # ------------------------------------------------------------------------------------------------ Fig. 8 data
@@ -232,22 +304,13 @@ def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
     participants, ddof 1)."""
     frames = []
     for c in study.condition_ids:
-        traces = []
-        for s in study.sessions:
-            stem = find_trace(Path(s["path"]), c)
-            if stem is not None:
-                tr = read_timeseries(stem)
-                if len(tr) >= 2:
-                    traces.append(tr)
-        if not traces:
+        avg = average_traces(study, c, ("fx", "fy"), dt_s)
+        if not avg:
             continue
-        t_end = min(float(tr["t"].iloc[-1]) for tr in traces)
-        grid = np.arange(0.0, t_end + 1e-12, dt_s)
-        out = {"condition": c, "t": grid, "n": len(traces)}
+        out = {"condition": c, "t": avg["t"], "n": avg["n"]}
         for ax in ("x", "y"):
-            stack = np.vstack([np.interp(grid, tr["t"].to_numpy(), tr[f"f{ax}"].to_numpy()) for tr in traces])
-            out[f"f{ax}_mean"] = stack.mean(axis=0)
-            out[f"f{ax}_sd"] = stack.std(axis=0, ddof=1) if len(traces) > 1 else np.zeros_like(grid)
+            out[f"f{ax}_mean"] = avg[f"f{ax}"]
+            out[f"f{ax}_sd"] = avg[f"f{ax}_sd"]
         frames.append(pd.DataFrame(out))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
@@ -322,63 +385,3 @@ def constraints_document(result: dict[str, Any]) -> dict[str, Any]:
             },
         }
     )
-
-
-def write_constraints(path: str | Path, doc: dict[str, Any]) -> Path:
-    """Write the constraint file; never replaces an existing file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = "# phri identify: Experiment 1 limits (force N, velocity m/s, acceleration m/s^2)\n" + yaml.safe_dump(
-        doc, sort_keys=False, default_flow_style=None, width=120
-    )
-    try:
-        with open(path, "x", encoding="utf-8") as fh:
-            fh.write(text)
-    except FileExistsError:
-        raise UserError(f"{path}: already exists; refusing to overwrite (choose another --out)") from None
-    return path
-
-
-def load_constraints(path: str | Path) -> dict[str, Any]:
-    """Read and validate a ``phri-constraints/1`` file; UserError names the file and the field."""
-    path = Path(path)
-    text, doc = read_yaml(path, "constraints file")
-    assert isinstance(doc, dict)
-
-    def line(key: str) -> int:
-        for i, ln in enumerate(text.splitlines(), 1):
-            if ln.startswith(f"{key}:"):
-                return i
-        return 1
-
-    if doc.get("format") != FORMAT:
-        raise UserError(f"{path}:{line('format')}: format: expected {FORMAT}, got {doc.get('format')!r}")
-    required = ("force_N", "velocity_mps", "acceleration_mps2", "rule", "per_condition", "provenance")
-    for key in required:
-        if key not in doc:
-            raise UserError(f"{path}:1: {key}: missing")
-    unknown = sorted(set(doc) - {"format", "warnings", *required})  # warnings: plausibility, optional
-    if unknown:
-        raise UserError(f"{path}:{line(unknown[0])}: {unknown[0]}: unknown key")
-    for key in ("force_N", "velocity_mps", "acceleration_mps2"):
-        v = doc[key]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-            raise UserError(f"{path}:{line(key)}: {key}: must be a positive number, got {v!r}")
-        doc[key] = float(v)
-    if not isinstance(doc["rule"], dict):
-        raise UserError(f"{path}:{line('rule')}: rule: expected a mapping")
-    rule = {k: v for k, v in doc["rule"].items() if k != "chosen_condition"}
-    validate_rule(rule, f"{path}:{line('rule')}: rule")
-    if not isinstance(doc["per_condition"], list):
-        raise UserError(f"{path}:{line('per_condition')}: per_condition: expected a list")
-    prov = doc["provenance"]
-    if not isinstance(prov, dict):
-        raise UserError(f"{path}:{line('provenance')}: provenance: expected a mapping")
-    for key in ("sessions", "software_version", "created", "pilot"):
-        if key not in prov:
-            raise UserError(f"{path}:{line('provenance')}: provenance.{key}: missing")
-    if not isinstance(prov["sessions"], list):
-        raise UserError(f"{path}:{line('provenance')}: provenance.sessions: expected a list")
-    if not isinstance(prov["pilot"], bool):
-        raise UserError(f"{path}:{line('provenance')}: provenance.pilot: expected true/false")
-    return doc

@@ -44,6 +44,13 @@ def write_session(
     value-text)``, empty text = skipped) and ``cond-NN_<id>`` traces (``(n, len(TRACE_COLUMNS))`` arrays)."""
     d = root / f"sub-{participant}" / experiment
     d.mkdir(parents=True)
+    conditions = [dict(c) for c in conditions]
+    for c in conditions:  # as experiment.storage writes them: the traced conditions completed in attempt 1
+        if traces and str(c["id"]) in traces:
+            stem = f"cond-{order.index(str(c['id'])) + 1:02d}_{c['id']}"
+            c.update(
+                status="completed", completed_attempt=1, attempts=[{"attempt": 1, "stem": stem, "status": "completed"}]
+            )
     session = {
         "participant": participant,
         "experiment": experiment,
@@ -163,6 +170,8 @@ def exp1_tree(root: Path, n: int = 14, pilot: bool = False, duration_s: float = 
             )
             truth[(p, c)] = {
                 "force_x_N": max(f_pos, f_neg),
+                "force_x_pos_N": f_pos,
+                "force_x_neg_N": f_neg,
                 "force_y_N": fy_amp,
                 "velocity_x_mps": v_amp,
                 "acceleration_x_mps2": np.pi * v_amp,

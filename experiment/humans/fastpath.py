@@ -34,7 +34,7 @@ API (stable; ``phri population`` and ``phri power`` build on it):
   condition, columns ``participant, condition, position`` + one per questionnaire item (on the item's own
   orientation, NaN = missing), ``condition`` an ordered Categorical in protocol order, rows sorted by
   participant then condition -- the ``ratings`` frame of :class:`analysis.load.Study`. ``position`` is the
-  condition's place in the participant's order under the protocol's order policy (``draw(protocol, id)``); a
+  condition's place in the participant's order under the protocol's order policy (``draw_order(protocol, id)``); a
   stop rule of the protocol (Exp 1 "too high") leaves the later conditions unanswered, as in a session.
   Missing answers as the population's :class:`~experiment.humans.responses.ResponseConfig` (or the protocol's
   ``simulated_participant`` block) models them.
@@ -96,6 +96,8 @@ MOTOR_PARAMETERS = {
         "correction_kd_Ns_per_m",
         "strength_N",
         "force_noise_N",
+        "catch_gain",
+        "catch_duration_s",
     ),
     "exp2": (
         "reaction_delay_s",
@@ -177,16 +179,12 @@ def closed_loop_participant(
 ) -> dict[str, Any]:
     """Run one simulated participant's whole session in virtual time, as ``phri pilot`` does; return what the
     response model needs (see the module docstring). Picklable inputs and output: usable as a Dask task."""
+    from experiment.humans.participant import simulated
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import (
-        SessionRunner,
-        Signals,
-        VirtualExecutor,
-        chain_config,
-        device_settings,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     proto = load_with_overrides(protocol_path, overrides)
@@ -315,14 +313,14 @@ def build_cache(
         if progress is not None:
             progress(f"fast path: {len(todo)} closed-loop participant(s) to run for cache {key[:12]}")
         k = len(todo)
-        for row in map_fn(closed_loop_participant, [str(protocol_path)] * k, [overrides] * k, [seed] * k, todo):
-            cache.rows[row["participant"]] = row
-        cache.rows = dict(sorted(cache.rows.items()))
         path = cache_path(folder, key, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps(cache.to_json(), indent=1), encoding="utf-8")
-        os.replace(tmp, path)
+        for row in map_fn(closed_loop_participant, [str(protocol_path)] * k, [overrides] * k, [seed] * k, todo):
+            cache.rows[row["participant"]] = row
+            cache.rows = dict(sorted(cache.rows.items()))
+            tmp = path.with_suffix(f".tmp{os.getpid()}")  # written after every participant: an interrupted build
+            tmp.write_text(json.dumps(cache.to_json(), indent=1), encoding="utf-8")  # keeps what it ran
+            os.replace(tmp, path)
     if not cache.usable:
         raise UserError(f"fast path: no completed closed-loop participant in cache {key[:12]}")
     return cache
@@ -344,7 +342,7 @@ def simulate_ratings(
     from experiment.humans.population import participant_rng
     from experiment.humans.responses import simulated_participant
     from experiment.protocol.instruments import load_instrument
-    from experiment.protocol.ordering import draw
+    from experiment.protocol.ordering import draw_order
 
     proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)
     exp = proto.experiment
@@ -363,7 +361,7 @@ def simulate_ratings(
         part, cfg = simulated_participant(
             proto.simulated_participant, seed, pid, where=proto.path, population=population
         )
-        order = draw(proto, pid).order
+        order = draw_order(proto, pid)  # only the order: draw() costs ~10x the rest
         stopped = False
         for pos, cid in enumerate(order, 1):
             rec: dict[str, Any] = {"participant": pid, "condition": cid, "position": pos}

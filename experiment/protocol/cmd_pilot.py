@@ -60,11 +60,13 @@ def pilot_participant(
 ) -> dict[str, Any]:
     """One simulated participant's whole session into ``data`` (a Dask unit). Returns ``{participant, status,
     reason, sim_s}``; status ``not started`` when a signal stopped the serial pilot before this participant."""
+    from experiment.humans.participant import simulated as simulated_participant
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import SessionRunner, Signals, VirtualExecutor, chain_config, device_settings
-    from experiment.protocol.runner import simulated as simulated_participant
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     signals = SIGNALS if SIGNALS is not None else Signals()
@@ -111,8 +113,9 @@ def pilot_participant(
 def run(args: argparse.Namespace) -> int:
     global SIGNALS
     from experiment import parallel
+    from experiment.humans.participant import simulated
     from experiment.protocol.loader import load_protocol
-    from experiment.protocol.runner import Signals
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     if not 1 <= args.participants <= 9999:
@@ -122,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     parallel.check_jobs(args.jobs, args.scheduler)
     proto = load_protocol(args.protocol)
     pids = participant_ids(args.participants)
+    simulated(proto, args.seed, pids[0])  # simulated_participant is validated before the tree is touched
     tree = StudyTree(args.data, pilot=True)  # dataset.json and participants.tsv: created here, by one writer
     for pid in pids:  # refuse before writing anything
         d = tree.session_dir(pid, proto.experiment)
@@ -130,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     serial = args.jobs == 1 and args.scheduler is None
     if not serial:
         for pid in pids:  # listed here, in id order, so that no two units append to participants.tsv
-            tree.add_participant(pid)
+            tree.add_participant(pid, "simulated")  # a pilot participant is simulated (handle and answers)
     units = [
         (str(Path(args.protocol).resolve()), proto.sha256, str(tree.root), pid, args.seed, not args.no_traces)
         for pid in pids

@@ -63,6 +63,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--age", type=int, metavar="YEARS", help="demographics, first session only (optional)")
     parser.add_argument("--sex", choices=SEXES, help="demographics, first session only (optional)")
     parser.add_argument("--handedness", choices=HANDEDNESS, help="demographics, first session only (optional)")
+    can = parser.add_argument_group(
+        "CAN adapter (--device can; unset values come from CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, then can.conf)"
+    )
+    can.add_argument("--can-interface", metavar="NAME", help="python-can interface: socketcan, pcan, kvaser, ...")
+    can.add_argument("--can-channel", metavar="CH", help="adapter channel: can0, PCAN_USBBUS1, 0, ...")
+    can.add_argument("--can-bitrate", type=int, metavar="BIT/S", help="bit rate, e.g. 1000000")
+    can.add_argument("--can-config", type=Path, metavar="FILE", help="python-can config file instead of ~/can.conf")
+
+
+def can_given_set(given: dict) -> dict:
+    """The ``--can-*`` options that were given."""
+    return {k: v for k, v in given.items() if v is not None}
 
 
 SEXES = ("female", "male", "diverse")
@@ -121,17 +133,17 @@ def display_config(protocol, lab_path: Path | None, cli: dict) -> tuple[dict, di
     return cfg.model_dump(), {"settings": {**eff, "resolution": list(eff["resolution"])}, "source": src}
 
 
-def sim_supervisor(backend: str) -> dict:
+def sim_supervisor(backend: str, emulated: bool = False) -> dict:
     """Supervisor overrides from ``PHRI_SIM_SUPERVISOR`` (a JSON mapping of SupervisorConfig fields, e.g.
-    ``{"max_overruns": 100000, "max_stall_s": 5}`` for CI on an overloaded machine); honoured with the sim
-    device only, refused with a real device."""
+    ``{"max_overruns": 100000, "max_stall_s": 5}`` for CI on an overloaded machine); honoured with simulated
+    devices only (the sim device, or ``can`` on an emulated interface), refused with a real device."""
     import json
 
     text = os.environ.get("PHRI_SIM_SUPERVISOR", "").strip()
     if not text:
         return {}
-    if backend != "sim":
-        raise UserError("PHRI_SIM_SUPERVISOR: only honoured with the sim device; unset it for --device can")
+    if backend != "sim" and not emulated:
+        raise UserError("PHRI_SIM_SUPERVISOR: only honoured with a simulated device; unset it for a real CAN device")
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -145,20 +157,14 @@ def sim_supervisor(backend: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiment.humans.participant import simulated
+    from experiment.protocol.answers_file import ScriptedAnswers
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import RTExecutor, device_settings
     from experiment.protocol.loader import load_protocol
     from experiment.protocol.ordering import Draws, draw
-    from experiment.protocol.runner import (
-        Interrupted,
-        RTExecutor,
-        ScriptedAnswers,
-        SessionRunner,
-        Signals,
-        chain_config,
-        device_settings,
-        runsheet_text,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config, runsheet_text
+    from experiment.protocol.signals import Interrupted, Signals
     from experiment.rt.process import RTConfig
     from experiment.storage.ids import validate_participant_id
     from experiment.storage.session import Session, StudyTree
@@ -171,18 +177,37 @@ def run(args: argparse.Namespace) -> int:
         )
     pid = validate_participant_id(args.participant, where="--participant")
     scripted = ScriptedAnswers(args.answers) if args.answers is not None else None
-    tree = StudyTree(args.data, pilot=False)
-    sdir = tree.session_dir(pid, proto.experiment)
-    if sdir.exists() and not args.resume:
-        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
-    if args.resume and not sdir.exists():
-        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
+    backend = args.device or proto.device.backend
+    can_given = {"interface": args.can_interface, "channel": args.can_channel, "bitrate": args.can_bitrate}
+    if backend != "can" and (any(v is not None for v in can_given.values()) or args.can_config is not None):
+        raise UserError("--can-interface/--can-channel/--can-bitrate/--can-config: only with --device can")
+    if backend == "can":  # a real adapter that cannot be opened: one line, exit 2, before anything is written
+        from experiment.devices.can_device import EMULATED_INTERFACES, open_bus, resolve_bus_config
+
+        kw = resolve_bus_config({**proto.device.can.given(), **can_given_set(can_given)}, args.can_config)
+        if kw["interface"] not in EMULATED_INTERFACES:
+            open_bus(kw).shutdown()
+        elif kw["interface"] == "udp_multicast":  # the emulated device's own process needs a private namespace
+            from experiment.devices.netns import NetnsUnavailable, available
+
+            why = available()
+            if why is not None:
+                raise NetnsUnavailable(why)
     from experiment.protocol.runner import participant_kind
     from experiment.ui.lab_config import default_lab_config_path, parse_resolution, parse_screen
 
     sim_handle = args.simulate_handle or args.simulate_participant
     sim_answers = args.simulate_answers or args.simulate_participant
     kind = participant_kind(sim_handle, sim_answers or scripted is not None)
+    if sim_handle or sim_answers:
+        simulated(proto, proto.seed, pid)  # simulated_participant validated before the tree is touched
+    # only now is the study tree touched (created on a first start; a resume needs an existing one)
+    tree = StudyTree(args.data, pilot=False, create=not args.resume)
+    sdir = tree.session_dir(pid, proto.experiment)
+    if sdir.exists() and not args.resume:
+        raise UserError(f"{sdir}: session exists; refusing to overwrite (use --resume to continue it)")
+    if args.resume and not sdir.exists():
+        raise UserError(f"{sdir}: no session to resume (start it without --resume)")
     if args.resume:
         stored = Session.open(tree, pid, proto.experiment)
         if stored.meta.get("participant_kind", "person") != kind:  # refused before anything is written
@@ -194,12 +219,13 @@ def run(args: argparse.Namespace) -> int:
         draws = Draws.from_dict(stored.draws)
     else:
         draws = draw(proto, pid)
-    backend = args.device or proto.device.backend
+    dev = device_settings(proto, backend, draws.conditions[0], can_given=can_given, can_config=args.can_config)
+    emulated = dev["emulator"] is not None
     sim = None
-    if sim_handle and backend == "can" and proto.device.can.interface != "virtual":
+    if sim_handle and backend == "can" and not emulated:
         raise UserError(
-            f"--simulate-handle: needs the sim device or the virtual CAN bus "
-            f"({args.protocol}: device.can.interface is {proto.device.can.interface!r})"
+            f"--simulate-handle: needs the sim device or an emulated CAN device (interface virtual or "
+            f"udp_multicast; resolved: {dev['device_kw'].get('interface')!r})"
         )
     if sim_handle or sim_answers:
         sim = simulated(proto, proto.seed, pid)
@@ -212,14 +238,13 @@ def run(args: argparse.Namespace) -> int:
     if lab_path is not None and not Path(lab_path).is_file():
         raise UserError(f"{lab_path}: lab config not found")
     disp_cfg, disp_src = display_config(proto, lab_path, cli_display)
-    dev = device_settings(proto, backend, draws.conditions[0])
     realtime = os.environ.get("PHRI_RT_REALTIME", "1") not in ("0", "false", "no")
     cfg = RTConfig(
         device=dev["device"],
         device_kw=dev["device_kw"],
         emulator=dev["emulator"],
         chain=chain_config(proto, draws.order[0]),
-        supervisor=sim_supervisor(backend),
+        supervisor=sim_supervisor(backend, emulated),
         realtime=realtime,
     )
     console = Console()

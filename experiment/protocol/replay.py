@@ -6,7 +6,9 @@ recorder as a run, in virtual time, for exactly as many ticks as were recorded. 
 condition's MPC limits and the task (Exp 1 pulses replace u_safe) come from the trace's column dictionary, which
 ``phri run`` / ``phri pilot`` fill. ``--set`` changes them: ``controller.<path>=VALUE`` (e.g.
 ``controller.mpc.lam=0.7``; ``controller.lambda`` is an alias of ``controller.mpc.lam``) or ``limits.<name>=VALUE``
-(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML.
+(``force_N``, ``velocity_mps``, ``acceleration_mps2``); VALUE is read as YAML. ``--grid KEY=V1,V2,...``
+(repeatable) sweeps instead: one replay per combination, as Dask tasks (``--jobs``, ``--scheduler``), written by
+:mod:`experiment.protocol.replay_grid` (``grid.csv``: one row per grid point).
 
 Writes, into ``--out`` (never replacing a file): the replayed trace per condition (same format, same name as the
 recording) and ``comparison.csv`` / ``comparison.json`` (per condition and metric: recorded, replayed, difference:
@@ -27,6 +29,7 @@ from typing import Any
 import yaml
 
 from experiment.errors import UserError
+from experiment.tasks.base import Task
 
 METRICS = (
     "peak_force_N",
@@ -49,6 +52,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder (replayed traces, comparison)")
+    parser.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="sweep: one replay per combination of the values (repeatable; e.g. controller.mpc.lam=0.3,0.5,0.7)",
+    )
+    from experiment import parallel
+
+    parallel.add_arguments(parser, "grid points")
 
 
 def parse_sets(items: list[str]) -> list[tuple[tuple[str, ...], Any]]:
@@ -90,6 +103,27 @@ def apply_sets(controller: dict[str, Any], limits: dict[str, Any], sets: list[tu
         d[path[-1]] = value
 
 
+def check_ranges(controller: dict[str, Any], limits: dict[str, Any], set_text: list[str]) -> None:
+    """The protocol's plausibility ranges (experiment.protocol.schema), applied to the changed controller and
+    limits exactly as ``phri check`` applies them to a protocol; UserError naming the first field outside."""
+    from experiment.protocol.schema import DEVICE_MAX_FORCE_N, Constraints, controller_range_problems
+    from experiment.protocol.yamlpos import format_loc
+
+    for loc, msg in controller_range_problems(controller):
+        raise UserError(f"--set {' '.join(set_text) or '(none)'}: controller rejected: {format_loc(loc)}: {msg}")
+    fields = Constraints.model_fields
+    for key, v in limits.items():
+        if v is None:
+            continue
+        bound = {"force_N": DEVICE_MAX_FORCE_N, "position_m": 0.15}.get(key)
+        if key in fields:
+            meta = [m for m in fields[key].metadata if hasattr(m, "le")]
+            bound = meta[0].le if meta else bound
+        if bound is not None and not (math.isfinite(float(v)) and 0 < float(v) <= bound):
+            where = f"--set {' '.join(set_text) or '(none)'}"
+            raise UserError(f"{where}: limits rejected: limits.{key}: {v!r} is outside (0, {bound:g}]")
+
+
 def find_traces(source: Path) -> list[Path]:
     """Trace stems to replay: one trace, or every completed condition of a session folder (run order)."""
     if source.is_dir():
@@ -115,12 +149,12 @@ def find_traces(source: Path) -> list[Path]:
     return [stem]
 
 
-class _Endless:
+class Endless(Task):
     """Wraps a task so that it never ends the run (the replay runs exactly the recorded number of ticks)."""
 
-    def __init__(self, task: Any) -> None:
+    def __init__(self, task: Task) -> None:
+        super().__init__()
         self.task = task
-        self.done = False
 
     def reset(self, t0: float) -> None:
         self.task.reset(t0)
@@ -149,6 +183,7 @@ def configure(
         )
     controller, limits = copy.deepcopy(meta["controller"]), dict(meta["limits"])
     apply_sets(controller, limits, sets)
+    check_ranges(controller, limits, set_text)
     try:
         chain = ControlChain(ChainConfig.from_dict(controller), dt=1.0 / float(meta.get("rate_hz", 1000.0)))
         chain.set_limits(**limits)
@@ -164,9 +199,8 @@ def replay_trace(
     from experiment.devices import open_device
     from experiment.protocol.summary import json_safe, summarize_trace
     from experiment.rt.clock import VirtualClock
-    from experiment.rt.loop import LoopCore, run
     from experiment.rt.recorder import Recorder
-    from experiment.rt.supervisor import Supervisor
+    from experiment.rt.rig import ConditionSpec, Rig, RigConfig
     from experiment.storage.timeseries import read_timeseries, read_timeseries_meta
     from experiment.tasks.base import make_task
 
@@ -177,13 +211,11 @@ def replay_trace(
         raise UserError(f"{stem.with_suffix('.f64')}: no rows to replay")
     controller, limits, chain = configure(stem, sets, set_text)
     period = 1.0 / float(meta.get("rate_hz", 1000.0))
-    dev = open_device("replay", trace=df)
-    for i, (pc, vc) in enumerate((("px", "vx"), ("py", "vy"))):  # start where the recording started
-        dev.sim.axes[i].p, dev.sim.axes[i].v = float(df[pc].iloc[0]), float(df[vc].iloc[0])
-    core = LoopCore(dev, chain, Supervisor(dev.spec), None, period)
+    dev = open_device("replay", trace=df, start_recorded=True)  # the handle starts where the recording started
+    rig = Rig(RigConfig(device="replay", period_s=period), device=dev, chain=chain)
     task = None
     if meta.get("task") and isinstance(meta.get("task_params"), dict):
-        task = _Endless(make_task(meta["task"], meta["task_params"], where=str(where)))
+        task = Endless(make_task(meta["task"], meta["task_params"], where=str(where)))
     new_meta = {
         **{k: v for k, v in meta.items() if k not in ("format", "dtype", "rate_hz", "columns")},
         "replay_of": str(stem),
@@ -192,10 +224,10 @@ def replay_trace(
         "limits": limits,
     }
     rec = Recorder(out_stem, new_meta, rate_hz=1.0 / period)
-    # as in a run, the controller is reset at the handle's position (LoopCore resets the admittance at its last
-    # sample; in a session that is where the previous condition left the handle)
-    core._sample = dev.read()
-    core.start_condition(task, rec, int(meta.get("condition_index", -1) or -1), limits, meta.get("envelope_N"))
+    # as in a run, the controller is reset at the handle's position (the loop resets the admittance at its last
+    # sample; in a session that is where the previous condition left the handle): sync reads it first
+    index = int(meta.get("condition_index", -1) or -1)
+    rig.start(ConditionSpec(condition=index, limits=limits, envelope_N=meta.get("envelope_N"), task=task), rec, True)
     events: list = []
 
     def poll() -> bool:
@@ -203,10 +235,10 @@ def replay_trace(
             events.extend(task.drain_events())
         return False
 
-    run(core, VirtualClock(period), max_ticks=len(df), poll=poll, poll_every=100)
+    rig.run(VirtualClock(period), max_ticks=len(df), poll=poll, poll_every=100)
     if task is not None:
         events.extend(task.drain_events())
-    timing = core.end_condition()
+    timing = rig.stop(0)
     dev.close()
     rec_sum = summarize_trace(df, (), meta["limits"].get("force_N"), meta["limits"].get("velocity_mps"))
     new_sum = summarize_trace(read_timeseries(out_stem), events, limits.get("force_N"), limits.get("velocity_mps"))
@@ -214,7 +246,7 @@ def replay_trace(
     return json_safe(rec_sum), json_safe(new_sum), info
 
 
-def _session_summary(stem: Path) -> dict[str, Any]:
+def session_summary(stem: Path) -> dict[str, Any]:
     """hits/misses of the recorded attempt from session.json next to the trace (if there is one)."""
     sj = stem.parent / "session.json"
     try:
@@ -235,6 +267,10 @@ def _fmt(v: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.grid:
+        from experiment.protocol.replay_grid import run_grid
+
+        return run_grid(args)
     sets = parse_sets(args.set)
     stems = find_traces(args.source)
     out: Path = args.out
@@ -251,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
     rows, conds = [], []
     for stem in stems:
         rec, new, info = replay_trace(stem, out / stem.name, sets, args.set)
-        recorded_events = _session_summary(stem)
+        recorded_events = session_summary(stem)
         for k in ("hits", "misses"):
             rec[k] = recorded_events.get(k, rec.get(k))
         conds.append({"trace": str(stem), "replayed": str(out / stem.name), "recorded": rec, "replay": new, **info})
