@@ -1,4 +1,5 @@
-"""The fault matrix of issue 7, run for real: CAN backend + firmware emulator on python-can's virtual bus, the
+"""The fault matrix of issue 7, run for real: CAN backend + firmware emulator (lockstep rows: python-can's virtual
+bus; real-time and process rows: its own process on udp_multicast in a private network namespace), the
 experiments' controller chain, the supervisor, the recorder, and the spawned RT process for the process rows.
 
 Each row must bring the command to zero in the detecting tick and the force the emulated motor applies to zero
