@@ -19,7 +19,7 @@ Population file (YAML, ``format: phri-population/1``), every key but ``format`` 
     parameters:                  # response-model parameters fixed for every participant (units in the names)
       comfort_noise: 12.0
 
-Motor parameters (what the closed loop depends on, :data:`experiment.humans.fastpath.MOTOR_PARAMETERS`) cannot be
+Motor parameters (what a closed loop depends on, :data:`experiment.humans.fastpath.MOTOR_PARAMETERS`) cannot be
 set there: the cached closed-loop experiences were run with the population's own motor draws.
 """
 
@@ -89,7 +89,7 @@ def load_population(name_or_file: str) -> Population:
             where = f"{path}: {section}.{key}"
             if key not in allowed:
                 raise UserError(f"{where}: unknown (one of {', '.join(allowed)})")
-            if section == "parameters" and key in MOTOR_PARAMETERS:
+            if section == "parameters" and any(key in names for names in MOTOR_PARAMETERS.values()):
                 raise UserError(f"{where}: a motor parameter (the closed-loop cache fixes those)")
             if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
                 raise UserError(f"{where}: must be a finite number, got {val!r}")
