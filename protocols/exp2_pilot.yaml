@@ -18,7 +18,8 @@ pilot: true
 device:
   backend: sim
   sim: {force_noise_N: 0.05, pos_noise_m: 1.0e-6, vel_noise_mps: 1.0e-4, seed_offset: 0}
-  can: {interface: socketcan, channel: can0, bitrate: 1000000}
+  # the CAN adapter is lab configuration, not protocol: CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE, can.conf or
+  # `phri run --can-interface ...` (docs/can-bus.md); a `can:` block here would override them (and enter the hash)
 
 # GPC-MPC of Sec. III with the model of Eq. (4)-(5) (Table I's M, D, K, N, Nc, Nm, lambda), solved every 10 ms
 # on a model discretised at the MPC period (the paper: 1 ms; at 1 ms Table I's N = 30 spans only 30 ms, see
@@ -28,6 +29,9 @@ device:
 controller:
   mpc: {dt: 0.01, N: 30, Nc: 20, Nm: 2, lam: 0.3, q: 10000.0, du_min: -20.0, du_max: 20.0, y_min: -0.1, y_max: 0.1}
   admittance: {enabled: true}
+  # the peak-force bound per axis (|u_x|, |u_y| <= F; the felt force can reach sqrt(2) F diagonally), as the
+  # identified limit is per axis; `force_bound: norm` bounds |u| <= F instead (docs/controller.md)
+  force_bound: axis
 
 # The identified limits of Experiment 1 (Sec. V.B): 12.5 N, 0.6 m/s, 0.3 m/s^2.
 # To use your own Exp 1 results replace this block by `constraints_file: ../data/identify/constraints.json`.

@@ -1,4 +1,5 @@
-"""The fault matrix of issue 7, run for real: CAN backend + firmware emulator on python-can's virtual bus, the
+"""The fault matrix of issue 7, run for real: CAN backend + firmware emulator (lockstep rows: python-can's virtual
+bus; real-time and process rows: its own process on udp_multicast in a private network namespace), the
 experiments' controller chain, the supervisor, the recorder, and the spawned RT process for the process rows.
 
 Each row must bring the command to zero in the detecting tick and the force the emulated motor applies to zero
@@ -15,8 +16,6 @@ import json
 import numpy as np
 import pytest
 
-from experiment.bench import faults
-from experiment.bench.faults import ROW_KEYS, WATCHDOG_PERIODS, format_matrix, run_matrix
 from experiment.control.chain import ChainConfig, ControlChain
 from experiment.devices.base import DeviceSpec, Sample, Status
 from experiment.devices.sim import SimDevice
@@ -24,6 +23,8 @@ from experiment.errors import UserError
 from experiment.rt.loop import LoopCore
 from experiment.rt.recorder import COL, Recorder
 from experiment.rt.supervisor import Fault, Supervisor, SupervisorConfig
+from harness import faults
+from harness.faults import ROW_KEYS, WATCHDOG_PERIODS, format_matrix, run_matrix
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +161,7 @@ def test_persistent_solver_failure_faults_despite_the_hold_ticks():
     for k in range(200):
         core.tick(k * 1e-3, k)
     for g in chain.gpc:
-        g._osqp.update_settings(max_iter=1)
+        g.update_solver_settings(max_iter=1)
     for k in range(200, 400):
         core.tick(k * 1e-3, k)
     a = rec.array()

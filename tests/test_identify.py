@@ -10,18 +10,10 @@ import pytest
 import yaml
 from analysis_fixtures import exp1_trace, exp1_tree
 
-from analysis.identify import (
-    DEFAULT_RULE,
-    acceleration,
-    choose_limits,
-    constraints_document,
-    identify,
-    load_constraints,
-    parse_rule,
-    write_constraints,
-)
+from analysis.identify import acceleration, choose_limits, constraints_document, identify, parse_rule
 from experiment.cli import main
 from experiment.errors import UserError
+from experiment.protocol.constraints import DEFAULT_RULE, load_constraints, write_constraints
 
 
 @pytest.fixture(scope="module")
@@ -122,8 +114,10 @@ def test_constraint_file_round_trip_and_no_overwrite(result: dict, tmp_path: Pat
         "acceleration_mps2",
         "rule",
         "per_condition",
+        "warnings",
         "provenance",
     ]
+    assert raw["warnings"] == []  # plausibility warnings (none without --previous and near the paper's limits)
     assert doc["force_N"] == pytest.approx(result["limits"]["force_N"])
     assert doc["rule"]["chosen_condition"] == "1" and len(doc["per_condition"]) == 3
     prov = doc["provenance"]

@@ -18,7 +18,7 @@ from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.storage.ids import participant_number, validate_participant_id
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
 from experiment.storage.timeseries import TimeseriesWriter, read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,10 +72,7 @@ def test_layout_matches_data_layout(tmp_path: Path) -> None:
     d = tmp_path / "data" / "sub-P03" / "exp2"
     ds = json.loads((tmp_path / "data" / "dataset.json").read_text())
     assert ds["format"] == "phri-data/1" and ds["pilot"] is False
-    assert (
-        read_tsv(tmp_path / "data" / "participants.tsv", ("participant_id", "pilot", "created"))[0]["participant_id"]
-        == "P03"
-    )
+    assert read_tsv(tmp_path / "data" / "participants.tsv", PARTICIPANT_COLUMNS)[0]["participant_id"] == "P03"
     cid = s.order[0]
     stem = s.start_condition(cid)
     assert stem == d / f"cond-01_{cid}" and s.trace_stem(1, cid) == stem
@@ -310,14 +307,16 @@ S.Session.create(S.StudyTree({str(root)!r}, pilot=False), "P03", "exp2", P.text,
 
 def test_a_start_killed_before_session_json_is_started_again_and_says_so(tmp_path: Path) -> None:
     d = _killed_start(tmp_path)
-    assert sorted(p.name for p in d.iterdir()) == [".lock", "events.tsv", "ratings.tsv"]
+    assert sorted(p.name for p in d.iterdir()) == [".lock", ".reserve", "events.tsv", "ratings.tsv"]
     tree = StudyTree(tmp_path, pilot=False)
     with pytest.raises(UserError, match=r"session\.json: missing -- the session's start was interrupted"):
         Session.resume(tree, "P03", "exp2")
     s = _create(tree)
     ev = read_tsv(d / "events.tsv", EVENT_COLUMNS)
     assert [e["type"] for e in ev] == ["session_start", "start_recovered"]
-    assert json.loads(ev[1]["details"]) == {"left_by_an_interrupted_start": [".lock", "events.tsv", "ratings.tsv"]}
+    assert json.loads(ev[1]["details"]) == {
+        "left_by_an_interrupted_start": [".lock", ".reserve", "events.tsv", "ratings.tsv"]
+    }
     s.release()
     assert Session.open(tree, "P03", "exp2").status == "running"
 

@@ -34,7 +34,7 @@ API (stable; ``phri population`` and ``phri power`` build on it):
   condition, columns ``participant, condition, position`` + one per questionnaire item (on the item's own
   orientation, NaN = missing), ``condition`` an ordered Categorical in protocol order, rows sorted by
   participant then condition -- the ``ratings`` frame of :class:`analysis.load.Study`. ``position`` is the
-  condition's place in the participant's order under the protocol's order policy (``draw(protocol, id)``); a
+  condition's place in the participant's order under the protocol's order policy (``draw_order(protocol, id)``); a
   stop rule of the protocol (Exp 1 "too high") leaves the later conditions unanswered, as in a session.
   Missing answers as the population's :class:`~experiment.humans.responses.ResponseConfig` (or the protocol's
   ``simulated_participant`` block) models them.
@@ -132,8 +132,8 @@ def load_with_overrides(protocol_path: str | Path, overrides: Sequence[str] = ()
     """Load the protocol and apply ``controller.<path>=VALUE`` overrides (``phri replay --set`` syntax) to its
     controller mapping; UserError for a bad override or a controller the chain rejects."""
     from experiment.control.chain import ChainConfig
-    from experiment.protocol.cmd_replay import apply_sets, parse_sets
     from experiment.protocol.loader import load_protocol
+    from experiment.protocol.replay import apply_sets, parse_sets
 
     proto = load_protocol(protocol_path)
     sets = parse_sets(list(overrides))
@@ -179,16 +179,12 @@ def closed_loop_participant(
 ) -> dict[str, Any]:
     """Run one simulated participant's whole session in virtual time, as ``phri pilot`` does; return what the
     response model needs (see the module docstring). Picklable inputs and output: usable as a Dask task."""
+    from experiment.humans.participant import simulated
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import (
-        SessionRunner,
-        Signals,
-        VirtualExecutor,
-        chain_config,
-        device_settings,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     proto = load_with_overrides(protocol_path, overrides)
@@ -346,7 +342,7 @@ def simulate_ratings(
     from experiment.humans.population import participant_rng
     from experiment.humans.responses import simulated_participant
     from experiment.protocol.instruments import load_instrument
-    from experiment.protocol.ordering import draw
+    from experiment.protocol.ordering import draw_order
 
     proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)
     exp = proto.experiment
@@ -365,7 +361,7 @@ def simulate_ratings(
         part, cfg = simulated_participant(
             proto.simulated_participant, seed, pid, where=proto.path, population=population
         )
-        order = draw(proto, pid).order
+        order = draw_order(proto, pid)  # only the order: draw() costs ~10x the rest
         stopped = False
         for pos, cid in enumerate(order, 1):
             rec: dict[str, Any] = {"participant": pid, "condition": cid, "position": pos}

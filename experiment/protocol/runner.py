@@ -28,429 +28,38 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import signal
-import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from experiment.errors import UserError
-from experiment.protocol.console import ESTOP_KEYS, Console
+from experiment.humans.participant import BoundTask, Participant, make_human
+from experiment.protocol.answers_file import ScriptedAnswers, answers_from_values, presentation_of
+from experiment.protocol.console import Console
+from experiment.protocol.executors import Sink
 from experiment.protocol.instruments import Instrument, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
-from experiment.protocol.runsheet import build_runsheet, format_runsheet
+from experiment.protocol.plausibility import protocol_warnings, trace_warnings
+from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
+from experiment.protocol.signals import Interrupted, Signals
 from experiment.protocol.summary import json_safe, summarize_trace
-from experiment.protocol.yamlpos import read_yaml
-from experiment.rt.process import ConditionSpec, RTError, build_task
+from experiment.rt.clock import PERIOD_S
+from experiment.rt.process import RTError
+from experiment.rt.rig import ConditionSpec
+from experiment.rt.supervisor import fault_name
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
+from experiment.ui.render import END_MESSAGE, PAUSE, READY_FOOTER, STOP_MESSAGE, WELCOME_TITLE, block_title
 
 AnyProtocol = PulsesProtocol | TargetsProtocol
 Event = tuple[float, float, str, dict[str, Any]]
-PERIOD_S = 0.001
-ANSWERS_FORMAT = "phri-answers/1"
-
-
-# ----------------------------------------------------------------------------------------------- signals
-class Interrupted(BaseException):
-    """Raised (only inside :meth:`Signals.interruptible`) when SIGINT/SIGTERM arrived."""
-
-    def __init__(self, reason: str, signum: int) -> None:
-        super().__init__(reason)
-        self.reason, self.signum = reason, signum
-
-
-class Signals:
-    """SIGINT/SIGTERM handlers: remember the first signal; raise :class:`Interrupted` only where waiting is
-    safe to abandon (input, breaks), so no session write is ever cut in half."""
-
-    def __init__(self) -> None:
-        self.reason: str | None = None
-        self.signum = 0
-        self._raise = 0
-        self._old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self.reason is None:
-            self.reason, self.signum = f"received {signal.Signals(signum).name}", signum
-        if self._raise:
-            raise Interrupted(self.reason, self.signum)
-
-    def install(self) -> Signals:
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def restore(self) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-        self._old.clear()
-
-    def check(self) -> None:
-        if self.reason is not None:
-            raise Interrupted(self.reason, self.signum)
-
-    @contextlib.contextmanager
-    def interruptible(self) -> Iterator[None]:
-        self.check()
-        self._raise += 1
-        try:
-            yield
-        finally:
-            self._raise -= 1
-
-
-# ------------------------------------------------------------------------------------------------ answers
-class ScriptedAnswers:
-    """Answers from a YAML/JSON file (``--answers``)::
-
-        format: phri-answers/1
-        default: {godspeed_v: {anxious_relaxed: 4, agitated_calm: 4, quiescent_surprised: 2},
-                  comfort_continuum: {comfort: 30}}
-        conditions:                       # per condition id, replacing the default's instruments
-          d: {comfort_continuum: {comfort: -80}}
-        participants:                     # per participant, then per condition id
-          P02: {a: {comfort_continuum: {comfort: 10}}}
-
-    A value may be null (not answered; refused for required instruments). Values are on the item's own
-    orientation and checked against the instrument.
-    """
-
-    def __init__(self, path: Path | str) -> None:
-        self.path = Path(path)
-        text, doc = read_yaml(self.path, "answers file")
-        assert isinstance(doc, dict)
-        if doc.get("format") != ANSWERS_FORMAT:
-            raise UserError(f"{self.path}: format: must be {ANSWERS_FORMAT!r}, got {doc.get('format')!r}")
-        unknown = set(doc) - {"format", "default", "conditions", "participants"}
-        if unknown:
-            raise UserError(f"{self.path}: {sorted(unknown)[0]}: unknown key")
-        self.default = self._block(doc.get("default") or {}, "default")
-        self.conditions = {str(c): self._block(b, f"conditions.{c}") for c, b in (doc.get("conditions") or {}).items()}
-        self.participants: dict[str, dict[str, dict]] = {}
-        for p, conds in (doc.get("participants") or {}).items():
-            if not isinstance(conds, dict):
-                raise UserError(f"{self.path}: participants.{p}: expected a mapping of condition ids")
-            self.participants[str(p)] = {str(c): self._block(b, f"participants.{p}.{c}") for c, b in conds.items()}
-        self.sha256 = __import__("hashlib").sha256(text.encode()).hexdigest()
-
-    def _block(self, block: Any, loc: str) -> dict[str, dict[str, float | None]]:
-        if not isinstance(block, dict):
-            raise UserError(f"{self.path}: {loc}: expected a mapping instrument -> {{item: value}}")
-        out: dict[str, dict[str, float | None]] = {}
-        for qid, items in block.items():
-            try:
-                inst = load_instrument(str(qid))
-            except UserError as exc:
-                raise UserError(f"{self.path}: {loc}.{qid}: unknown instrument ({exc})") from None
-            if not isinstance(items, dict):
-                raise UserError(f"{self.path}: {loc}.{qid}: expected a mapping item -> value")
-            ids = {i.id for i in inst.items}
-            vals: dict[str, float | None] = {}
-            for item, v in items.items():
-                where = f"{self.path}: {loc}.{qid}.{item}"
-                if item not in ids:
-                    raise UserError(f"{where}: {qid} has no item {item!r}")
-                if v is None:
-                    if inst.required:
-                        raise UserError(f"{where}: {qid} must be answered (required)")
-                    vals[item] = None
-                    continue
-                if isinstance(v, bool) or not isinstance(v, int | float) or not inst.valid(float(v)):
-                    raise UserError(f"{where}: {v!r} is not a valid answer of {qid}")
-                vals[item] = float(v)
-            out[str(qid)] = vals
-        return out
-
-    def values(self, participant: str, cid: str, inst: Instrument) -> dict[str, float | None]:
-        """The scripted answers of one administration; every item must be given somewhere."""
-        for src, name in (
-            (self.participants.get(participant, {}).get(cid, {}), f"participants.{participant}.{cid}"),
-            (self.conditions.get(cid, {}), f"conditions.{cid}"),
-            (self.default, "default"),
-        ):
-            if inst.id in src:
-                vals = src[inst.id]
-                missing = [i.id for i in inst.items if i.id not in vals]
-                if missing:
-                    raise UserError(f"{self.path}: {name}.{inst.id}: missing item(s) {', '.join(missing)}")
-                return vals
-        raise UserError(f"{self.path}: no answers for {inst.id} (condition {cid}); add it to default or conditions")
-
-
-def presentation_of(cd: ConditionDraw, qid: str, inst: Instrument) -> Presentation:
-    """The drawn presentation (item order, flipped poles) of instrument ``qid`` in condition ``cd``."""
-    for q in cd.questionnaires:
-        if q.instrument == qid:
-            ids = [i.id for i in inst.items]  # QuestionnaireDraw.flipped is in the instrument's file order
-            return Presentation(order=list(q.item_order), flipped=dict(zip(ids, q.flipped, strict=True)))
-    ids = [i.id for i in inst.items]
-    return Presentation(order=ids, flipped=dict.fromkeys(ids, False))
-
-
-def _answers_from_values(
-    inst: Instrument, pres: Presentation, values: Mapping[str, float | None], medium: str
-) -> list[Answer]:
-    out = []
-    for item in inst.items:
-        v = values.get(item.id)
-        shown = {
-            "position": pres.order.index(item.id) if item.id in pres.order else None,
-            "flipped": bool(pres.flipped.get(item.id, False)),
-            "order": list(pres.order),
-            "medium": medium,
-        }
-        out.append(Answer(inst.id, item.id, None if v is None else float(v), shown, None, []))
-    return out
-
-
-# ------------------------------------------------------------------------------------------------ tasks
-class BoundTask:
-    """Picklable task factory that binds a simulated human to the task it builds (in the RT process the
-    human is attached to the device separately; one pickle keeps both references to the same human)."""
-
-    def __init__(self, experiment: str, params: dict[str, Any], human: Any = None, where: str = "") -> None:
-        self.experiment, self.params, self.human, self.where = experiment, params, human, where
-
-    def __call__(self) -> Any:
-        task = build_task({"experiment": self.experiment, "params": self.params, "where": self.where})
-        if self.human is not None and hasattr(self.human, "bind"):
-            self.human.bind(task)
-        return task
-
-
-# -------------------------------------------------------------------------------------------- executors
-@dataclass
-class ConditionRun:
-    """What an executor reports for one condition."""
-
-    summary: dict[str, Any]  # the RT "done" summary (timing statistics, reason, fault, rows, ...)
-    onset_s: float  # session time at which the condition's t = 0 was (s)
-    events: list[Event] = field(default_factory=list)  # task events (condition time)
-    stop_cause: str | None = None  # why we stopped it (signal, e-stop key), None if it ended by itself
-
-
-class Sink:
-    """Callbacks of an executor into the runner while a condition runs."""
-
-    def __init__(self, runner: SessionRunner, cid: str) -> None:
-        self.runner, self.cid = runner, cid
-        self.onset = 0.0
-        self.events: list[Event] = []
-        self.faults: set[tuple[float, int]] = set()
-
-    def started(self, onset_s: float) -> None:
-        self.onset = onset_s
-
-    def task_events(self, events: list[Event]) -> None:
-        s = self.runner.session
-        for onset, dur, kind, details in events:
-            self.events.append((onset, dur, kind, details))
-            s.event(kind, onset_s=self.onset + onset, duration_s=dur, condition_id=self.cid, details=details)
-
-    def fault(self, t: float, code: int, name: str, cause: str) -> None:
-        if (round(t, 6), code) in self.faults:
-            return
-        self.faults.add((round(t, 6), code))
-        self.runner.session.event(
-            "fault", onset_s=self.onset + t, condition_id=self.cid, details={"code": code, "name": name, "cause": cause}
-        )
-
-    def poll(self) -> str | None:
-        """A reason to stop the condition now (signal, e-stop key) or None."""
-        return self.runner.stop_request()
-
-
-class VirtualExecutor:
-    """``phri pilot``: the same objects as the RT process (sim device, chain, supervisor, recorder, task), in
-    this process, in virtual time (no sleeping). One instance per participant, like one RT process."""
-
-    def __init__(self, device_kw: dict[str, Any], chain: dict[str, Any], progress: Callable[[float], None] | None):
-        from experiment.control.chain import ChainConfig, ControlChain
-        from experiment.devices import open_device
-        from experiment.rt.loop import LoopCore
-        from experiment.rt.supervisor import Supervisor
-
-        self.device = open_device("sim", **device_kw)
-        self.core = LoopCore(self.device, ControlChain(ChainConfig.from_dict(chain), dt=PERIOD_S), None, None, PERIOD_S)
-        self.core.sup = Supervisor(self.device.spec)
-        self.progress = progress
-        self.sim_s = 0.0  # simulated time spent in conditions (s)
-
-    def run_condition(self, spec: ConditionSpec, sink: Sink, onset_s: float) -> ConditionRun:
-        from experiment.rt.clock import VirtualClock
-        from experiment.rt.loop import run
-        from experiment.rt.recorder import Recorder
-
-        core = self.core
-        task = build_task(spec.task)
-        if spec.human is not None:
-            self.device.human = spec.human
-        rec = Recorder(Path(spec.trace), {"condition": spec.condition, "name": spec.name, **spec.meta})
-        core.on_fault = lambda code, cause, t: sink.fault(t, code, _fault_name(code), cause)
-        core.start_condition(task, rec, spec.condition, spec.limits, spec.envelope_N)
-        sink.started(onset_s)
-        clock = VirtualClock(PERIOD_S)
-        state = {"stop": None, "last": 0}
-
-        def poll() -> bool:
-            ev = task.drain_events() if task is not None else []
-            if ev:
-                sink.task_events(ev)
-            if self.progress is not None:
-                self.progress((clock.tick - state["last"]) * PERIOD_S)
-                state["last"] = clock.tick
-            if state["stop"] is not None:
-                return True  # the e-stop tick (zero force) has run
-            why = sink.poll()
-            if why is not None:
-                state["stop"] = why
-                core.estop(why)
-            return False
-
-        try:
-            reason = run(core, clock, duration_s=spec.duration_s, poll=poll, poll_every=100)
-        finally:
-            if task is not None:
-                ev = task.drain_events()
-                if ev:
-                    sink.task_events(ev)
-            summary = core.end_condition(clock.skipped)
-        if self.progress is not None:
-            self.progress((clock.tick - state["last"]) * PERIOD_S)
-        summary["reason"] = "stopped" if state["stop"] else reason
-        summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
-        self.sim_s += summary["ticks"] * PERIOD_S
-        return ConditionRun(summary, onset_s, sink.events, state["stop"])
-
-    def close(self) -> None:
-        self.device.close()
-
-
-def _fault_name(code: int) -> str:
-    from experiment.rt.supervisor import Fault
-
-    try:
-        return Fault(code).name
-    except ValueError:
-        return str(code)
-
-
-class RTExecutor:
-    """``phri run``: the RT process (experiment.rt.process) runs each condition; this side relays its
-    messages into the session, draws the status line and turns a signal or the e-stop key into an e-stop."""
-
-    def __init__(self, config: Any, console: Console, display: Any = None) -> None:
-        from experiment.rt.process import RTProcess
-
-        self.rt = RTProcess(config)
-        self.info = self.rt.start()
-        self.console = console
-        self.display = display
-
-    @property
-    def state(self) -> Any:
-        return self.rt.state
-
-    def run_condition(self, spec: ConditionSpec, sink: Sink, label: str, clock: Callable[[], float]) -> ConditionRun:
-        from experiment.rt.process import RTError
-
-        self.rt.start_condition(spec)
-        sink.started(clock())
-        stop_cause: str | None = None
-        done: dict[str, Any] | None = None
-        stop_sent_at = math.inf
-        nfaults = 0
-        with self.console.keys() as key:
-            while done is None:
-                for m in self.rt.messages(timeout=0.02):
-                    kind = m[0]
-                    if kind == "task_events":
-                        sink.task_events(m[1]["events"])
-                    elif kind == "fault":
-                        f = m[1]
-                        nfaults += 1
-                        sink.fault(f["t"], f["code"], f["name"], f["cause"])
-                    elif kind == "done":
-                        done = m[1]
-                    elif kind == "loop_exception":
-                        sink.runner.session.event("loop_exception", condition_id=sink.cid, details={"tb": m[1][-500:]})
-                    elif kind in ("crash", "exit") and done is None:
-                        raise RTError(f"RT process ended during condition {sink.cid}: {m[1:]}")
-                    # an "exit" after "done": it reported the condition, then ended (its own SIGINT/SIGTERM, e.g. a
-                    # Ctrl-C to the whole process group); the signal is handled below
-                if done is not None:
-                    break
-                k = key()
-                why = sink.poll() or (f"e-stop key {k!r} pressed by the experimenter" if k in ESTOP_KEYS else None)
-                if why is not None and stop_cause is None:
-                    stop_cause = why
-                    stop_sent_at = time.monotonic()
-                    try:
-                        self.rt.conn.send(("estop", why))
-                        self.rt.conn.send(("stop",))
-                    except (OSError, BrokenPipeError):
-                        pass
-                if not self.rt.proc.is_alive() and not self.rt.conn.poll():
-                    raise RTError(f"RT process died during condition {sink.cid} (exit code {self.rt.proc.exitcode})")
-                if time.monotonic() - stop_sent_at > 10.0:
-                    raise RTError(f"RT process did not stop condition {sink.cid} within 10 s")
-                if self.display is not None and not self.display.alive() and self.display.events:
-                    for e in self.display.events:
-                        sink.runner.session.event("display_died", condition_id=sink.cid, details=e)
-                    self.display.events.clear()
-                self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults)
-        if stop_cause is None and sink.poll() is not None:  # signalled while the RT process ended the condition
-            stop_cause = sink.poll()
-        for e in done.get("events", []):
-            sink.fault(e["t"], e["code"], _fault_name(e["code"]), e["cause"])
-        if stop_cause is not None:
-            done["reason"] = "stopped"
-        self.console.status(label, self.rt.state.snapshot(retries=5) if self.rt.state else None, nfaults, force=True)
-        self.console.say("")
-        return ConditionRun(done, sink.onset, sink.events, stop_cause)
-
-    def close(self) -> None:
-        self.rt.shutdown()
 
 
 # ------------------------------------------------------------------------------------------------ runner
-@dataclass
-class Participant:
-    """A simulated participant (pilot, --simulate-participant): drawn parameters and the response config."""
-
-    params: Any  # experiment.humans.population.Participant
-    config: Any  # experiment.humans.responses.ResponseConfig
-    seed: int  # the study seed the draws come from
-
-
-def simulated(protocol: AnyProtocol, seed: int, participant: str) -> Participant:
-    """Draw the simulated participant of ``participant`` under ``seed`` (protocol's simulated_participant)."""
-    from experiment.humans.responses import simulated_participant
-
-    part, cfg = simulated_participant(protocol.simulated_participant, seed, participant, where=protocol.path)
-    return Participant(part, cfg, seed)
-
-
-def make_human(protocol: AnyProtocol, sp: Participant, cid: str) -> Any:
-    """The task's simulated human for condition ``cid`` (motor noise seeded per participant and condition)."""
-    from experiment.humans.population import participant_rng
-
-    rng = participant_rng(sp.seed, sp.params.participant_id, protocol.experiment, cid, "human")
-    if isinstance(protocol, PulsesProtocol):
-        from experiment.humans.exp1 import Exp1Human
-
-        return Exp1Human.from_participant(sp.params, dt=PERIOD_S, rng=rng)
-    from experiment.humans.exp2 import Exp2Human
-
-    return Exp2Human.from_participant(sp.params, None, dt=PERIOD_S, rng=rng)
-
-
 def condition_limits(protocol: AnyProtocol, cd: ConditionDraw) -> dict[str, float]:
     """``ControlChain.set_limits`` keywords of a condition (Exp 2: force, velocity, acceleration bounds)."""
     if isinstance(protocol, TargetsProtocol):
@@ -502,14 +111,22 @@ class SessionRunner:
         extra: Mapping[str, Any] | None = None,
         stdin: Any = None,
         stdout: Any = None,
+        sim_handle: bool = True,
+        sim_answers: bool = True,
+        demographics: Mapping[str, Any] | None = None,
     ) -> None:
         self.p, self.tree, self.pid = protocol, tree, participant
+        self.sim_handle = sim is not None and sim_handle  # the simulated human pushes the handle
+        self.sim_answers = sim is not None and sim_answers  # the response model answers (unless scripted)
+        self.kind = participant_kind(self.sim_handle, scripted is not None or self.sim_answers)
+        self.demographics = dict(demographics or {})
         self.executor, self.console, self.signals = executor, console, signals
         self.resume, self.scripted, self.sim, self.display = resume, scripted, sim, display
         self.virtual = virtual
         self.extra = dict(extra or {})
         self.stdin, self.stdout = stdin, stdout
         self.session: Session = None  # type: ignore[assignment]
+        self.sheet: dict[str, Any] = {}  # condition id -> its run sheet row
         self.vt = 0.0  # virtual session time (s), pilot only
         self.running_cid: str | None = None
         self.on_condition: Callable[[str, str], None] | None = None  # (condition id, status) after each one
@@ -525,8 +142,9 @@ class SessionRunner:
     def _open(self) -> Draws:
         p = self.p
         if self.resume:
-            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256)
+            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256, kind=self.kind)
             draws = Draws.from_dict(self.session.draws)
+            self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
             self.console.say(
                 f"resuming {self.session.dir}: next condition {self.session.next_condition} of {len(draws.order)} "
                 f"(order {' '.join(draws.order)})"
@@ -544,30 +162,51 @@ class SessionRunner:
             ),
             "controller": controllers,
             "limits": limits,
+            "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
             **self.extra,
         }
         if self.sim is not None:
-            extra["simulated_participant"] = {"seed": self.sim.seed, **self.sim.params.as_dict()}
+            extra["simulated_participant"] = {
+                "seed": self.sim.seed,
+                "handle": self.sim_handle,
+                "answers": self.sim_answers and self.scripted is None,
+                **self.sim.params.as_dict(),
+            }
         # the listed conditions with their resolved peak force (Exp 2: force_scale x the identified force), which the
         # analysis and the figures read (docs/data-layout.md)
         key = "force_N" if p.task == "targets" else "peak_N"
         conditions = [{**c.model_dump(exclude_none=True), "id": c.id, key: p.peak_force_N(c.id)} for c in p.conditions]
         self.session = Session.create(
-            self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), conditions=conditions, extra=extra
+            self.tree,
+            self.pid,
+            p.experiment,
+            p.text,
+            p.sha256,
+            draws.to_dict(),
+            conditions=conditions,
+            extra=extra,
+            kind=self.kind,
+            demographics=self.demographics,
         )
+        self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
         if self.virtual:
             self.session.clock = self.clock  # type: ignore[method-assign]  # session time = simulated time
         return draws
 
     # -- the walk --------------------------------------------------------------------------------------------
     def run(self) -> tuple[str, str | None]:
-        """Run the session; returns (status, reason): completed | aborted | faulted."""
+        """Run the session; returns (status, reason): completed | aborted | faulted. However it ends, the
+        participant's screen then says so (:data:`STOP_MESSAGE` / :data:`END_MESSAGE`, an event records it)."""
         draws = self._open()
         s = self.session
         try:
+            if not self.resume:
+                for w in protocol_warnings(self.p):
+                    self.warn(w)
             if not self.resume and self.p.procedure.welcome and not self.virtual:
-                self._screen("instructions", title=self.p.title, text=self.p.procedure.welcome)
+                # a neutral title: the protocol's title names the study's aim, which the participant must not read
+                self._screen("instructions", title=WELCOME_TITLE, text=self.p.procedure.welcome, footer=READY_FOOTER)
                 with self.signals.interruptible():
                     self.console.wait_for_experimenter("welcome shown")
             first = True
@@ -583,15 +222,15 @@ class SessionRunner:
                 if self.on_condition is not None:
                     self.on_condition(cid, status)
                 if status != "completed":
-                    s.close(status, reason)
+                    self._end(status, reason)
                     return status, reason
                 stop = self._stop_rule(cid)
                 if stop is not None:
                     s.event("stop_rule", condition_id=cid, details={"rule": stop})
                     s.skip_remaining(stop)
-                    s.close("completed", stop)
+                    self._end("completed", stop)
                     return "completed", stop
-            s.close("completed", None)
+            self._end("completed", None)
             return "completed", None
         except Interrupted as exc:
             self._abort(exc.reason)
@@ -609,37 +248,60 @@ class SessionRunner:
         s = self.session
         if s is None or not s.writable:
             return
+        s.release_reserve()  # a full disk (the usual cause here) still takes the closing "faulted" session.json
         if self.running_cid is not None:
             with contextlib.suppress(Exception):
                 s.finish_condition(self.running_cid, status, reason=reason, onset_s=self.clock())
         with contextlib.suppress(Exception):
-            s.close(status, reason)
+            self._end(status, reason)
+
+    def _end(self, status: str, reason: str | None) -> None:
+        """Close the session; first the participant's screen says it ended (a fault, an abort, the e-stop or a
+        stop rule: :data:`STOP_MESSAGE`; all conditions done: :data:`END_MESSAGE`), recorded in events.tsv."""
+        if not self.virtual:
+            text = END_MESSAGE if status == "completed" and reason is None else STOP_MESSAGE
+            self._screen("text", title="", text=text)
+            self.session.event("participant_message", details={"text": text, "display": self.display is not None})
+        self.session.close(status, reason)
 
     def _screen(self, screen: str, **fields: Any) -> None:
         if self.display is not None:
             self.display.show(screen, **fields)
 
     def _before(self, cd: ConditionDraw, first: bool) -> None:
-        p, cid = self.p, cd.condition
+        p, cid, s = self.p, cd.condition, self.session
         pause = p.break_s(cid)
+        attempt = len(s.condition(cid)["attempts"]) + 1  # the attempt the break precedes
         if not first and pause > 0:
-            self.session.event("break", duration_s=pause, condition_id=cid)
+            onset = self.clock()
             if self.virtual:
                 self.vt += pause
+                waited = pause
             else:
-                self._screen("pause", title="Break", text=f"Please rest for {pause:g} s.")
+                self._screen("pause", **PAUSE)
                 with self.signals.interruptible():
-                    self.console.countdown(pause)
+                    waited = self.console.countdown(pause)
+            s.event(
+                "break",
+                onset_s=onset,
+                duration_s=waited,
+                condition_id=cid,
+                attempt=attempt,
+                details={"planned_s": pause, "ended_early": waited < pause - 0.5},
+            )
         text = p.instructions(cid)
-        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text)
+        self._screen("instructions", title=block_title(cd.index, len(p.conditions)), text=text, footer=READY_FOOTER)
+        row = self.sheet[cid]
+        if not self.virtual:
+            self.console.say(f"next [{cd.index}/{len(p.conditions)}]: {brief(row)} (attempt {attempt})")
         if p.procedure.wait_for_experimenter and not self.virtual:
             with self.signals.interruptible():
-                self.console.wait_for_experimenter(f"next: condition {cd.index} ({cid}); participant ready?")
+                self.console.wait_for_experimenter("participant ready?")
 
     def _spec(self, cd: ConditionDraw, stem: Path, attempt: int) -> ConditionSpec:
         p, cid = self.p, cd.condition
         params = task_params(p, cd)
-        human = make_human(p, self.sim, cid) if self.sim is not None else None
+        human = make_human(p, self.sim, cid, PERIOD_S) if self.sim_handle else None
         where = f"{p.path}: conditions[{[c.id for c in p.conditions].index(cid)}]"
         limits = condition_limits(p, cd)
         meta = {
@@ -650,7 +312,7 @@ class SessionRunner:
             "task_params": params,
             "controller": chain_config(p, cid),
             "limits": limits,
-            "envelope_N": None,
+            "envelope_N": p.envelope_N(cid),
             "device": self.extra.get("device", {}),
         }
         return ConditionSpec(
@@ -659,7 +321,7 @@ class SessionRunner:
             trace=str(stem),
             meta=meta,
             limits=dict(limits),
-            envelope_N=None,
+            envelope_N=p.envelope_N(cid),
             task=BoundTask(p.task_name, params, human, where),
             human=human,
             duration_s=duration_cap_s(p, params),
@@ -707,7 +369,7 @@ class SessionRunner:
                 return status, reason
             raise Interrupted(reason, self.signals.signum)
         if timing.get("fault"):
-            reason = f"fault {_fault_name(int(timing['fault']))}: {timing.get('fault_cause', '')}"
+            reason = f"fault {fault_name(int(timing['fault']))}: {timing.get('fault_cause', '')}"
             s.finish_condition(cid, "faulted", timing=timing, reason=reason, summary=summary, onset_s=end)
             self.running_cid = None
             self.console.say(f"{label}: FAULT - {reason}")
@@ -716,7 +378,10 @@ class SessionRunner:
             f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
             + (f", hits {summary['hits']}, misses {summary['misses']}" if isinstance(p, TargetsProtocol) else "")
         )
+        for w in trace_warnings(trace, run.events):
+            self.warn(w, cid)
         answers = self._questionnaires(cd, summary)
+        self._echo(label, cid, answers)
         for a in answers:
             shown = dict(a.shown)
             if a.history:
@@ -726,6 +391,23 @@ class SessionRunner:
         self.running_cid = None
         self._last_answers = {(a.instrument, a.item): a.value for a in answers}
         return "completed", None
+
+    def warn(self, text: str, cid: str | None = None) -> None:
+        """A plausibility warning: shown to the experimenter and recorded (``plausibility`` event)."""
+        self.console.say(f"WARNING: {text}")
+        self.session.event("plausibility", condition_id=cid, details={"warning": text})
+
+    def _echo(self, label: str, cid: str, answers: list[Answer]) -> None:
+        """Tell the experimenter every answer (the stop rule depends on them) and record skipped items."""
+        by: dict[str, list[Answer]] = {}
+        for a in answers:
+            by.setdefault(a.instrument, []).append(a)
+        for qid, items in by.items():
+            vals = " ".join(f"{a.item}={'skipped' if a.value is None else f'{a.value:g}'}" for a in items)
+            self.console.say(f"{label}: {qid}: {vals}")
+            skipped = [a.item for a in items if a.value is None]
+            if skipped:
+                self.session.event("items_skipped", condition_id=cid, details={"instrument": qid, "items": skipped})
 
     def _questionnaires(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> list[Answer]:
         """Collect every questionnaire's answers of the condition (written only when all are in)."""
@@ -737,11 +419,11 @@ class SessionRunner:
             pres = presentation_of(cd, qid, inst)
             s.event("questionnaire_start", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
             if self.scripted is not None:
-                out += _answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
-            elif self.sim is not None:
+                out += answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
+            elif self.sim_answers:
                 if model is None:
                     model = self._model_answers(cd, summary)
-                out += _answers_from_values(inst, pres, model.get(qid, {}), "simulated")
+                out += answers_from_values(inst, pres, model.get(qid, {}), "simulated")
             else:
                 out += self._ask(inst, pres)
             s.event("questionnaire_end", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
@@ -784,33 +466,19 @@ class SessionRunner:
         return None
 
 
+def participant_kind(simulated_handle: bool, simulated_answers: bool) -> str:
+    """``person`` | ``simulated_handle`` | ``simulated_answers`` | ``simulated`` (both): who held the handle and
+    who answered (scripted answers count as simulated: no person answered)."""
+    if simulated_handle and simulated_answers:
+        return "simulated"
+    if simulated_handle:
+        return "simulated_handle"
+    return "simulated_answers" if simulated_answers else "person"
+
+
 def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None = None) -> str:
     """The run sheet the console shows before the first condition."""
     return format_runsheet(build_runsheet(protocol, participant, draws))
-
-
-def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, human: Any = None) -> dict[str, Any]:
-    """``RTConfig`` device name and keywords for ``backend`` (sim | can) from the protocol's device block.
-
-    For ``can`` on python-can's ``virtual`` interface the firmware emulator runs inside the RT process (the
-    virtual bus joins buses of one process only); its human is set per condition.
-    """
-    d = protocol.device
-    if backend == "sim":
-        kw = {
-            "seed": int(cd0.device_seed),
-            "force_noise_N": d.sim.force_noise_N,
-            "pos_noise_m": d.sim.pos_noise_m,
-            "vel_noise_mps": d.sim.vel_noise_mps,
-        }
-        return {"device": "sim", "device_kw": kw, "emulator": None}
-    if backend == "can":
-        kw = {"interface": d.can.interface, "channel": d.can.channel, "bitrate": d.can.bitrate}
-        emu = None
-        if d.can.interface == "virtual":
-            emu = {"channel": d.can.channel, "mode": "realtime", "seed": int(cd0.device_seed)}
-        return {"device": "can", "device_kw": kw, "emulator": emu}
-    raise UserError(f"--device: unknown backend {backend!r} (sim or can)")
 
 
 def jsonable(obj: Any) -> Any:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -35,42 +35,85 @@ from experiment.devices.base import Device, Sample
 from experiment.rt.recorder import COL, N_COLS, Recorder
 from experiment.rt.shared_state import INDEX, SharedState
 from experiment.rt.supervisor import Fault, Supervisor
+from experiment.tasks.base import Task
 
-_C = COL
+# the trace columns (experiment.rt.recorder.TRACE_COLUMNS) and shared-state fields (experiment.rt.shared_state.FIELDS)
+# the tick writes, as module-level ints looked up once here
+R_T, R_TICK, R_LATE, R_PX, R_PY, R_VX, R_VY, R_FX, R_FY = (
+    COL[n] for n in ("t", "tick", "late", "px", "py", "vx", "vy", "fx", "fy")
+)
+R_FHX, R_FHY, R_RX, R_RY, R_USX, R_USY, R_PDX, R_PDY = (
+    COL[n] for n in ("fhx", "fhy", "rx", "ry", "usx", "usy", "pdx", "pdy")
+)
+R_UCX, R_UCY, R_CMDX, R_CMDY, R_SOLVER, R_SLACK = (COL[n] for n in ("ucx", "ucy", "cmdx", "cmdy", "solver", "slack"))
+R_SOLVE_US, R_CLIP, R_FAULT, R_STATUS = (COL[n] for n in ("solve_us", "clip", "fault", "status"))
+S_T, S_TICK, S_PX, S_PY, S_VX, S_VY, S_FX, S_FY = (INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy"))
+S_UX, S_UY, S_STATUS, S_FAULT, S_ESTOP, S_RUNNING = (
+    INDEX[n] for n in ("ux", "uy", "status", "fault", "estop", "running")
+)
+S_CONDITION, S_LATE, S_HEARTBEAT = (INDEX[n] for n in ("condition", "late", "heartbeat"))
 
 
-class Task(Protocol):
-    """What the loop needs from a task (Exp 1 pulses, Exp 2 targets)."""
-
-    done: bool
-
-    def reset(self, t0: float) -> None: ...
-
-    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool: ...
-
-    def drain_events(self) -> list[tuple[float, float, str, dict]]: ...
-
-    def publish(self, a: np.ndarray, index: dict[str, int]) -> None: ...
+STAGES = ("read", "supervisor", "task", "chain", "mpc", "limiter", "write", "record", "publish")
+"""The stages of one tick timed by :meth:`LoopCore.tick`: device read + decode, supervisor checks (timing, sample),
+task, controller chain without the MPC solve, MPC solve, independent limiter (with the supervisor's controller
+check), device encode + write (and the first tick of a fault's disable/flush), record, publish."""
 
 
 class TimingStats:
-    """Per-condition timing: lateness (s), solve time (us) and busy time per tick (us), as fixed histograms.
+    """Per-condition timing: lateness (s), solve time (us), busy time per tick (us) and the cost of each tick
+    stage (:data:`STAGES`), as fixed histograms.
 
-    Percentiles come from 1 us bins (solve, busy) and 10 us bins (lateness), so adding a tick allocates nothing.
-    Skipped deadlines (stalls) count as late ticks in the fractions: ``frac_late_*`` is over deadlines.
+    Percentiles come from 1 us bins (solve, busy), 10 us bins (lateness) and 0.1 us bins (stages, up to 5 ms),
+    so adding a tick allocates nothing. Skipped deadlines (stalls) count as late ticks in the fractions:
+    ``frac_late_*`` is over deadlines. Stage ``mpc``: percentiles over the ticks that solved, ``mean_us`` over
+    all ticks (the solve amortised per tick); every other stage over all ticks.
     """
 
     N_US = 20000  # solve / busy histogram: 0..20 ms in 1 us bins
     N_LATE = 20000  # lateness histogram: 0..200 ms in 10 us bins
+    N_STAGE = 50000  # per-stage histogram: 0..5 ms in 0.1 us bins
 
     def __init__(self, period_s: float = 0.001) -> None:
         self.period_s = period_s
         self.solve_h = np.zeros(self.N_US, dtype=np.int64)
         self.busy_h = np.zeros(self.N_US, dtype=np.int64)
         self.late_h = np.zeros(self.N_LATE, dtype=np.int64)
+        # plain lists: an item increment on a list costs a fraction of one on a numpy array
+        self.stage_h: list[int] = [0] * (len(STAGES) * self.N_STAGE)
+        self.stage_ns: list[int] = [0] * len(STAGES)
         self.reset()
 
+    def add_stages(self, t: list[int], solve_ns: int) -> None:
+        """One tick's stage boundaries ``t`` (perf_counter_ns, :data:`STAGES` + 1 values, the chain's span
+        including the solve ``solve_ns``)."""
+        h, tot, nb = self.stage_h, self.stage_ns, self.N_STAGE
+        for k in range(9):
+            d = t[k + 1] - t[k]
+            if k == 3:
+                d -= solve_ns
+            elif k == 4:
+                if solve_ns <= 0:
+                    continue
+                d = solve_ns
+            tot[k] += d
+            i = d // 100
+            h[k * nb + (i if i < nb else nb - 1)] += 1
+
+    def _stage_summary(self) -> dict[str, dict[str, float]]:
+        h = np.asarray(self.stage_h, dtype=np.int64).reshape(len(STAGES), self.N_STAGE)
+        out = {}
+        for k, name in enumerate(STAGES):
+            out[name] = {
+                "p50_us": self._pct(h[k], 0.5, 0.1),
+                "p99_us": self._pct(h[k], 0.99, 0.1),
+                "mean_us": self.stage_ns[k] / self.ticks * 1e-3 if self.ticks else 0.0,
+            }
+        return out
+
     def reset(self) -> None:
+        self.stage_h[:] = [0] * len(self.stage_h)
+        self.stage_ns[:] = [0] * len(STAGES)
         self.solve_h[:] = 0
         self.busy_h[:] = 0
         self.late_h[:] = 0
@@ -144,6 +187,7 @@ class TimingStats:
             "busy_max_us": self.busy_max,
             "cpu_per_tick_us": cpu_s / self.ticks * 1e6 if self.ticks else 0.0,
             "wall_s": wall_s,
+            "stages": self._stage_summary(),
         }
 
 
@@ -184,6 +228,8 @@ class LoopCore:
         self._sample: Sample | None = None
         self.t = 0.0
         self.tick_index = 0
+        self._ts = [0] * (len(STAGES) + 1)
+        self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
 
     # -- condition lifecycle ---------------------------------------------------------------------------------
     def start_condition(
@@ -217,7 +263,7 @@ class LoopCore:
 
     def end_condition(self, skipped: int = 0) -> dict:
         """Zero force, disable the device, close (fsync) the recorder; returns the timing statistics."""
-        self._safe_stop()
+        self.safe_stop()
         self.running = False
         self.stats.skipped = skipped
         summary = self.stats.summary()
@@ -237,12 +283,40 @@ class LoopCore:
         self.condition = -1
         return summary
 
-    def _safe_stop(self) -> None:
+    def safe_stop(self) -> None:
+        """Zero force, then disable the device; any device error is kept in ``events``, never raised."""
         for fn in (lambda: self.device.command(0.0, 0.0), self.device.disable):
             try:
                 fn()
             except Exception as exc:  # noqa: BLE001 - stopping must continue whatever the device does
                 self.events.append((self.t, int(Fault.BUS_ERROR), f"while stopping: {exc!r}"))
+
+    def sync(self) -> None:
+        """Read the device once outside a tick: the next :meth:`start_condition` resets the controller at this
+        sample (replay: where the recording started)."""
+        self._sample = self.device.read()
+
+    def trip(self, code: int, cause: str) -> None:
+        """Latch fault ``code`` at the current loop time; the next tick sends zero force and handles it."""
+        self.sup.trip(code, cause, self.t)
+
+    def fail_closed(self, code: int, cause: str) -> None:
+        """Outside a tick (the loop itself raised): latch ``code``, zero force and disable now, and do the first-
+        tick-of-a-fault work (flush, events, ``on_fault``) unless a tick already did."""
+        self.sup.trip(code, cause, self.t)
+        self.safe_stop()
+        if not self._fault_seen:
+            self._handle_fault()
+
+    def report_latch(self) -> None:
+        """Idle (no condition ticking): report a fault latched between conditions (an e-stop) now, once: events
+        kept and ``on_fault`` called; the device is already disabled and nothing records."""
+        if self._fault_seen or not self.sup.fault:
+            return
+        self._fault_seen = True
+        self.events.extend(self.sup.drain_events())
+        if self.on_fault is not None:
+            self.on_fault(self.sup.fault, self.sup.cause, self.t)
 
     def estop(self, cause: str = "e-stop") -> None:
         """Latch the e-stop; the next tick (or the current one, if in progress) sends zero force."""
@@ -269,7 +343,9 @@ class LoopCore:
 
         Returns the latched fault code (0 = none). Never raises for device, task or controller failures.
         """
-        t_start = time.perf_counter_ns()
+        pc = time.perf_counter_ns
+        ts = self._ts  # stage boundaries (preallocated: nothing is allocated per tick)
+        ts[0] = t_start = pc()
         sup = self.sup
         self.t = t
         self.tick_index = tick
@@ -280,9 +356,11 @@ class LoopCore:
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device read failed: {exc!r}", t)
             s = self._sample
+        ts[1] = pc()
         sup.check_timing(late, t)
         if s is not None:
             sup.check_sample(s, t)
+        ts[2] = pc()
         task = self.task
         use_ovr = False
         if task is not None and s is not None:
@@ -290,81 +368,94 @@ class LoopCore:
                 use_ovr = bool(task.step(t, s.p, s.v, self.r, self.u_ovr))
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.TASK_EXCEPTION, f"task raised {exc!r}", t)
+        ts[3] = pc()
         chain = self.chain
         out = chain.out
         if s is not None:
             try:
                 chain.step(s.p, s.v, s.f, self.r, self.u_ovr if use_ovr else None)
+                ts[4] = ts[5] = pc()
                 sup.check_controller(out.solver, out.event, t)
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.CONTROLLER_EXCEPTION, f"controller raised {exc!r}", t)
+                ts[4] = ts[5] = pc()
+        else:
+            ts[4] = ts[5] = pc()
         cmd = self.cmd
         clip = sup.limit(out.u_c, cmd, t)
+        ts[6] = pc()
         try:
             dev.command(cmd[0], cmd[1])
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device command failed: {exc!r}", t)
         if sup.fault and not self._fault_seen:
             self._handle_fault()
+        ts[7] = pc()
         # record
         rec = self.recorder
         if rec is not None:
             row = rec.row
-            row[0] = t
-            row[1] = tick
-            row[2] = late
+            row[R_T] = t
+            row[R_TICK] = tick
+            row[R_LATE] = late
             if s is not None:
-                row[3] = s.p[0]
-                row[4] = s.p[1]
-                row[5] = s.v[0]
-                row[6] = s.v[1]
-                row[7] = s.f[0]
-                row[8] = s.f[1]
-                row[26] = s.status
-            row[9] = out.fh[0]
-            row[10] = out.fh[1]
-            row[11] = self.r[0]
-            row[12] = self.r[1]
-            row[13] = out.u_safe[0]
-            row[14] = out.u_safe[1]
-            row[15] = out.p_d[0]
-            row[16] = out.p_d[1]
-            row[17] = out.u_c[0]
-            row[18] = out.u_c[1]
-            row[19] = cmd[0]
-            row[20] = cmd[1]
-            row[21] = out.solver
-            row[22] = out.slack
-            row[23] = out.solve_us
-            row[24] = 1.0 if clip else 0.0
-            row[25] = sup.fault
+                row[R_PX] = s.p[0]
+                row[R_PY] = s.p[1]
+                row[R_VX] = s.v[0]
+                row[R_VY] = s.v[1]
+                row[R_FX] = s.f[0]
+                row[R_FY] = s.f[1]
+                row[R_STATUS] = s.status
+            row[R_FHX] = out.fh[0]
+            row[R_FHY] = out.fh[1]
+            row[R_RX] = self.r[0]
+            row[R_RY] = self.r[1]
+            row[R_USX] = out.u_safe[0]
+            row[R_USY] = out.u_safe[1]
+            row[R_PDX] = out.p_d[0]
+            row[R_PDY] = out.p_d[1]
+            row[R_UCX] = out.u_c[0]
+            row[R_UCY] = out.u_c[1]
+            row[R_CMDX] = cmd[0]
+            row[R_CMDY] = cmd[1]
+            row[R_SOLVER] = out.solver
+            row[R_SLACK] = out.slack
+            row[R_SOLVE_US] = out.solve_us
+            row[R_CLIP] = 1.0 if clip else 0.0
+            row[R_FAULT] = sup.fault
             rec.commit()
+        ts[8] = pc()
         # publish
         st = self.state
         if st is not None:
             a = st.begin()
-            a[1] = t
-            a[2] = tick
+            a[S_T] = t
+            a[S_TICK] = tick
             if s is not None:
-                a[3] = s.p[0]
-                a[4] = s.p[1]
-                a[5] = s.v[0]
-                a[6] = s.v[1]
-                a[7] = s.f[0]
-                a[8] = s.f[1]
-                a[11] = s.status
-            a[9] = cmd[0]
-            a[10] = cmd[1]
-            a[12] = sup.fault
-            a[13] = 1.0 if sup.fault == Fault.ESTOP else 0.0
-            a[14] = 1.0 if self.running else 0.0
-            a[15] = self.condition
-            a[21] = self.stats.late_0p5
-            a[22] = time.monotonic()
+                a[S_PX] = s.p[0]
+                a[S_PY] = s.p[1]
+                a[S_VX] = s.v[0]
+                a[S_VY] = s.v[1]
+                a[S_FX] = s.f[0]
+                a[S_FY] = s.f[1]
+                a[S_STATUS] = s.status
+            a[S_UX] = cmd[0]
+            a[S_UY] = cmd[1]
+            a[S_FAULT] = sup.fault
+            a[S_ESTOP] = 1.0 if sup.fault == Fault.ESTOP else 0.0
+            a[S_RUNNING] = 1.0 if self.running else 0.0
+            a[S_CONDITION] = self.condition
+            a[S_LATE] = self.stats.late_0p5
+            a[S_HEARTBEAT] = time.monotonic()
             if task is not None:
                 task.publish(a, INDEX)
             st.end()
-        self.stats.add(late, out.solve_us if out.solver else 0.0, (time.perf_counter_ns() - t_start) * 1e-3)
+        ts[9] = t_end = pc()
+        stats = self.stats
+        solve_us = out.solve_us if out.solver else 0.0
+        stats.add(late, solve_us, (t_end - t_start) * 1e-3)
+        if self.time_stages:
+            stats.add_stages(ts, int(solve_us * 1e3))
         return sup.fault
 
     def _handle_fault(self) -> None:
@@ -382,19 +473,6 @@ class LoopCore:
             self.on_fault(sup.fault, sup.cause, self.t)
 
 
-# the trace/shared-state indices used literally in LoopCore.tick (kept literal for speed); checked at import
-assert [_C[n] for n in ("t", "tick", "late", "px", "py", "vx", "vy", "fx", "fy", "fhx", "fhy", "rx", "ry")] == list(
-    range(13)
-)
-assert [_C[n] for n in ("usx", "usy", "pdx", "pdy", "ucx", "ucy", "cmdx", "cmdy", "solver", "slack")] == list(
-    range(13, 23)
-)
-assert (_C["solve_us"], _C["clip"], _C["fault"], _C["status"]) == (23, 24, 25, 26)
-assert [INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy", "ux", "uy", "status")] == list(range(1, 12))
-assert [INDEX[n] for n in ("fault", "estop", "running", "condition")] == [12, 13, 14, 15]
-assert (INDEX["late"], INDEX["heartbeat"]) == (21, 22)
-
-
 def run(
     core: LoopCore,
     clock: Any,
@@ -410,6 +488,7 @@ def run(
     ``poll`` is called every ``poll_every`` ticks between ticks (the RT process reads its command pipe there).
     ``clock.skipped`` is copied into the core's statistics.
     """
+    core.time_stages = not getattr(clock, "virtual", False)
     clock.start()
     n = 0
     end_tick = None

@@ -15,7 +15,9 @@ parent -> RT           meaning
 =====================  =====================================================================================
 
 Every command is answered with ``("ok", cmd, payload)`` or ``("error", cmd, message)``. Unsolicited messages:
-``("ready", info)`` once at start-up (including the :class:`~experiment.rt.realtime.RealtimeReport`),
+``("ready", info)`` once at start-up (including the :class:`~experiment.rt.realtime.RealtimeReport`), or instead
+``("user_error", message)`` when the configuration is bad (e.g. the CAN bus cannot be opened; raised as a
+:class:`~experiment.errors.UserError` by :meth:`RTProcess.start`),
 ``("fault", {...})`` when the supervisor latches, ``("task_events", [...])`` (the task's events, every 0.1 s),
 ``("done", summary)`` at the end of a condition (timing statistics, ``reason``), ``("exit", info)`` last.
 
@@ -25,11 +27,18 @@ tick sends zero force and disables the device, the trace is flushed and fsynced,
 still there, and the process exits. SIGKILL is covered by the device firmware's watchdog.
 
 The latest state is published in the :class:`~experiment.rt.shared_state.SharedState` block the parent created
-(its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms.
+(its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms. If the
+protocol process is gone when the RT process exits, the RT process unlinks that block (the survivor releases it);
+when both are gone, the next start does (:func:`experiment.rt.shared_state.release_stale`).
+
+The protocol process notices the RT process's death from the pipe: :meth:`RTProcess.messages` records end-of-file
+in :attr:`RTProcess.lost` and :meth:`RTProcess.death` says why (with the exit code); ``RTExecutor`` polls it every
+20 ms while a condition runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -38,34 +47,12 @@ import time
 import traceback
 from collections import deque
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 from experiment.errors import UserError
+from experiment.rt.rig import ConditionSpec, Rig, RigConfig
 from experiment.rt.shared_state import INDEX, SharedState
-
-
-@dataclass
-class ConditionSpec:
-    """One condition for the RT process (picklable). Times in s, forces in N.
-
-    ``task``: None (hold the centre), a mapping ``{"experiment": "exp1"|"exp2", "params": {...}, "seed": int}``
-    (built with :func:`experiment.tasks.base.make_task`), a picklable zero-argument factory, or a task object.
-    ``human``: for the ``sim``/``replay`` backends, a picklable simulated human to attach for this condition.
-    ``trace``: the trace stem (``.../cond-01_a``) or None for no recording; never overwritten.
-    """
-
-    condition: int = -1
-    name: str = ""
-    trace: str | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-    limits: dict[str, float | None] = field(default_factory=dict)  # ControlChain.set_limits keywords
-    envelope_N: float | None = None  # supervisor force envelope per axis
-    task: Any = None
-    human: Any = None
-    duration_s: float | None = None  # end the condition after this long (None: when the task is done / stop)
-    virtual: bool = False  # run in virtual time (no sleeping)
-    empty: bool = False  # benchmark baseline: the clock only, no device/chain/recorder work
+from experiment.rt.supervisor import Fault
 
 
 @dataclass
@@ -83,26 +70,13 @@ class RTConfig:
     lock_memory: bool = True
     state_name: str | None = None
     spin_s: float = 50e-6
-    # FirmwareEmulator keywords (channel, mode, watchdog_periods, ...): run the device emulator as a thread of the
-    # RT process (python-can's virtual bus joins buses inside one process only); None on real hardware
+    # FirmwareEmulator keywords (channel, mode, watchdog_periods, sim, ...) of the emulated device; None on real
+    # hardware. Host interface "virtual": the emulator is a thread of the RT process (python-can's virtual bus joins
+    # buses inside one process only: tests); any other: RTProcess.start runs it in its own process on udp_multicast
+    # in a private network namespace shared with the RT process, and the host's bus settings are the emulator's
     emulator: dict[str, Any] | None = None
-    switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator thread shares the process (s)
+    switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator *thread* shares the process (s)
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
-
-
-def build_task(spec: Any) -> Any:
-    """A task object from a :class:`ConditionSpec` ``task`` field (see there)."""
-    if spec is None:
-        return None
-    if isinstance(spec, dict):
-        from experiment.tasks.base import make_task
-
-        return make_task(spec["experiment"], spec.get("params", {}), spec.get("seed"), spec.get("where", ""))
-    if hasattr(spec, "step") and hasattr(spec, "reset"):
-        return spec
-    if callable(spec):
-        return spec()
-    raise UserError(f"condition task: cannot build a task from {type(spec).__name__}")
 
 
 class _RTServer:
@@ -117,7 +91,7 @@ class _RTServer:
         self.pending_stop = 0  # ticks left before a fail-closed stop (the fault tick must run first)
         self.stop_requested = False
         self.shutdown_requested = False
-        self.core: Any = None
+        self.rig: Rig | None = None
         self.state: SharedState | None = None
         self.emulator: Any = None
 
@@ -134,35 +108,27 @@ class _RTServer:
         self.signal_name = signal.Signals(signum).name
 
     def _on_fault(self, code: int, cause: str, t: float) -> None:
-        from experiment.rt.supervisor import Fault
-
         self.send(
             "fault", {"t": t, "code": int(code), "name": Fault(code).name, "cause": cause, "condition": self.condition}
         )
 
     @property
     def condition(self) -> int:
-        return -1 if self.core is None else self.core.condition
+        return -1 if self.rig is None else self.rig.condition
 
     # -- start-up ------------------------------------------------------------------------------------------
     def build(self) -> dict[str, Any]:
-        from experiment.control.chain import ChainConfig, ControlChain
-        from experiment.devices import open_device
-        from experiment.rt.loop import LoopCore
         from experiment.rt.realtime import apply_realtime
-        from experiment.rt.supervisor import Supervisor, SupervisorConfig
 
         cfg = self.cfg
-        if cfg.emulator is not None:
+        if cfg.emulator is not None:  # in-process virtual bus only: RTProcess.start runs any other in its own process
             from experiment.devices.firmware import FirmwareEmulator
 
             self.emulator = FirmwareEmulator(**cfg.emulator).start()
-        device = open_device(cfg.device, **cfg.device_kw)
-        chain = ControlChain(ChainConfig.from_dict(cfg.chain), dt=cfg.period_s)
-        sup = Supervisor(device.spec, SupervisorConfig.from_dict(cfg.supervisor))
         self.state = SharedState(cfg.state_name) if cfg.state_name else None
-        self.core = LoopCore(device, chain, sup, self.state, cfg.period_s)
-        self.core.on_fault = self._on_fault
+        rig_cfg = RigConfig(cfg.device, cfg.device_kw, cfg.chain, cfg.supervisor, cfg.period_s)
+        self.rig = Rig(rig_cfg, self.state)
+        self.rig.on_fault = self._on_fault
         if cfg.realtime:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
             if self.emulator is not None:
@@ -173,11 +139,11 @@ class _RTServer:
         return {"pid": os.getpid(), "device": cfg.device, "realtime": rep.as_dict(), "realtime_note": str(rep)}
 
     def _emulator_priority(self, rep: Any) -> None:
-        """The emulated device stands in for hardware: run its thread just below the loop (SCHED_FIFO), so that
-        it is not preempted by ordinary processes while it holds the GIL the loop needs (priority inversion)."""
+        """The in-process emulated device (virtual bus) stands in for hardware: run its thread just below the loop
+        (SCHED_FIFO), so that it is not preempted by ordinary processes while it holds the GIL the loop needs."""
         from experiment.rt.realtime import place_beside
 
-        thread = getattr(self.emulator, "_thread", None)
+        thread = self.emulator.thread
         try:
             tid = getattr(thread, "native_id", None)
             others = os.sched_getaffinity(tid) - os.sched_getaffinity(0) if tid is not None else set()
@@ -208,30 +174,16 @@ class _RTServer:
                     return "shutdown"
             self._heartbeat()
 
-    def _drain_device(self, max_s: float = 5.0) -> None:
-        """Consume the frames a bus device queued while nothing ticked (idle, empty-loop baseline), so that
-        ``enable()`` finds its answer in time. Only for devices with a ``bus`` (the sim has nothing queued)."""
-        dev = self.core.device
-        if getattr(dev, "bus", None) is None:
-            return
-        end = time.monotonic() + max_s
-        try:  # stale frames are worthless: drop them straight from the bus (~5 us each), then read a fresh sample
-            while time.monotonic() < end and dev.bus.recv(timeout=0.0) is not None:
-                pass
-            dev.read()
-        except Exception:  # noqa: BLE001 - a bus failure here is seen again by the supervisor when ticking
-            return
-
     def _heartbeat(self) -> None:
-        self._drain_device(0.005)
+        self.rig.device.drain(0.005)
         st = self.state
         if st is None:
             return
         a = st.begin()
         a[INDEX["running"]] = 0.0
         a[INDEX["condition"]] = -1.0
-        a[INDEX["fault"]] = self.core.sup.fault
-        a[INDEX["estop"]] = 1.0 if self.core.sup.fault == 1 else 0.0
+        a[INDEX["fault"]] = self.rig.fault
+        a[INDEX["estop"]] = 1.0 if self.rig.fault == Fault.ESTOP else 0.0
         a[INDEX["ux"]] = 0.0
         a[INDEX["uy"]] = 0.0
         a[INDEX["heartbeat"]] = time.monotonic()
@@ -239,21 +191,17 @@ class _RTServer:
 
     def handle(self, msg: Any, running: bool) -> None:
         cmd = msg[0] if isinstance(msg, tuple) and msg else repr(msg)
-        core = self.core
+        rig = self.rig
         try:
             if cmd == "ping":
-                self.send("ok", cmd, {"running": running, "fault": core.sup.fault})
+                self.send("ok", cmd, {"running": running, "fault": rig.fault})
             elif cmd == "estop":
                 cause = msg[1] if len(msg) > 1 else "e-stop"
-                core.estop(str(cause))
-                if not running and not core._fault_seen:  # idle: nothing ticks, report the latch now
-                    core._fault_seen = True
-                    core.events.extend(core.sup.drain_events())
-                    self._on_fault(core.sup.fault, core.sup.cause, core.t)
-                self.send("ok", cmd, {"fault": core.sup.fault})
+                rig.estop(str(cause))  # idle: nothing ticks, the rig reports the latch now
+                self.send("ok", cmd, {"fault": rig.fault})
             elif cmd == "reset":
-                core.reset()
-                self.send("ok", cmd, {"fault": core.sup.fault})
+                rig.reset()
+                self.send("ok", cmd, {"fault": rig.fault})
             elif cmd == "stop":
                 self.stop_requested = running
                 self.send("ok", cmd, {"running": running})
@@ -276,35 +224,22 @@ class _RTServer:
     # -- one condition -------------------------------------------------------------------------------------
     def run_condition(self, spec: ConditionSpec) -> None:
         from experiment.rt.clock import RealClock, VirtualClock
-        from experiment.rt.loop import run, run_empty
+        from experiment.rt.loop import run_empty
         from experiment.rt.realtime import gc_pause
-        from experiment.rt.recorder import Recorder
 
-        core = self.core
+        rig = self.rig
         cfg = self.cfg
         clock = VirtualClock(cfg.period_s) if spec.virtual else RealClock(cfg.period_s, spin_s=cfg.spin_s)
-        core.chain.set_budget(None if spec.virtual else cfg.mpc_budget_us)  # virtual time stays deterministic
+        rig.chain.set_budget(None if spec.virtual else cfg.mpc_budget_us)  # virtual time stays deterministic
         if spec.empty:
             self.send("ok", "start", {"condition": spec.condition, "empty": True})
             with gc_pause():
                 reason, stats = run_empty(clock, spec.duration_s or 1.0, poll=self._poll_empty)
             self.send("done", {**stats.summary(), "reason": reason, "condition": spec.condition, "empty": True})
             return
-        task = build_task(spec.task)
-        if spec.human is not None:
-            if hasattr(core.device, "human"):
-                core.device.human = spec.human
-            elif self.emulator is not None:
-                self.emulator.sim.human = spec.human
-        meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
-        recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
-        self._drain_device()
-        try:
-            core.start_condition(task, recorder, spec.condition, spec.limits, spec.envelope_N)
-        except Exception:
-            if recorder is not None:
-                recorder.close()
-            raise
+        if spec.human is not None and not rig.attach_human(spec.human) and self.emulator is not None:
+            self.emulator.set_human(spec.human)  # the CAN device's simulated handle is the emulator's
+        rig.start(spec)
         self.stop_requested = False
         self.pending_stop = 0
         self.send("ok", "start", {"condition": spec.condition, "trace": spec.trace})
@@ -312,41 +247,34 @@ class _RTServer:
         reason = "exception"
         try:
             with gc_pause():
-                reason = run(core, clock, duration_s=spec.duration_s, poll=self._poll)
+                reason = rig.run(clock, duration_s=spec.duration_s, poll=self._poll)
         except BaseException as exc:  # an exception in the loop itself: fail closed, then report
-            from experiment.rt.supervisor import Fault
-
-            core.sup.trip(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}", core.t)
-            core._safe_stop()
-            if not core._fault_seen:
-                core._handle_fault()
+            rig.fail_closed(Fault.LOOP_EXCEPTION, f"loop raised {exc!r}")
             self.send("loop_exception", traceback.format_exc())
             reason = "exception"
         finally:
             self._flush_task_events()
-            summary = core.end_condition(clock.skipped)
+            summary = rig.stop(clock.skipped)
             summary["reason"] = reason
             summary["condition"] = spec.condition
-            summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+            summary["events"] = summary.pop("events")  # last, as the parent reads it
             self.send("done", summary)
 
     def _flush_task_events(self) -> None:
-        task = self.core.task
-        if task is not None and hasattr(task, "drain_events"):
+        task = self.rig.task
+        if task is not None:
             ev = task.drain_events()
             if ev:
-                self.send("task_events", {"condition": self.core.condition, "events": ev})
+                self.send("task_events", {"condition": self.rig.condition, "events": ev})
 
     def _fail_closed(self, code: int, cause: str) -> None:
         """Latch a fault and stop after the next tick (which sends zero force, disables and flushes)."""
         if self.pending_stop == 0:
-            self.core.sup.trip(code, cause, self.core.t)
+            self.rig.trip(code, cause)
             self.pending_stop = 1
 
     def _poll(self) -> bool:
         """Between ticks: signals, parent liveness, commands, task events. True ends the condition."""
-        from experiment.rt.supervisor import Fault
-
         if self.pending_stop:  # the fault tick has run (zero force sent, device disabled, data flushed)
             return True
         if self.signal_name:
@@ -379,17 +307,18 @@ class _RTServer:
         return self.stop_requested
 
     def shutdown(self) -> None:
-        core = self.core
-        if core is None:
+        rig = self.rig
+        if rig is None:
             return
-        core._safe_stop()
         try:
-            core.device.close()
+            rig.close()  # zero force, disable, close
         except Exception as exc:  # noqa: BLE001
             self.send("error", "shutdown", f"device close failed: {exc!r}")
         if self.emulator is not None:
             self.emulator.stop()
         if self.state is not None:
+            if self.parent_lost:  # the survivor releases the block its dead creator can no longer unlink
+                self.state.unlink()
             self.state.close()
 
 
@@ -400,7 +329,12 @@ def rt_main(conn: Any, cfg: RTConfig, parent_pid: int) -> None:
     signal.signal(signal.SIGTERM, srv._on_signal)
     reason = "exception"
     try:
-        info = srv.build()
+        try:
+            info = srv.build()
+        except UserError as exc:  # bad configuration (e.g. a CAN bus that cannot be opened): one line, no traceback
+            srv.send("user_error", str(exc))
+            reason = "configuration error"
+            return
         srv.send("ready", info)
         reason = srv.serve()
         if srv.signal_name or srv.parent_lost:
@@ -439,21 +373,79 @@ class RTProcess:
         self.conn: Any = None
         self.inbox: deque = deque()  # unsolicited messages (fault, task_events, done, exit, ...)
         self.info: dict[str, Any] = {}
+        self.lost: str | None = None  # why the pipe ended (EOF / reset), set by messages(); None while it is open
+        self.emulator: Any = None  # the emulated device's own process, when RTConfig.emulator asks for one
 
     def start(self, timeout: float = 60.0) -> dict[str, Any]:
-        """Spawn the process and wait for its ``ready`` message (returns its info)."""
+        """Spawn the process and wait for its ``ready`` message (returns its info).
+
+        With an emulated device on a bus other than ``virtual``, first a private loopback-only network namespace
+        (:func:`experiment.devices.netns.private_netns`; a user error saying how when there is none), then in it
+        the emulator's own process (:class:`~experiment.devices.emulator_process.EmulatorProcess`, SCHED_FIFO just
+        below the loop and off its CPU when real-time) and the RT process; this process stays outside."""
         self.state = SharedState(create=True)
-        cfg = RTConfig(**{**asdict(self.cfg), "state_name": self.state.name})
-        parent_conn, child_conn = self.ctx.Pipe(duplex=True)
-        self.proc = self.ctx.Process(target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True)
-        self.proc.start()
+        over: dict[str, Any] = {"state_name": self.state.name}
+        emu = self.cfg.emulator
+        with contextlib.ExitStack() as scope:
+            scope.callback(self._cleanup_if_not_started)
+            notes: list[str] = []
+            if emu is not None and self.cfg.device_kw.get("interface") != "virtual":
+                from experiment.devices.netns import private_netns
+
+                notes.append(scope.enter_context(private_netns()))
+                self.emulator = self._spawn_emulator(emu)
+                notes.append(f"emulated device: its own process {self.emulator.pid} on udp_multicast")
+                notes.extend(self.emulator.info.get("sched", []))
+                bus = {k: v for k, v in self.cfg.device_kw.items() if k not in ("interface", "channel", "bitrate")}
+                over |= {"emulator": None, "device_kw": {**bus, **self.emulator.bus_kwargs}}
+            cfg = RTConfig(**{**asdict(self.cfg), **over})
+            parent_conn, child_conn = self.ctx.Pipe(duplex=True)
+            self.proc = self.ctx.Process(
+                target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True
+            )
+            self.proc.start()
         child_conn.close()  # so that the child's death is EOF here, and ours is EOF there
         self.conn = parent_conn
-        msg = self._recv(timeout)
+        try:
+            msg = self._recv(timeout)
+        except RTError:
+            self.shutdown()
+            raise
+        if msg[0] == "user_error":
+            self.shutdown()
+            raise UserError(msg[1])
         if msg[0] != "ready":
+            self.shutdown()
             raise RTError(f"RT process failed to start: {msg[1:]}")
         self.info = msg[1]
+        if notes:
+            self.info["realtime"]["applied"].extend(notes)
+            self.info["realtime_note"] += "; " + "; ".join(notes)
         return self.info
+
+    def _cleanup_if_not_started(self) -> None:
+        """Start-up failed before the RT process was spawned (no namespace, emulator did not start): release."""
+        if self.proc is not None:
+            return
+        if self.emulator is not None:
+            self.emulator.stop()
+            self.emulator = None
+        if self.state is not None:
+            self.state.close()
+            self.state = None
+
+    def _spawn_emulator(self, emu: dict[str, Any]) -> Any:
+        from experiment.devices.emulator_process import EmulatorProcess
+
+        cfg = self.cfg
+        prio = cpus = None
+        if cfg.realtime:
+            allowed = sorted(os.sched_getaffinity(0))
+            loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
+            cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
+            prio = max(1, cfg.priority - 1)
+        kw = {k: v for k, v in emu.items() if k not in ("interface", "channel")}
+        return EmulatorProcess(priority=prio, cpus=cpus, **kw).start()
 
     @property
     def pid(self) -> int | None:
@@ -481,7 +473,13 @@ class RTProcess:
             if reply[0] in ("crash", "exit"):
                 raise RTError(f"RT process ended while waiting for {msg[0]!r}: {reply[1:]}")
 
+    def post(self, *msg: Any) -> None:
+        """Send a command without waiting for its reply (the reply arrives with :meth:`messages`)."""
+        self.conn.send(msg)
+
     def start_condition(self, spec: ConditionSpec, timeout: float = 30.0) -> Any:
+        if self.emulator is not None and spec.human is not None:  # the human pushes the emulated handle
+            self.emulator.set_human(spec.human)
         return self.request("start", spec, timeout=timeout)
 
     def stop(self, timeout: float = 10.0) -> Any:
@@ -500,14 +498,34 @@ class RTProcess:
         """Collect the unsolicited messages that arrived (waiting up to ``timeout`` s for the first)."""
         out = list(self.inbox)
         self.inbox.clear()
+        if self.lost is not None:
+            return out
         try:
             if not out and self.conn.poll(timeout):
                 out.append(self.conn.recv())
             while self.conn.poll():
                 out.append(self.conn.recv())
-        except (EOFError, OSError):  # EOF, or ECONNRESET when the RT process exited with a command unread
-            pass
+        except (EOFError, OSError) as exc:  # EOF, or ECONNRESET when the RT process exited with a command unread
+            self.lost = f"pipe closed ({type(exc).__name__})"
         return out
+
+    def death(self) -> str | None:
+        """Why the RT process is gone (pipe EOF seen by :meth:`messages`, or the process no longer alive), with its
+        exit code; None while it runs. A poll of the pipe alone cannot tell: ``poll()`` is true at end-of-file."""
+        if self.proc is None:
+            return "not started"
+        if self.lost is None and self.proc.is_alive():
+            return None
+        self.proc.join(0.05)
+        code = self.proc.exitcode
+        if code is None:
+            how = "still exiting"
+        elif code < 0:
+            name = signal.Signals(-code).name if -code in signal.valid_signals() else "?"
+            how = f"killed by signal {-code} ({name})"
+        else:
+            how = f"exit code {code}"
+        return f"{self.lost or 'process ended'}, {how}"
 
     def wait_running(self, ticks: int = 200, timeout: float = 20.0) -> None:
         """Wait until the shared state shows a running condition past ``ticks``; RTError after ``timeout`` s."""
@@ -561,6 +579,9 @@ class RTProcess:
             self.state.close()
             self.state = None
         self.proc = None
+        if self.emulator is not None:  # after the RT process: it disabled the device on its way out
+            self.emulator.stop()
+            self.emulator = None
 
     def __enter__(self) -> RTProcess:
         self.start()
