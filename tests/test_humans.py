@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -128,7 +129,8 @@ def run_exp1(human: Exp1Human | None, peak_N: float = 8.0, seed: int = 4) -> tup
     dev = SimDevice(human=human, seed=seed)
     dev.open()
     dev.enable()
-    task = PulseTask(peak_N=peak_N, pulse_s=0.3, interval_s=2.0, jitter_s=0.4, n_pulses=6, seed=seed)
+    # 2 s after the last pulse: the participant's corrective push moves the handle too, give it time to settle
+    task = PulseTask(peak_N=peak_N, pulse_s=0.3, interval_s=2.0, jitter_s=0.4, n_pulses=6, seed=seed, settle_s=2.0)
     task.reset(0.0)
     r, u = np.zeros(2), np.zeros(2)
     ps, fs = [], []
@@ -149,10 +151,15 @@ def test_exp1_human_keeps_the_handle_near_the_centre_under_pulses() -> None:
     r = np.hypot(p[:, 0], p[:, 1])
     r_free = np.hypot(free[:, 0], free[:, 1])
     assert r_free.max() > 0.1  # without a human the pulses push the free handle far away
-    assert r.max() < 0.06  # the human limits the disturbance to centimetres
+    assert r.max() < 0.1  # the human keeps it within centimetres, well inside the 0.15 m workspace
     assert r[-300:].max() < 0.003  # and brings the handle back to the centre after the last pulse
     peak = np.hypot(f[:, 0], f[:, 1]).max()
-    assert 0.8 * 8.0 < peak < part.strength_N  # resists about the pulse force, within strength
+    assert 2.0 * 8.0 < peak < part.strength_N + 0.5  # over-reacts (corrective push), within strength + sensor noise
+    # without the corrective push the arm resists about the pulse force
+    calm = Exp1Human.from_participant(replace(part, catch_gain=0.0), rng=participant_rng(1, "P03", "human"))
+    p0, f0 = run_exp1(calm)
+    assert 0.8 * 8.0 < np.hypot(f0[:, 0], f0[:, 1]).max() < 1.5 * 8.0
+    assert np.hypot(p0[:, 0], p0[:, 1]).max() < 0.06
 
 
 def test_exp1_stiffer_participant_is_disturbed_less() -> None:
@@ -370,7 +377,8 @@ def test_exp1_rating_rises_with_force_and_most_rate_8N_high() -> None:
         part = draw_participant(9, pid)
         for peak in (4, 8, 12):
             rng = participant_rng(9, pid, peak)
-            s = {"peak_force_N": 1.05 * peak, "peak_disturbance_m": 0.003 * peak}
+            # the closed-loop Exp 1 humans' peak force is about 3 x the pulse (their corrective push)
+            s = {"peak_force_N": 3.0 * peak, "peak_disturbance_m": 0.003 * peak}
             dist[peak].append(respond_exp1(s, part, rng)["exp1_force_rating"]["force"])
     means = [np.mean(dist[k]) for k in (4, 8, 12)]
     assert means[0] < means[1] < means[2]

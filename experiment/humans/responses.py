@@ -84,10 +84,10 @@ def _need(summary: Mapping[str, Any], key: str) -> float:
 EXP2_ANCHORS_N = (6.25, 12.5, 25.0, 50.0)
 #: Population curves: latent mean of each measure at the anchor forces (fitted by scripts/calibrate_exp2.py).
 EXP2_CURVES: dict[str, tuple[float, float, float, float]] = {
-    "comfort": (35.0, 0.0, -65.0, -100.0),
-    "anxious_relaxed": (3.9, 3.5, 2.8, 2.7),
-    "agitated_calm": (3.4, 3.35, 3.15, 2.6),
-    "quiescent_surprised": (2.7, 2.5, 2.8, 3.2),
+    "comfort": (23.156, -0.174, -52.007, -150.926),
+    "anxious_relaxed": (6.338, 4.926, 4.175, 3.869),
+    "agitated_calm": (2.831, 2.715, 2.494, 0.616),
+    "quiescent_surprised": (3.415, 2.887, 3.568, 4.892),
 }
 #: Effect of the miss fraction B (0..1) on each latent (points per unit B).
 EXP2_MISS = {"comfort": -10.0, "anxious_relaxed": 0.0, "agitated_calm": -0.3, "quiescent_surprised": 0.3}
