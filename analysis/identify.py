@@ -34,7 +34,8 @@ from analysis.load import Study, load_sessions
 from experiment import __version__
 from experiment.errors import UserError
 from experiment.protocol.yamlpos import read_yaml
-from experiment.storage.timeseries import read_timeseries
+from experiment.storage.bids import read_motion
+from experiment.storage.layout import Layout
 
 FORMAT = "phri-constraints/1"
 ACC_CUTOFF_HZ = 10.0
@@ -122,12 +123,15 @@ def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -
     return out
 
 
-def find_trace(session_dir: Path, condition: str) -> Path | None:
-    """The ``cond-NN_<condition>`` stem of a session folder (None when not recorded)."""
-    hits = sorted(Path(session_dir).glob(f"cond-[0-9]*_{condition}.json"))
-    if len(hits) > 1:
-        raise UserError(f"{session_dir}: condition {condition}: {len(hits)} traces ({hits[0].name}, ...)")
-    return hits[0].with_suffix("") if hits else None
+def find_trace(session: dict, condition: str) -> Path | None:
+    """The BIDS ``*_motion.tsv`` of ``condition``'s completed attempt in a :class:`Study` session record (None when
+    the condition did not complete)."""
+    sj = session["session"]
+    for c in sj["conditions"]:
+        if str(c["id"]) == condition and c.get("completed_attempt") is not None:
+            lay = Layout(Path(session["path"]).parents[2])  # <tree>/sourcedata/sub-P07/ses-exp1
+            return lay.run(session["participant"], sj["experiment"], int(c["index"])).motion_tsv
+    return None
 
 
 def exp1_metrics(study: Study) -> pd.DataFrame:
@@ -139,13 +143,13 @@ def exp1_metrics(study: Study) -> pd.DataFrame:
             row: dict[str, Any] = {"participant": s["participant"], "condition": c}
             key = (s["participant"], c)
             row["rating"] = float(ratings.loc[key, "force"]) if key in ratings.index else math.nan
-            stem = find_trace(Path(s["path"]), c)
+            stem = find_trace(s, c)
             row["has_trace"] = stem is not None
             if stem is not None:
                 try:
-                    row.update(trace_metrics(read_timeseries(stem)))
+                    row.update(trace_metrics(read_motion(stem)))
                 except (KeyError, ValueError) as exc:
-                    raise UserError(f"{stem.with_suffix('.f64')}: unusable trace ({exc})") from None
+                    raise UserError(f"{stem}: unusable trace ({exc})") from None
             rows.append(row)
     df = pd.DataFrame(rows)
     df["condition"] = pd.Categorical(df["condition"], categories=study.condition_ids, ordered=True)
@@ -234,9 +238,9 @@ def force_average(study: Study, dt_s: float = 0.01) -> pd.DataFrame:
     for c in study.condition_ids:
         traces = []
         for s in study.sessions:
-            stem = find_trace(Path(s["path"]), c)
+            stem = find_trace(s, c)
             if stem is not None:
-                tr = read_timeseries(stem)
+                tr = read_motion(stem)
                 if len(tr) >= 2:
                     traces.append(tr)
         if not traces:

@@ -1,4 +1,4 @@
-"""Load ratings for analysis: the long ratings CSV (``shared/data/exp2_synth_SCHEMA.md``) or a session tree.
+"""Load ratings for analysis: the long ratings CSV (``shared/data/exp2_synth_SCHEMA.md``) or a BIDS study tree.
 
 Both loaders return a :class:`Study`: one tidy row per participant x condition with one column per questionnaire
 item (values on the item's own orientation, NaN = missing), the condition order of the protocol (never string
@@ -21,6 +21,8 @@ import pandas as pd
 
 from experiment.errors import UserError, where
 from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.storage.bids import read_beh, tree_mark
+from experiment.storage.layout import OLD_DATASET, SESSION_JSON, Layout, is_old_tree
 from experiment.storage.session import unstarted_leftover
 
 PARTICIPANT_RE = re.compile(r"^P[0-9]{2,4}$")
@@ -33,7 +35,6 @@ EXPERIMENT_INSTRUMENTS: dict[str, tuple[str, ...]] = {
     "exp2": ("godspeed_v", "comfort_continuum"),
 }
 CSV_KEY_COLUMNS = ("participant", "condition", "force_N", "position", "sequence")
-RATINGS_TSV_COLUMNS = ("participant", "experiment", "condition_index", "condition", "instrument", "item", "value")
 
 
 @dataclass
@@ -261,119 +262,97 @@ def _is_pilot(value: object) -> bool:
     return str(value).strip().lower() in ("1", "true", "1.0", "yes")
 
 
-def _read_ratings_tsv(
-    path: Path,
+def _read_beh_runs(
+    lay: Layout,
+    sj_path: Path,
+    sj: dict,
     participant: str,
     experiment: str,
-    cond_ids: list[str],
     insts: dict,
     item_of: dict,
-    counted: dict[str, int | None] | None = None,
-) -> tuple[list[dict], bool]:
-    """Rows of one session's ratings.tsv as ``{participant, condition, item: value}`` records; and pilot flag.
-
-    ``counted`` maps a condition to the attempt that counts (session.json ``completed_attempt``): rows of other
-    attempts (a condition re-run after a crash) are skipped; a condition without a completed attempt counts none.
-    Conditions absent from ``counted`` (sessions without attempts) keep all their rows."""
-    records: dict[str, dict] = {}
-    seen: dict[tuple[str, str], int] = {}
-    pilot = False
-    if not path.exists():
-        return [], False
-    text = _read_text(path, "ratings")
-    if text and not text.endswith("\n"):
-        raise UserError(f"{where(path, text.count(chr(10)) + 1)}: torn last row (crash during a write?)")
-    with io.StringIO(text, newline="") as fh:
-        reader = csv.reader(fh, delimiter="\t", quoting=csv.QUOTE_NONE)
-        header = next(reader, None)
-        if header is None:
-            return [], False
-        header = [h.strip() for h in header]
-        missing = [c for c in RATINGS_TSV_COLUMNS if c not in header]
-        if missing:
-            raise UserError(f"{where(path, 1, 'header')}: missing column(s) {', '.join(missing)}")
-        col = {h: i for i, h in enumerate(header)}
-        for row in reader:
-            line = reader.line_num
-            if not row or all(not c.strip() for c in row):
+) -> list[dict]:
+    """The ratings of every completed condition of one session, from its BIDS ``beh/*_run-NN_beh.tsv`` files, as
+    ``{participant, condition, item: value}`` records. Only the completed attempt has BIDS files (an attempt
+    re-run after a crash stays in sourcedata/); a condition without a completed attempt contributes none."""
+    records = []
+    for c in sj["conditions"]:
+        if c.get("completed_attempt") is None:
+            continue
+        cid = str(c["id"])
+        try:
+            run = int(c["index"])
+            path = lay.run(participant, experiment, run).beh_tsv
+        except (KeyError, TypeError, ValueError):
+            raise UserError(f"{sj_path}: conditions[{cid}].index: missing or not a run number") from None
+        row = read_beh(path)
+        if row.get("condition") != cid:
+            raise UserError(f"{where(path, 2, 'condition')}: {row.get('condition')!r}, session.json says {cid!r}")
+        if row.get("attempt") != str(c["completed_attempt"]):
+            raise UserError(
+                f"{where(path, 2, 'attempt')}: {row.get('attempt')!r}, session.json says {c['completed_attempt']}"
+            )
+        rec: dict = {"participant": participant, "condition": cid}
+        for col, raw in row.items():
+            if col in ("condition", "attempt") or col.endswith("_rt"):
                 continue
-            if len(row) != len(header):
-                n = len(header)
-                raise UserError(f"{where(path, line)}: expected {n} tab-separated fields, got {len(row)}")
-            get = {h: row[i].strip() for h, i in col.items()}
-            if get["participant"] != participant:
-                raise UserError(f"{where(path, line, 'participant')}: {get['participant']!r} in {participant}'s folder")
-            if get["experiment"] != experiment:
-                raise UserError(f"{where(path, line, 'experiment')}: {get['experiment']!r}, expected {experiment}")
-            c = get["condition"]
-            if c not in cond_ids:
-                raise UserError(f"{where(path, line, 'condition')}: {c!r} is not a condition of session.json")
-            if counted is not None and c in counted and "attempt" in col:
-                if counted[c] is None or get["attempt"] != str(counted[c]):
-                    continue
-            inst_id, item = get["instrument"], get["item"]
-            if inst_id not in insts:
-                raise UserError(f"{where(path, line, 'instrument')}: {inst_id!r} not used by {experiment}")
-            if item_of.get(item) != inst_id:
-                raise UserError(f"{where(path, line, 'item')}: {item!r} is not an item of {inst_id}")
-            if (c, item) in seen:
-                raise UserError(
-                    f"{where(path, line, 'item')}: duplicated cell {participant} x condition {c} x {item} "
-                    f"(first at line {seen[(c, item)]}); refusing to average"
-                )
-            seen[(c, item)] = line
-            if "pilot" in col and _is_pilot(get["pilot"]):
-                pilot = True
-            rec = records.setdefault(c, {"participant": participant, "condition": c})
-            rec[item] = _parse_value(get["value"], insts[inst_id], where(path, line, "value"))
-    return list(records.values()), pilot
+            if col not in item_of:
+                raise UserError(f"{where(path, 1, col)}: not an item of {', '.join(insts)}")
+            rec[col] = _parse_value("" if raw == "n/a" else raw, insts[item_of[col]], where(path, 2, col))
+        records.append(rec)
+    return records
 
 
 def session_dirs(data: Path, experiment: str) -> list[Path]:
-    """``<tree>/sub-*/<experiment>/`` folders holding a session.json, sorted by participant. A folder left by a
-    start that was killed before anything ran (``experiment.storage.session.unstarted_leftover``) is skipped;
-    any other folder without session.json is a UserError (a participant is never dropped silently)."""
+    """``<tree>/sourcedata/sub-*/ses-<experiment>/`` folders holding a session.json, sorted by participant. A
+    folder left by a start that was killed before anything ran (``experiment.storage.session.unstarted_leftover``)
+    is skipped; any other folder without session.json is a UserError (a participant is never dropped silently)."""
     if not data.is_dir():
         raise UserError(f"{data}: not a directory (expected a study tree with sub-P*/ folders)")
+    if is_old_tree(data):
+        raise UserError(
+            f"{data / OLD_DATASET}: a tree of an earlier version; convert it with `phri export-bids {data} --out DIR`"
+        )
     out = []
-    for sub in sorted(data.glob("sub-*")):
-        if not sub.is_dir():
+    for d in Layout(data).source_sessions(experiment):
+        sub = d.parent
+        if not d.is_dir():
             continue
         if not PARTICIPANT_RE.match(sub.name[4:]):
             raise UserError(f"{sub}: folder name is not sub-<participant id>")
-        d = sub / experiment
-        if (d / "session.json").exists():
+        if (d / SESSION_JSON).exists():
             out.append(d)
-        elif d.is_dir() and unstarted_leftover(d) is None:  # data without its session.json: never skipped silently
-            raise UserError(f"{d / 'session.json'}: missing, but the folder holds recorded files; left untouched")
+        elif unstarted_leftover(d) is None:  # data without its session.json: never skipped silently
+            raise UserError(f"{d / SESSION_JSON}: missing, but the folder holds recorded files; left untouched")
     return out
 
 
 def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: bool = False) -> Study:
-    """Read every ``sub-*/<experiment>/`` session of a study tree (``docs/data-layout.md``).
+    """Read every session of ``experiment`` in a BIDS study tree (``docs/data-layout.md``): session.json from
+    ``sourcedata/sub-*/ses-<experiment>/``, the ratings from the BIDS ``beh/`` files of each completed condition.
 
-    Pilot data (``dataset.json``, any session.json or any ratings row marked pilot) are refused unless
+    Pilot data (marked in dataset_description.json or in any session.json) are refused unless
     ``include_pilot``. Sessions that did not complete are kept (their ratings count where present) and listed in
     ``Study.incomplete`` with what they miss. All sessions must define the same conditions (ids, in order).
     """
     data = Path(data)
     dirs = session_dirs(data, experiment)
     if not dirs:
-        raise UserError(f"{data}: no sub-*/{experiment}/session.json found")
+        raise UserError(f"{data}: no sourcedata/sub-*/ses-{experiment}/session.json found")
     pilot = False
-    ds_path = data / "dataset.json"
+    lay = Layout(data)
+    ds_path = lay.dataset_description
     if ds_path.exists():
         ds = _read_json(ds_path)
-        if _is_pilot(ds.get("pilot", False)):
+        if _is_pilot(tree_mark(ds).get("pilot", False)):
             pilot = True
             if not include_pilot:
-                raise UserError(f"{ds_path}: pilot: this is a pilot tree; pass --include-pilot to analyse it")
+                raise UserError(f"{ds_path}: PhriTree.pilot: this is a pilot tree; pass --include-pilot to analyse it")
     inst_names = EXPERIMENT_INSTRUMENTS.get(experiment)
     conditions: list[dict] | None = None
     first_conditions_at: Path | None = None
     sessions, records, status = [], [], {}
     for d in dirs:
-        sj_path = d / "session.json"
+        sj_path = d / SESSION_JSON
         sj = _read_json(sj_path)
         participant = d.parent.name[4:]
         for key in ("participant", "experiment", "conditions", "order"):
@@ -397,13 +376,7 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
         if inst_names is None:
             raise UserError(f"{sj_path}: experiment: no analysis is defined for {experiment!r}")
         insts, item_of = _instruments(inst_names)
-        cond_ids = [str(c["id"]) for c in conds]
-        counted = {str(c["id"]): c.get("completed_attempt") for c in conds if "completed_attempt" in c}
-        recs, rpilot = _read_ratings_tsv(d / "ratings.tsv", participant, experiment, cond_ids, insts, item_of, counted)
-        if rpilot:
-            pilot = True
-            if not include_pilot:
-                raise UserError(f"{d / 'ratings.tsv'}: pilot: pilot ratings; pass --include-pilot to analyse them")
+        recs = _read_beh_runs(lay, sj_path, sj, participant, experiment, insts, item_of)
         order = [str(c) for c in sj["order"]]
         for r in recs:
             r["position"] = order.index(r["condition"]) + 1 if r["condition"] in order else np.nan

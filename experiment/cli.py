@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("experiment.protocol.cmd_run", "run a protocol for one participant (experimenter console)"),
     "pilot": ("experiment.protocol.cmd_pilot", "run a whole study headless with simulated participants"),
     "replay": ("experiment.protocol.cmd_replay", "re-drive a recorded session through a changed controller"),
+    "export-bids": ("experiment.protocol.cmd_export_bids", "convert a study tree of an earlier version to BIDS"),
     "check": ("experiment.protocol.cmd_check", "validate a protocol and print a participant's run sheet"),
     "simulate": ("experiment.control.simulate", "closed-loop simulation of a scenario (paper Sec. IV)"),
     "identify": ("analysis.cmd_identify", "Experiment 1: derive force/velocity/acceleration limits"),

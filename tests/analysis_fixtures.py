@@ -9,7 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiment.protocol.instruments import instrument_doc, load_instrument
 from experiment.rt.recorder import COL, TRACE_COLUMNS
+from experiment.storage.bids import write_run
+from experiment.storage.layout import trace_name
+from experiment.storage.session import StudyTree
 from experiment.storage.timeseries import TimeseriesWriter
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -19,14 +23,11 @@ EXPECTED_MD = SHARED / "data" / "exp2_synth_seed101_expected.md"
 needs_shared = pytest.mark.skipif(not FIXTURE_CSV.exists(), reason=f"{FIXTURE_CSV} absent (../shared beside the clone)")
 EXP2_CONDITIONS = [{"id": c, "force_N": f} for c, f in (("a", 6.25), ("b", 12.5), ("c", 25.0), ("d", 250.0))]
 EXP1_CONDITIONS = [{"id": c, "peak_N": f} for c, f in (("1", 4.0), ("2", 8.0), ("3", 12.0))]
-TSV_HEADER = ["participant", "experiment", "condition_index", "condition", "instrument", "item", "value", "shown"]
-TSV_HEADER += ["rt_s", "pilot"]
 
 
 def write_dataset(root: Path, pilot: bool = False) -> None:
-    """``dataset.json`` of a tree."""
-    root.mkdir(parents=True, exist_ok=True)
-    (root / "dataset.json").write_text(json.dumps({"format": "phri-data/1", "pilot": pilot, "created": "2024"}))
+    """A new BIDS study tree (dataset_description.json, README, participants.tsv/.json) via StudyTree."""
+    StudyTree(root, pilot=pilot)
 
 
 def write_session(
@@ -40,32 +41,57 @@ def write_session(
     pilot: bool = False,
     status: str = "completed",
 ) -> Path:
-    """One ``sub-<p>/<experiment>/`` folder: session.json, ratings.tsv (rows ``(condition, instrument, item,
-    value-text)``, empty text = skipped) and ``cond-NN_<id>`` traces (``(n, len(TRACE_COLUMNS))`` arrays)."""
-    d = root / f"sub-{participant}" / experiment
+    """One session in the layout of docs/data-layout.md: ``sourcedata/sub-<p>/ses-<experiment>/session.json``
+    and raw ``cond-NN_<id>`` traces (``(n, len(TRACE_COLUMNS))`` arrays), then the BIDS run files of every
+    condition that has ratings or a trace, written by ``experiment.storage.bids.write_run`` from rating rows
+    ``(condition, instrument, item, value-text)`` (empty text = skipped). Returns the sourcedata folder."""
+    tree = StudyTree(root, pilot=pilot)
+    tree.add_participant(participant)
+    d = tree.session_dir(participant, experiment)
     d.mkdir(parents=True)
+    used = {r[0] for r in ratings} | set(traces or {})
+    conds = []
+    for c in conditions:
+        idx = order.index(c["id"]) + 1
+        done = c["id"] in used
+        att = {"attempt": 1, "stem": trace_name(idx, c["id"]), "onset_s": 0.0, "status": "completed"}
+        conds.append(
+            {
+                **c,
+                "index": idx,
+                "status": "completed" if done else "pending",
+                "completed_attempt": 1 if done else None,
+                "attempts": [att] if done else [],
+            }
+        )
     session = {
+        "format": "phri-session/1",
         "participant": participant,
         "experiment": experiment,
         "pilot": pilot,
         "status": status,
         "order": order,
-        "conditions": conditions,
+        "conditions": conds,
         "protocol_sha256": "0" * 64,
         "software_version": "test",
     }
     (d / "session.json").write_text(json.dumps(session, indent=2))
-    with open(d / "ratings.tsv", "w", newline="") as fh:
-        w = csv.writer(fh, delimiter="\t", lineterminator="\n")
-        w.writerow(TSV_HEADER)
-        for cond, inst, item, value in ratings:
-            idx = order.index(cond) + 1
-            w.writerow([participant, experiment, idx, cond, inst, item, value, "{}", "1.5", int(pilot)])
     for cond, rows in (traces or {}).items():
         idx = order.index(cond) + 1
-        tw = TimeseriesWriter(d / f"cond-{idx:02d}_{cond}", TRACE_COLUMNS, 1000.0, {"pilot": pilot})
+        tw = TimeseriesWriter(d / trace_name(idx, cond), TRACE_COLUMNS, 1000.0, {"pilot": pilot})
         tw.append(rows)
         tw.close()
+    rows_of = [
+        {"condition": cond, "attempt": "1", "instrument": inst, "item": item, "value": value, "rt_s": "1.5"}
+        for cond, inst, item, value in ratings
+    ]
+    docs = {i: instrument_doc(load_instrument(i)) for i in {r[1] for r in ratings}}
+    for c in conds:
+        if c["completed_attempt"] is None:
+            continue
+        if c["id"] not in (traces or {}):  # a run needs its trace: an empty one (header only) when none given
+            TimeseriesWriter(d / trace_name(c["index"], c["id"]), TRACE_COLUMNS, 1000.0, {"pilot": pilot}).close()
+        write_run(tree.layout, session, c, d, [], rows_of, docs)
     return d
 
 
@@ -84,6 +110,7 @@ def exp2_tree_from_csv(root: Path, csv_path: Path = FIXTURE_CSV, pilot: bool = F
         by_p.setdefault(r["participant"], []).append(r)
     trace = np.zeros((50, len(TRACE_COLUMNS)))
     trace[:, COL["t"]] = np.arange(50) / 1000.0
+    trace[:, COL["tick"]] = np.arange(50)
     dropped = 0
     for p, prow in sorted(by_p.items()):
         order = list(prow[0]["sequence"])

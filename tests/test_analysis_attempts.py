@@ -24,10 +24,10 @@ def test_only_the_completed_attempt_counts(tmp_path):
             s.release()
             s = Session.resume(tree, "P01", "exp2")
             s.start_condition(c)
-        s.finish_condition(c, "completed")
-        for it in items:
+        for it in items:  # the runner's order: ratings, then the condition is finished (its BIDS files written)
             s.rating(c, "godspeed_v", it, 4)
         s.rating(c, "comfort_continuum", "comfort", 10)
+        s.finish_condition(c, "completed")
     s.close("completed")
     study = load_sessions(tmp_path / "study", "exp2")
     b = study.ratings[study.ratings["condition"] == "b"]

@@ -106,39 +106,45 @@ def test_session_tree_gives_the_csv_results(tmp_path: Path) -> None:
 
 def test_pilot_refused_unless_included(tmp_path: Path) -> None:
     tree = exp2_tree_from_csv(tmp_path / "pilot", pilot=True)
-    with pytest.raises(UserError, match=r"dataset.json: pilot: .*--include-pilot"):
+    with pytest.raises(UserError, match=r"dataset_description.json: PhriTree.pilot: .*--include-pilot"):
         load_sessions(tree)
     assert load_sessions(tree, include_pilot=True).pilot
-    (tree / "dataset.json").unlink()  # still refused: session.json says pilot
+    (tree / "dataset_description.json").unlink()  # still refused: session.json says pilot
     with pytest.raises(UserError, match=r"session.json: pilot"):
         load_sessions(tree)
 
 
 def test_tree_errors(tmp_path: Path) -> None:
     tree = exp2_tree_from_csv(tmp_path / "data")
-    tsv = tree / "sub-P02" / "exp2" / "ratings.tsv"
+    tsv = tree / "sub-P02" / "ses-exp2" / "beh" / "sub-P02_ses-exp2_task-exp2_run-01_beh.tsv"
     lines = tsv.read_text().splitlines()
     tsv.write_text("\n".join(lines + [lines[1]]) + "\n")
-    with pytest.raises(UserError, match=rf"{tsv}:{len(lines) + 1}: item: duplicated cell P02 x condition"):
+    with pytest.raises(UserError, match=rf"{tsv}:3: expected a header and one row, got 3 lines"):
         load_sessions(tree)
-    cells = lines[2].split("\t")
-    cells[3] = "q"  # the condition column
-    tsv.write_text("\n".join(lines[:2] + ["\t".join(cells)] + lines[3:]) + "\n")
-    with pytest.raises(UserError, match=rf"{tsv}:3: condition: 'q'"):
+    cells = lines[1].split("\t")
+    cells[0] = "q"  # the condition column
+    tsv.write_text("\n".join([lines[0], "\t".join(cells)]) + "\n")
+    with pytest.raises(UserError, match=rf"{tsv}:2: condition: 'q', session.json says"):
         load_sessions(tree)
-    with pytest.raises(UserError, match="no sub-"):
+    tsv.write_text(lines[0].replace("comfort\t", "comfy\t") + "\n" + lines[1] + "\n")
+    with pytest.raises(UserError, match=rf"{tsv}:1: comfy: not an item of"):
+        load_sessions(tree)
+    tsv.unlink()
+    with pytest.raises(UserError, match=rf"{tsv}: missing \(a completed condition without its BIDS files"):
+        load_sessions(tree)
+    with pytest.raises(UserError, match="no sourcedata/sub-"):
         load_sessions(tmp_path / "data", experiment="exp1")
 
 
 def test_a_session_folder_without_session_json_is_never_dropped_silently(tmp_path: Path) -> None:
     tree = exp2_tree_from_csv(tmp_path / "data")
     n = load_sessions(tree).ratings["participant"].nunique()
-    left = tree / "sub-P99" / "exp2"  # a start killed before anything ran: lock and header-only TSVs
+    left = tree / "sourcedata" / "sub-P99" / "ses-exp2"  # a start killed before anything ran: lock and header-only TSVs
     left.mkdir(parents=True)
     (left / ".lock").write_bytes(b"")
     (left / "events.tsv").write_text("\t".join(EVENT_COLUMNS) + "\n")
     assert load_sessions(tree).ratings["participant"].nunique() == n  # nothing ran there: skipped
-    sj = tree / "sub-P02" / "exp2" / "session.json"
+    sj = tree / "sourcedata" / "sub-P02" / "ses-exp2" / "session.json"
     before = sj.read_bytes()
     sj.unlink()  # a participant's recorded session that lost its session.json
     with pytest.raises(UserError, match=rf"{sj}: missing, but the folder holds recorded files; left untouched"):
@@ -148,8 +154,8 @@ def test_a_session_folder_without_session_json_is_never_dropped_silently(tmp_pat
 
 def test_aborted_session_listed_and_used_where_complete(tmp_path: Path) -> None:
     tree = exp2_tree_from_csv(tmp_path / "data")
-    sj = tree / "sub-P16" / "exp2" / "session.json"
-    sj.write_text(sj.read_text().replace('"completed"', '"aborted"'))
+    sj = tree / "sourcedata" / "sub-P16" / "ses-exp2" / "session.json"
+    sj.write_text(sj.read_text().replace('"status": "completed",\n  "order"', '"status": "aborted",\n  "order"'))
     st = load_sessions(tree)
     assert st.incomplete.set_index("participant").loc["P16", "status"] == "aborted"
 

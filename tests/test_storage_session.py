@@ -69,13 +69,23 @@ def test_participant_number() -> None:
 def test_layout_matches_data_layout(tmp_path: Path) -> None:
     tree = StudyTree(tmp_path / "data", pilot=False)
     s = _create(tree)
-    d = tmp_path / "data" / "sub-P03" / "exp2"
-    ds = json.loads((tmp_path / "data" / "dataset.json").read_text())
-    assert ds["format"] == "phri-data/1" and ds["pilot"] is False
+    d = tmp_path / "data" / "sourcedata" / "sub-P03" / "ses-exp2"
+    ds = json.loads((tmp_path / "data" / "dataset_description.json").read_text())
+    assert ds["PhriTree"]["format"] == "phri-data/2" and ds["PhriTree"]["pilot"] is False
+    assert ds["BIDSVersion"] == "1.9.0" and ds["DatasetType"] == "raw"
+    assert [g["Description"] for g in ds["GeneratedBy"]] == [
+        f"phri run: experiment exp2, protocol sha256 {EXP2.sha256}"
+    ]
     assert (
         read_tsv(tmp_path / "data" / "participants.tsv", ("participant_id", "pilot", "created"))[0]["participant_id"]
-        == "P03"
+        == "sub-P03"
     )
+    assert set(json.loads((tmp_path / "data" / "participants.json").read_text())) == {
+        "participant_id",
+        "pilot",
+        "created",
+    }
+    assert "# pHRI study tree (real)" in (tmp_path / "data" / "README").read_text()
     cid = s.order[0]
     stem = s.start_condition(cid)
     assert stem == d / f"cond-01_{cid}" and s.trace_stem(1, cid) == stem
@@ -119,10 +129,10 @@ def test_refuses_to_overwrite_an_existing_session(tmp_path: Path) -> None:
     tree = StudyTree(tmp_path, pilot=False)
     s = _create(tree)
     s.release()
-    before = (tmp_path / "sub-P03" / "exp2" / "session.json").read_bytes()
-    with pytest.raises(UserError, match=r"sub-P03/exp2: session exists; refusing to overwrite"):
+    before = (tmp_path / "sourcedata" / "sub-P03" / "ses-exp2" / "session.json").read_bytes()
+    with pytest.raises(UserError, match=r"sub-P03/ses-exp2: session exists; refusing to overwrite"):
         _create(tree)
-    assert (tmp_path / "sub-P03" / "exp2" / "session.json").read_bytes() == before
+    assert (tmp_path / "sourcedata" / "sub-P03" / "ses-exp2" / "session.json").read_bytes() == before
 
 
 def test_a_trace_is_never_overwritten(tmp_path: Path) -> None:
@@ -189,7 +199,7 @@ while True:
     assert r.condition(order[0])["status"] == "completed" and r.condition(order[1])["status"] == "interrupted"
     ticks = [e for e in r.events() if e["type"] == "tick"]
     assert len(ticks) >= 50 and [int(json.loads(e["details"])["k"]) for e in ticks] == list(range(len(ticks)))
-    trace = read_timeseries(tmp_path / "sub-P05" / "exp2" / f"cond-02_{order[1]}")
+    trace = read_timeseries(tmp_path / "sourcedata" / "sub-P05" / "ses-exp2" / f"cond-02_{order[1]}")
     assert len(trace) >= 50 and (trace["fx"] == 1.0).all()
     assert r.start_condition(order[1]).name == f"cond-02_{order[1]}-r2"
 
@@ -222,8 +232,9 @@ def test_pilot_isolation(tmp_path: Path) -> None:
     s.rating(cid, "comfort_continuum", "comfort", -20.0, {"history": [0.0, -20.0]}, 3.0)
     s.finish_condition(cid)
     s.close("completed")
-    d = tmp_path / "data" / "pilot" / "sub-P01" / "exp2"
-    assert json.loads((tmp_path / "data" / "pilot" / "dataset.json").read_text())["pilot"] is True
+    d = tmp_path / "data" / "pilot" / "sourcedata" / "sub-P01" / "ses-exp2"
+    ds = json.loads((tmp_path / "data" / "pilot" / "dataset_description.json").read_text())
+    assert ds["PhriTree"]["pilot"] is True and "PILOT" in ds["Name"]
     assert json.loads((d / "session.json").read_text())["pilot"] is True
     assert all(e["pilot"] == "1" for e in read_tsv(d / "events.tsv", EVENT_COLUMNS))
     assert all(r["pilot"] == "1" for r in read_tsv(d / "ratings.tsv", RATING_COLUMNS))
@@ -234,7 +245,7 @@ def test_pilot_isolation(tmp_path: Path) -> None:
 def test_corrupt_session_json_is_named_and_left_alone(tmp_path: Path) -> None:
     tree = StudyTree(tmp_path, pilot=False)
     _create(tree).release()
-    path = tmp_path / "sub-P03" / "exp2" / "session.json"
+    path = tmp_path / "sourcedata" / "sub-P03" / "ses-exp2" / "session.json"
     text = path.read_text()
     cut = text[: len(text) // 2]
     path.write_text(cut)
@@ -246,7 +257,7 @@ def test_corrupt_session_json_is_named_and_left_alone(tmp_path: Path) -> None:
 def test_corrupt_tsv_is_named_with_line(tmp_path: Path) -> None:
     tree = StudyTree(tmp_path, pilot=False)
     _create(tree).release()
-    ev = tmp_path / "sub-P03" / "exp2" / "events.tsv"
+    ev = tmp_path / "sourcedata" / "sub-P03" / "ses-exp2" / "events.tsv"
     with open(ev, "a") as fh:
         fh.write("1.0\t0.0\tbroken row\n")
     with pytest.raises(UserError, match=rf"{ev}:3: expected 8 tab-separated fields, got 3"):
@@ -262,7 +273,8 @@ def test_writes_stay_inside_the_tree(tmp_path: Path) -> None:
     tree = StudyTree(tmp_path / "tree", pilot=False)
     outside = tmp_path / "elsewhere"
     outside.mkdir()
-    (tmp_path / "tree" / "sub-P09").symlink_to(outside)
+    (tmp_path / "tree" / "sourcedata").mkdir()
+    (tmp_path / "tree" / "sourcedata" / "sub-P09").symlink_to(outside)
     with pytest.raises(UserError, match="outside the study tree"):
         _create(tree, "P09")
     assert list(outside.iterdir()) == []
@@ -305,7 +317,7 @@ S.Session.create(S.StudyTree({str(root)!r}, pilot=False), "P03", "exp2", P.text,
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == -signal.SIGKILL, r.stderr
-    return root / "sub-P03" / "exp2"
+    return root / "sourcedata" / "sub-P03" / "ses-exp2"
 
 
 def test_a_start_killed_before_session_json_is_started_again_and_says_so(tmp_path: Path) -> None:
@@ -324,7 +336,7 @@ def test_a_start_killed_before_session_json_is_started_again_and_says_so(tmp_pat
 
 @pytest.mark.parametrize("left", [[], [".lock"], [".lock", ".events.tsv.123.tmp"]])
 def test_an_empty_interrupted_start_folder_is_reused(tmp_path: Path, left: list[str]) -> None:
-    d = tmp_path / "sub-P03" / "exp2"
+    d = tmp_path / "sourcedata" / "sub-P03" / "ses-exp2"
     d.mkdir(parents=True)
     for n in left:
         (d / n).write_bytes(b"")
@@ -342,7 +354,7 @@ def test_an_empty_interrupted_start_folder_is_reused(tmp_path: Path, left: list[
     ],
 )
 def test_a_folder_without_session_json_but_with_data_is_kept(tmp_path: Path, name: str, content: bytes) -> None:
-    d = tmp_path / "sub-P03" / "exp2"
+    d = tmp_path / "sourcedata" / "sub-P03" / "ses-exp2"
     d.mkdir(parents=True)
     (d / name).write_bytes(content)
     with pytest.raises(UserError, match="session exists; refusing to overwrite"):
@@ -372,7 +384,7 @@ def test_a_leftover_that_became_a_session_before_the_lock_is_left_alone(tmp_path
 
     tree = StudyTree(tmp_path, pilot=False)
     _create(tree).release()
-    d = tmp_path / "sub-P03" / "exp2"
+    d = tmp_path / "sourcedata" / "sub-P03" / "ses-exp2"
     before = {p.name: p.read_bytes() for p in d.iterdir()}
     looks = iter([[".lock"], None])
     monkeypatch.setattr(S, "unstarted_leftover", lambda _d: next(looks))

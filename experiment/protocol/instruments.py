@@ -123,6 +123,22 @@ class Instrument(_Strict):
         return float(np.mean(vals))
 
 
+def instrument_doc(inst: Instrument) -> dict:
+    """What the study tree records about an instrument (session.json ``instruments``; the BIDS beh sidecar
+    describes each item from it): title, version, type, valid range, options and per item its anchors and
+    reverse keying."""
+    lo, hi = inst.bounds
+    return {
+        "title": inst.title,
+        "version": inst.version,
+        "type": inst.type,
+        "min": lo,
+        "max": hi,
+        "options": {str(o.value): o.label for o in inst.options},
+        "items": {i.id: {"left": i.left, "right": i.right, "reverse": i.reverse} for i in inst.items},
+    }
+
+
 def load_instrument(name_or_path: str | Path) -> Instrument:
     """Load an instrument by id (from ``questionnaires/``) or by path; errors name file, line and field."""
     path = Path(name_or_path)

@@ -39,7 +39,7 @@ import numpy as np
 
 from experiment.errors import UserError
 from experiment.protocol.console import ESTOP_KEYS, Console
-from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.protocol.instruments import Instrument, instrument_doc, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.runsheet import build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
@@ -544,6 +544,7 @@ class SessionRunner:
             "controller": controllers,
             "limits": limits,
             "period_s": PERIOD_S,
+            "instruments": {q: instrument_doc(load_instrument(q)) for q in p.all_questionnaires()},
             **self.extra,
         }
         if self.sim is not None:

@@ -302,7 +302,7 @@ class TargetCondition(_ConditionBase):
 # ----------------------------------------------------------------------------------------------- protocol
 class _ProtocolBase(_Strict):
     schema_: Literal["phri-protocol/1"] = Field(alias="schema")
-    experiment: str = Field(pattern=r"^[a-z][a-z0-9_-]{0,31}$")
+    experiment: str = Field(pattern=r"^[a-z][a-z0-9]{0,31}$")  # the BIDS session/task label (docs/data-layout.md)
     version: Annotated[int, Field(ge=1)]
     title: str = ""
     description: str = ""

@@ -169,6 +169,7 @@ class LoopCore:
         self.state = state
         self.period_s = float(period_s or device.spec.period_s)
         self.stats = TimingStats(self.period_s)
+        self.t0_monotonic_s: float | None = None  # set by run(): t = 0 on CLOCK_MONOTONIC (the LSL clock)
         self.task: Task | None = None
         self.recorder: Recorder | None = None
         self.condition = -1
@@ -224,6 +225,7 @@ class LoopCore:
         summary["clips"] = self.sup.clips
         summary["fault"] = self.sup.fault
         summary["fault_cause"] = self.sup.cause
+        summary["t0_monotonic_s"] = self.t0_monotonic_s
         if self.recorder is not None:
             summary["rows"] = self.recorder.rows
             summary["overflow_blocks"] = self.recorder.overflow_blocks
@@ -321,6 +323,7 @@ class LoopCore:
                 row[7] = s.f[0]
                 row[8] = s.f[1]
                 row[26] = s.status
+                row[27] = s.t
             row[9] = out.fh[0]
             row[10] = out.fh[1]
             row[11] = self.r[0]
@@ -411,6 +414,10 @@ def run(
     ``clock.skipped`` is copied into the core's statistics.
     """
     clock.start()
+    # t = 0 of this condition on CLOCK_MONOTONIC (= the LSL clock, pylsl.local_clock); None in virtual time
+    core.t0_monotonic_s = None if getattr(clock, "virtual", False) else clock.t0_ns * 1e-9
+    if core.recorder is not None:
+        core.recorder.t0_monotonic_s = core.t0_monotonic_s
     n = 0
     end_tick = None
     if duration_s is not None:

@@ -53,6 +53,7 @@ TRACE_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("clip", "1", "1 when the independent limiter changed the command"),
     ("fault", "1", "fault code (0 = none)"),
     ("status", "1", "device Status flags"),
+    ("dev_t", "s", "device timestamp of the sample (device clock)"),
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in TRACE_COLUMNS)
 COL: dict[str, int] = {name: i for i, name in enumerate(COLUMN_NAMES)}
@@ -107,6 +108,7 @@ class Recorder:
         self._thread = threading.Thread(target=self._run_writer, name="phri-recorder", daemon=True)
         self._thread.start()
         self.closed = False
+        self.t0_monotonic_s: float | None = None  # set by the loop's run(): t = 0 on CLOCK_MONOTONIC (LSL clock)
 
     @property
     def path(self) -> Path | None:

@@ -12,7 +12,7 @@ import re
 from experiment.errors import UserError
 
 PARTICIPANT_RE = re.compile(r"P[0-9]{2,4}", re.ASCII)
-EXPERIMENT_RE = re.compile(r"[a-z][a-z0-9_-]{0,31}", re.ASCII)
+EXPERIMENT_RE = re.compile(r"[a-z][a-z0-9]{0,31}", re.ASCII)
 CONDITION_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]{0,15}", re.ASCII)
 
 
@@ -37,9 +37,12 @@ def participant_number(pid: str) -> int:
 
 
 def validate_experiment_name(name: object, where: str = "experiment") -> str:
-    """An experiment name (``exp1``, ``exp2`` or a free name): lower-case ASCII, digits, ``_``/``-``, <= 32."""
+    """An experiment name (``exp1``, ``exp2`` or a free name): lower-case ASCII letters and digits, <= 32 (it is
+    the BIDS session and task label, which allow no ``_`` or ``-``)."""
     if not isinstance(name, str) or EXPERIMENT_RE.fullmatch(name) is None:
-        raise UserError(f"{where}: invalid experiment name {_shown(name)}: expected [a-z][a-z0-9_-]{{0,31}}")
+        raise UserError(
+            f"{where}: invalid experiment name {_shown(name)}: expected [a-z][a-z0-9]{{0,31}} (a BIDS label)"
+        )
     return name
 
 

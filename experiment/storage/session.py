@@ -1,9 +1,12 @@
 """Study trees and crash-safe sessions, exactly as docs/data-layout.md describes them.
 
-- :class:`StudyTree` is one study folder (``dataset.json``, ``participants.tsv``, ``sub-<id>/``); a pilot tree is
-  marked pilot in every file, and a real tree refuses to be opened as pilot and vice versa.
-- :class:`Session` is one participant x experiment folder. ``Session.create`` refuses when the folder exists;
-  ``Session.resume`` reopens it with the stored order (and draws) and reports the first unfinished condition.
+- :class:`StudyTree` is one study folder, a BIDS dataset (``dataset_description.json``, ``README``,
+  ``participants.tsv/.json``, ``sub-<id>/``, ``sourcedata/``; every path from :mod:`experiment.storage.layout`);
+  a pilot tree is marked pilot in every file, and a real tree refuses to be opened as pilot and vice versa.
+- :class:`Session` is one participant x experiment recording, ``sourcedata/sub-<id>/ses-<experiment>/``; the BIDS
+  files of each completed condition are derived from it by :mod:`experiment.storage.bids` after it ends.
+  ``Session.create`` refuses when the folder exists; ``Session.resume`` reopens it with the stored order (and
+  draws) and reports the first unfinished condition.
   ``events.tsv`` and ``ratings.tsv`` rows are appended with one ``write`` each as they happen and fsynced at
   condition boundaries; ``session.json`` is replaced atomically on every state change.
 - Nothing is ever overwritten or truncated: a corrupt session.json or TSV is a UserError naming the file and
@@ -33,10 +36,22 @@ import yaml
 
 from experiment import __version__
 from experiment.errors import UserError
-from experiment.storage.ids import validate_condition_id, validate_experiment_name, validate_participant_id
+from experiment.storage import bids
+from experiment.storage.ids import validate_condition_id, validate_participant_id
+from experiment.storage.layout import (
+    EVENTS_LOG,
+    LOCK,
+    RATINGS_LOG,
+    SESSION_JSON,
+    Layout,
+    is_old_tree,
+    participant_of,
+    subject,
+    trace_name,
+)
 from experiment.storage.timeseries import fsync_dir, write_json_atomic
 
-DATASET_FORMAT = "phri-data/1"
+DATASET_FORMAT = bids.DATASET_FORMAT
 SESSION_FORMAT = "phri-session/1"
 PARTICIPANT_COLUMNS = ("participant_id", "pilot", "created")
 EVENT_COLUMNS = ("onset_s", "duration_s", "condition_index", "condition", "attempt", "type", "details", "pilot")
@@ -182,20 +197,28 @@ class TsvAppender:
 
 
 class StudyTree:
-    """One study folder. ``pilot`` must match the tree's ``dataset.json``; a new folder is created as asked."""
+    """One study folder. ``pilot`` must match the tree's dataset_description.json mark; a new folder is created
+    as asked."""
 
     def __init__(self, root: Path | str, pilot: bool, create: bool = True) -> None:
         root = Path(root)
         self.pilot = bool(pilot)
-        ds = root / "dataset.json"
+        lay = Layout(root)
+        ds = lay.dataset_description
+        if is_old_tree(root):
+            raise UserError(
+                f"{lay.old_dataset}: a tree of an earlier version (phri-data/1); convert it with "
+                f"`phri export-bids {root} --out NEW_TREE` (it is never modified in place)"
+            )
         if ds.exists():
             meta = _read_json(ds)
-            if meta.get("format") != DATASET_FORMAT:
-                raise UserError(f"{ds}: format: expected {DATASET_FORMAT!r}, got {meta.get('format')!r}")
-            if bool(meta.get("pilot")) != self.pilot:
-                kind = "a pilot" if meta.get("pilot") else "a real (non-pilot)"
+            mark = bids.tree_mark(meta)
+            if mark.get("format") != DATASET_FORMAT:
+                raise UserError(f"{ds}: PhriTree.format: expected {DATASET_FORMAT!r}, got {mark.get('format')!r}")
+            if bool(mark.get("pilot")) != self.pilot:
+                kind = "a pilot" if mark.get("pilot") else "a real (non-pilot)"
                 raise UserError(
-                    f"{ds}: pilot: {root} is {kind} study tree; refusing to open it as "
+                    f"{ds}: PhriTree.pilot: {root} is {kind} study tree; refusing to open it as "
                     f"{'pilot' if self.pilot else 'real'} (pilot data go to a separate tree)"
                 )
         elif create:
@@ -203,11 +226,12 @@ class StudyTree:
                 raise UserError(f"{root}: not a directory")
             with writing(root):
                 root.mkdir(parents=True, exist_ok=True)
-                write_json_atomic(ds, {"format": DATASET_FORMAT, "pilot": self.pilot, "created": _now()})
+                bids.write_dataset_files(lay, self.pilot, _now())
         else:
-            raise UserError(f"{root}: not a study tree (no dataset.json)")
+            raise UserError(f"{root}: not a study tree (no {ds.name})")
         self.root = root.resolve()
-        self.participants_path = self.root / "participants.tsv"
+        self.layout = Layout(self.root)
+        self.participants_path = self.layout.participants_tsv
         if not self.participants_path.exists():
             TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=True).close()
         else:
@@ -225,12 +249,12 @@ class StudyTree:
         rows = read_tsv(self.participants_path, PARTICIPANT_COLUMNS)
         out = []
         for i, r in enumerate(rows, start=2):
-            validate_participant_id(r["participant_id"], where=f"{self.participants_path}:{i}: participant_id")
+            pid = participant_of(r["participant_id"], where=f"{self.participants_path}:{i}: participant_id")
             if r["pilot"] != ("1" if self.pilot else "0"):
                 raise UserError(
                     f"{self.participants_path}:{i}: pilot: {r['pilot']!r} in a tree with pilot={self.pilot}"
                 )
-            out.append(r["participant_id"])
+            out.append(pid)
         return out
 
     def add_participant(self, participant: str) -> None:
@@ -240,16 +264,16 @@ class StudyTree:
             return
         app = TsvAppender(self.participants_path, PARTICIPANT_COLUMNS, create=False)
         try:
-            app.append((participant, self.pilot, _now()))
+            app.append((subject(participant), self.pilot, _now()))
         finally:
             with contextlib.suppress(UserError):
                 app.close()
 
     def session_dir(self, participant: str, experiment: str) -> Path:
-        """``<tree>/sub-<participant>/<experiment>`` (validated names, inside the tree)."""
-        validate_participant_id(participant)
-        validate_experiment_name(experiment)
-        return self.inside(f"sub-{participant}", experiment)
+        """``<tree>/sourcedata/sub-<participant>/ses-<experiment>``, the session's recording (validated names,
+        inside the tree)."""
+        rel = self.layout.source_session(participant, experiment).relative_to(self.root)
+        return self.inside(*rel.parts)
 
 
 def unstarted_leftover(d: Path) -> list[str] | None:
@@ -262,15 +286,15 @@ def unstarted_leftover(d: Path) -> list[str] | None:
         names = sorted(p.name for p in d.iterdir())
     except OSError:
         return None
-    if "session.json" in names:
+    if SESSION_JSON in names:
         return None
     for n in names:
-        if n.endswith(".tmp") or n == ".lock":
+        if n.endswith(".tmp") or n == LOCK:
             continue
-        if n not in ("events.tsv", "ratings.tsv"):
+        if n not in (EVENTS_LOG, RATINGS_LOG):
             return None
         try:
-            if read_tsv(d / n, EVENT_COLUMNS if n == "events.tsv" else RATING_COLUMNS):
+            if read_tsv(d / n, EVENT_COLUMNS if n == EVENTS_LOG else RATING_COLUMNS):
                 return None
         except UserError:
             return None
@@ -279,8 +303,8 @@ def unstarted_leftover(d: Path) -> list[str] | None:
 
 def _acquire_lock(d: Path) -> int:
     """An exclusive ``flock`` on ``d/.lock`` (released by the kernel when the process dies); UserError if held."""
-    with writing(d / ".lock"):
-        fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    with writing(d / LOCK):
+        fd = os.open(d / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError as exc:
@@ -320,7 +344,7 @@ class Session:
 
     def __init__(self, tree: StudyTree, directory: Path, meta: dict[str, Any], writable: bool) -> None:
         self.tree, self.dir, self.meta = tree, directory, meta
-        self.json_path = directory / "session.json"
+        self.json_path = directory / SESSION_JSON
         self.writable = writable
         self._events: TsvAppender | None = None
         self._ratings: TsvAppender | None = None
@@ -370,7 +394,7 @@ class Session:
                     d.mkdir()
                 except FileExistsError as exc:
                     raise UserError(exists) from exc
-        tree.inside(f"sub-{participant}", experiment)  # re-check after creation (symlink race)
+        tree.session_dir(participant, experiment)  # re-check after creation (symlink race)
         try:
             fd = _acquire_lock(d)  # another process creating or running it: refused, nothing touched
         except UserError:
@@ -412,7 +436,7 @@ class Session:
         """Undo a ``create`` that failed (disk full, read-only) before its first condition: only the files it
         made itself (session.json, empty TSVs, temporaries; the lock unless ``keep_dir``) are removed, then the
         folder, so that the participant can be started again; anything else in the folder keeps it as it is."""
-        mine = {"session.json", "events.tsv", "ratings.tsv"} | (set() if keep_dir else {".lock"})
+        mine = {SESSION_JSON, EVENTS_LOG, RATINGS_LOG} | (set() if keep_dir else {LOCK})
         with contextlib.suppress(OSError):
             for p in d.iterdir():
                 if p.name in mine or p.name.endswith(".tmp"):
@@ -437,6 +461,7 @@ class Session:
         leftover: list[str] | None,
     ) -> Session:
         tree.add_participant(participant)
+        bids.note_protocol(tree.layout, experiment, protocol_sha256, __version__, tree.pilot)
         for c in listed:
             c.update(index=order.index(c["id"]) + 1, status="pending", completed_attempt=None, attempts=[])
         meta: dict[str, Any] = {
@@ -463,8 +488,8 @@ class Session:
         s._lock_fd = lock_fd
         # the TSVs first, session.json last: a start killed before it completes leaves no session.json, which
         # the next start recognises (``unstarted_leftover``) and cleans up, saying so in events.tsv
-        s._events = TsvAppender(d / "events.tsv", EVENT_COLUMNS, create=True)
-        s._ratings = TsvAppender(d / "ratings.tsv", RATING_COLUMNS, create=True)
+        s._events = TsvAppender(d / EVENTS_LOG, EVENT_COLUMNS, create=True)
+        s._ratings = TsvAppender(d / RATINGS_LOG, RATING_COLUMNS, create=True)
         s._save()
         fsync_dir(d)
         s.event("session_start", duration_s=0.0, details={"order": order})
@@ -480,13 +505,13 @@ class Session:
             raise UserError(f"{d}: no such session")
         if unstarted_leftover(d) is not None:
             raise UserError(
-                f"{d / 'session.json'}: missing -- the session's start was interrupted before anything ran; "
+                f"{d / SESSION_JSON}: missing -- the session's start was interrupted before anything ran; "
                 "start it again without --resume"
             )
-        meta = _read_json(d / "session.json")
-        cls._validate(d / "session.json", meta, tree, participant, experiment)
-        read_tsv(d / "events.tsv", EVENT_COLUMNS)
-        read_tsv(d / "ratings.tsv", RATING_COLUMNS)
+        meta = _read_json(d / SESSION_JSON)
+        cls._validate(d / SESSION_JSON, meta, tree, participant, experiment)
+        read_tsv(d / EVENTS_LOG, EVENT_COLUMNS)
+        read_tsv(d / RATINGS_LOG, RATING_COLUMNS)
         return cls(tree, d, meta, writable=False)
 
     @classmethod
@@ -514,9 +539,10 @@ class Session:
         s.meta["resumes"].append({"at": _now(), "onset_s": s._offset, "previous_status": s.meta["status"]})
         s.meta.update(status="running", reason=None, ended=None)
         s._save()
-        s._events = TsvAppender(s.dir / "events.tsv", EVENT_COLUMNS, create=False)
-        s._ratings = TsvAppender(s.dir / "ratings.tsv", RATING_COLUMNS, create=False)
+        s._events = TsvAppender(s.dir / EVENTS_LOG, EVENT_COLUMNS, create=False)
+        s._ratings = TsvAppender(s.dir / RATINGS_LOG, RATING_COLUMNS, create=False)
         s.event("session_resume", details={"next_condition": s.next_condition})
+        s.write_bids()  # a completed condition whose BIDS files a crash kept from being written gets them now
         return s
 
     @staticmethod
@@ -590,11 +616,7 @@ class Session:
 
     def trace_stem(self, condition_index: int, condition_id: str, attempt: int = 1) -> Path:
         """Path stem of a condition's 1 kHz trace: ``cond-01_a`` (``cond-01_a-r2`` for a second attempt)."""
-        validate_condition_id(condition_id)
-        if not (isinstance(condition_index, int) and condition_index >= 1):
-            raise ValueError(f"condition_index must be an int >= 1, got {condition_index!r}")
-        name = f"cond-{condition_index:02d}_{condition_id}" + (f"-r{attempt}" if attempt > 1 else "")
-        p = (self.dir / name).resolve()
+        p = (self.dir / trace_name(condition_index, condition_id, attempt)).resolve()
         if not p.is_relative_to(self.tree.root):
             raise UserError(f"{p}: outside the study tree")
         return p
@@ -678,6 +700,18 @@ class Session:
         if status == "completed":
             c["completed_attempt"] = att["attempt"]
         self._save()
+        if status == "completed":
+            self.write_bids(condition_id)
+
+    def write_bids(self, condition_id: str | None = None) -> list[Path]:
+        """Write the BIDS files (motion, channels, events, beh + sidecars) of the completed condition
+        ``condition_id`` (default: of every completed condition still without them); never in the loop -- after
+        the condition ended -- and never over an existing file. Returns the files written."""
+        out: list[Path] = []
+        for c in self.meta["conditions"]:
+            if c.get("completed_attempt") is not None and condition_id in (None, c["id"]):
+                out += bids.write_run(self.tree.layout, self.meta, c, self.dir, self.events(), self.ratings())
+        return out
 
     def event(
         self,
@@ -764,7 +798,7 @@ class Session:
         self.writable = False
 
     def events(self) -> list[dict[str, str]]:
-        return read_tsv(self.dir / "events.tsv", EVENT_COLUMNS)
+        return read_tsv(self.dir / EVENTS_LOG, EVENT_COLUMNS)
 
     def ratings(self) -> list[dict[str, str]]:
-        return read_tsv(self.dir / "ratings.tsv", RATING_COLUMNS)
+        return read_tsv(self.dir / RATINGS_LOG, RATING_COLUMNS)
