@@ -42,7 +42,7 @@ def test_checker_catches_a_torn_trace_and_a_lost_rating(tmp_path: Path) -> None:
     copies of it are damaged in the ways a bad crash would."""
     report = run_harness(HarnessConfig(kills=1, seed=3, workdir=tmp_path / "w", keep=True, per_session=1))
     assert report.ok, report.as_dict()
-    sdir = tmp_path / "w" / "data" / "sub-P99" / "exp1"  # the calibration session, complete
+    sdir = tmp_path / "w" / "data" / "sourcedata" / "sub-P99" / "ses-exp1"  # the calibration session, complete
     exp = expectation(tmp_path / "w" / "crash_exp1.yaml", "P99")
     assert check_session(sdir, exp, Snapshot(), None, None, final=True).problems == []
     ok = check_session(sdir, exp, Snapshot(), None, None)

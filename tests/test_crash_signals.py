@@ -25,7 +25,7 @@ FAULT_ESTOP, FAULT_SIGNAL = 1, 12  # experiment.rt.supervisor.Fault
 def start(tmp_path: Path, pid: str = "P01") -> tuple[PhriProcess, Path]:
     inp = write_inputs(tmp_path, HarnessConfig())
     proc = PhriProcess(phri_run_argv(inp, pid, False), child_env(), inp.logs / f"{pid}.log", 120)
-    return proc, inp.data / f"sub-{pid}" / "exp1"
+    return proc, inp.data / "sourcedata" / f"sub-{pid}" / "ses-exp1"
 
 
 def wait_running(proc: PhriProcess, sdir: Path, timeout: float = 60.0) -> None:

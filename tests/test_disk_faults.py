@@ -102,7 +102,7 @@ def test_full_disk_before_the_session_folder_leaves_no_half_session(tmp_path: Pa
     assert r.returncode == 2, r.stderr[-2000:]
     line = error_line(r)
     assert "No space left on device" in line
-    assert not (data / "sub-P01" / "exp1").exists(), files(mnt)
+    assert not (data / "sourcedata" / "sub-P01" / "ses-exp1").exists(), files(mnt)
     assert_no_corrupt_file(mnt)
     (mnt / "fill").unlink()
     subprocess.run(["mount", "-o", "remount,size=4m", str(mnt)], check=True)
@@ -117,7 +117,7 @@ def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -
     assert r.returncode == 2, r.stderr[-3000:]
     line = error_line(r)
     assert "No space left on device" in line
-    sdir = data / "sub-P01" / "exp1"
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp1"
     assert_no_corrupt_file(mnt)
     meta = json.loads((sdir / "session.json").read_text())
     running = [c for c in meta["conditions"] if c["status"] == "running"]

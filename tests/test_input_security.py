@@ -279,5 +279,5 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     assert rc == 0, capsys.readouterr().err
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all(p.is_relative_to(tmp_path / "tree") for p in created), sorted(map(str, created))
-    assert (tmp_path / "tree" / "sub-P01" / "exp1" / "session.json").is_file()
+    assert (tmp_path / "tree" / "sourcedata" / "sub-P01" / "ses-exp1" / "session.json").is_file()
     assert no_network == []

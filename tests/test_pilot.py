@@ -12,6 +12,7 @@ import pytest
 
 from analysis.load import load_sessions
 from experiment.errors import UserError
+from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
@@ -56,12 +57,12 @@ def test_pilot_runs_and_marks_every_file_pilot(pilot_tree: tuple[Path, subproces
         f"pilot: P0{i} completed ({i}/4, sim {s} s)" for i, s in zip(range(1, 5), _sims(r.stderr), strict=True)
     ]
     assert "\r" not in r.stderr
-    assert json.loads((tree / "dataset.json").read_text())["pilot"] is True
+    assert json.loads((tree / "dataset_description.json").read_text())["PhriTree"]["pilot"] is True
     for row in read_tsv(tree / "participants.tsv", ("participant_id", "pilot", "created")):
         assert row["pilot"] == "1"
     orders = set()
     for pid in ("P01", "P02", "P03", "P04"):
-        sdir = tree / f"sub-{pid}" / "exp2"
+        sdir = tree / "sourcedata" / f"sub-{pid}" / "ses-exp2"
         meta = json.loads((sdir / "session.json").read_text())
         assert meta["pilot"] is True and meta["status"] == "completed" and meta["mode"] == "pilot"
         assert meta["simulated_participant"]["participant_id"] == pid and meta["simulated_participant"]["seed"] == 3
@@ -102,18 +103,18 @@ def test_pilot_refuses_a_real_tree(tmp_path: Path) -> None:
     proto = small_exp2(tmp_path, pilot=True)
     real = tmp_path / "real"
     real.mkdir()
-    (real / "dataset.json").write_text(json.dumps({"format": "phri-data/1", "pilot": False}))
+    (real / "dataset_description.json").write_text(json.dumps(dataset_description(False, "2024")))
     r = phri("pilot", str(proto), "--participants", "1", "--seed", "1", "--data", str(real))
     assert r.returncode == 2 and "pilot" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    assert sorted(p.name for p in real.iterdir()) == ["dataset.json"]
+    assert sorted(p.name for p in real.iterdir()) == ["dataset_description.json"]
 
 
 def test_pilot_refuses_to_overwrite_existing_pilot_sessions(
     pilot_tree: tuple[Path, subprocess.CompletedProcess],
 ) -> None:
     tree, _ = pilot_tree
-    before = (tree / "sub-P01" / "exp2" / "session.json").read_bytes()
+    before = (tree / "sourcedata" / "sub-P01" / "ses-exp2" / "session.json").read_bytes()
     proto = next(tree.parent.glob("exp2_small.yaml"))
     r = phri("pilot", str(proto), "--participants", "1", "--seed", "3", "--data", str(tree))
     assert r.returncode == 2 and "session exists" in r.stderr
-    assert (tree / "sub-P01" / "exp2" / "session.json").read_bytes() == before
+    assert (tree / "sourcedata" / "sub-P01" / "ses-exp2" / "session.json").read_bytes() == before

@@ -31,7 +31,7 @@ def session_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (tmp / "exp2.yaml").write_text(text)
     r = phri("pilot", str(tmp / "exp2.yaml"), "--participants", "1", "--seed", "5", "--data", str(tmp / "pilot"))
     assert r.returncode == 0, r.stderr
-    return tmp / "pilot" / "sub-P01" / "exp2"
+    return tmp / "pilot" / "sourcedata" / "sub-P01" / "ses-exp2"
 
 
 def rows(path: Path) -> dict[tuple[str, str], dict[str, str]]:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from experiment.rt.recorder import TRACE_COLUMNS
+from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 
@@ -106,7 +107,7 @@ def phri(files: dict[str, Path], pid: str, *extra: str, protocol: str = "protoco
 
 
 def session(files: dict[str, Path], pid: str) -> dict:
-    return json.loads((files["data"] / f"sub-{pid}" / "exp1" / "session.json").read_text())
+    return json.loads((files["data"] / "sourcedata" / f"sub-{pid}" / "ses-exp1" / "session.json").read_text())
 
 
 def snapshot(d: Path) -> dict[str, bytes]:
@@ -129,11 +130,11 @@ def test_scripted_run_writes_the_documented_tree_and_refuses_to_overwrite(files:
     r = phri(files, "P01")
     assert r.returncode == 0, r.stderr
     data = files["data"]
-    assert json.loads((data / "dataset.json").read_text())["pilot"] is False
+    assert json.loads((data / "dataset_description.json").read_text())["PhriTree"]["pilot"] is False
     assert [
         row["participant_id"] for row in read_tsv(data / "participants.tsv", ("participant_id", "pilot", "created"))
-    ] == ["P01"]
-    sdir = data / "sub-P01" / "exp1"
+    ] == ["sub-P01"]
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp1"
     meta = session(files, "P01")
     assert meta["status"] == "completed" and meta["pilot"] is False
     assert meta["order"] == ["1", "2", "3"] and meta["draws"]["order"] == ["1", "2", "3"]
@@ -182,7 +183,7 @@ def test_stop_rule_too_high_ends_the_experiment(files: dict[str, Path]) -> None:
     status = {c["id"]: c["status"] for c in meta["conditions"]}
     assert meta["status"] == "completed" and "stop rule" in meta["reason"]
     assert status == {"1": "completed", "2": "completed", "3": "skipped"}
-    assert not (files["data"] / "sub-P02" / "exp1" / "cond-03_3.f64").exists()
+    assert not (files["data"] / "sourcedata" / "sub-P02" / "ses-exp1" / "cond-03_3.f64").exists()
 
 
 def test_run_refuses_pilot_protocol_and_pilot_tree(files: dict[str, Path]) -> None:
@@ -190,7 +191,7 @@ def test_run_refuses_pilot_protocol_and_pilot_tree(files: dict[str, Path]) -> No
     assert r.returncode == 2 and "pilot" in r.stderr and "phri pilot" in r.stderr
     assert not files["data"].exists()
     files["data"].mkdir()
-    (files["data"] / "dataset.json").write_text(json.dumps({"format": "phri-data/1", "pilot": True}))
+    (files["data"] / "dataset_description.json").write_text(json.dumps(dataset_description(True, "2024")))
     r = phri(files, "P01")
     assert r.returncode == 2 and "pilot" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -201,7 +202,7 @@ def test_resume_after_sigkill_continues_at_the_interrupted_condition(files: dict
         phri_args(files, "P03", "long"), env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
-    sdir = files["data"] / "sub-P03" / "exp1"
+    sdir = files["data"] / "sourcedata" / "sub-P03" / "ses-exp1"
     try:
         wait_for(lambda: session(files, "P03")["conditions"][1]["status"] == "running")
         wait_for(lambda: (sdir / "cond-02_2.f64").stat().st_size > 0)  # at least one block is on disk
@@ -242,7 +243,7 @@ def test_sigint_aborts_with_zero_force_and_flushed_data(files: dict[str, Path]) 
         phri_args(files, "P04", "long"), env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    sdir = files["data"] / "sub-P04" / "exp1"
+    sdir = files["data"] / "sourcedata" / "sub-P04" / "ses-exp1"
     try:
         wait_for(lambda: session(files, "P04")["conditions"][0]["status"] == "running")
         wait_for(lambda: any(e["type"] == "pulse" for e in read_tsv(sdir / "events.tsv", EVENT_COLUMNS)))

@@ -52,9 +52,11 @@ from typing import Any
 import numpy as np
 
 from experiment.errors import UserError
+from experiment.storage.layout import Layout
 
 ROOT = Path(__file__).resolve().parents[2]
 EXPERIMENT = "exp1"
+SESSION_PREFIX = f"ses-{EXPERIMENT}/"
 RATE_HZ = 1000.0
 MAX_LOST_SAMPLES = 1000  # the storage contract: time series flushed in chunks of at most 1 s at 1 kHz
 FAULT_PARENT_LOST = 13  # experiment.rt.supervisor.Fault.PARENT_LOST
@@ -282,8 +284,11 @@ def tree_fingerprint(tree: Path, exclude: Path | None) -> dict[str, str]:
 
 
 def compare_outside(before: dict[str, str], after: dict[str, str], tree: Path, pid: str) -> list[str]:
-    """Problems if anything outside the session changed (participants.tsv may only gain ``pid``'s row;
-    a new tree may gain dataset.json and participants.tsv)."""
+    """Problems if anything outside the session changed (participants.tsv may only gain ``pid``'s row; the
+    generated dataset metadata -- dataset_description.json, README, participants.json, .bidsignore -- may be
+    created or refreshed; the BIDS files of ``pid``'s session may be created, never changed)."""
+    from experiment.storage.layout import BIDSIGNORE, DATASET_DESCRIPTION, PARTICIPANTS_JSON, README, subject
+
     problems = []
     for name in sorted(set(before) | set(after)):
         if before.get(name) == after.get(name):
@@ -291,11 +296,14 @@ def compare_outside(before: dict[str, str], after: dict[str, str], tree: Path, p
         if name == "participants.tsv":
             lines = (tree / name).read_text(encoding="utf-8").splitlines()
             rows = [ln.split("\t")[0] for ln in lines[1:]]
-            if rows.count(pid) == 1 and rows[-1] == pid and len(set(rows)) == len(rows):
+            sub = subject(pid)
+            if rows.count(sub) == 1 and rows[-1] == sub and len(set(rows)) == len(rows):
                 continue
-            problems.append(f"{name}: changed beyond adding {pid}: {rows}")
-        elif name == "dataset.json" and name not in before:
+            problems.append(f"{name}: changed beyond adding {sub}: {rows}")
+        elif name in (DATASET_DESCRIPTION, README, PARTICIPANTS_JSON, BIDSIGNORE) and name in after:
             continue
+        elif name.startswith(f"{subject(pid)}/{SESSION_PREFIX}") and name not in before:
+            continue  # the BIDS files of a condition completed in this session
         elif name.startswith(f"sub-{pid}/") and name not in before:
             problems.append(f"{name}: created outside the session folder")
         else:
@@ -678,7 +686,12 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
         if rc != 0:
             raise RuntimeError(f"calibration run failed (exit {rc}); see {proc.log_path}")
         bad = check_session(
-            inp.data / "sub-P99" / EXPERIMENT, expectation(inp.protocol, "P99"), Snapshot(), None, None, True
+            Layout(inp.data).source_session("P99", EXPERIMENT),
+            expectation(inp.protocol, "P99"),
+            Snapshot(),
+            None,
+            None,
+            True,
         )
         if bad.problems:
             raise RuntimeError(f"calibration session is not complete: {bad.problems}")
@@ -708,7 +721,7 @@ def _run_session(
     body_s: float,
 ) -> None:
     """Kill one participant's session up to ``per_session`` times, then resume it to the end and check it."""
-    sdir = inp.data / f"sub-{pid}" / EXPERIMENT
+    sdir = Layout(inp.data).source_session(pid, EXPERIMENT)
     exp = expectation(inp.protocol, pid)
     prev = Snapshot()
     report.sessions += 1

@@ -353,7 +353,9 @@ def write_run(
     items = [(r["instrument"], r["item"]) for r in rows]
     values: list[object] = [str(cond["id"]), att_no]
     for r in rows:
-        values += [float(r["value"]) if r["value"] else None, float(r["rt_s"]) if r["rt_s"] else None]
+        v = float(r["value"]) if r["value"] else None
+        # whole answers as integers: a categorical item's value must match its Levels keys ("2", not "2.0")
+        values += [int(v) if v is not None and v.is_integer() else v, float(r["rt_s"]) if r["rt_s"] else None]
     beh_header = ["condition", "attempt"] + [h for _i, it in items for h in (it, f"{it}_rt")]
     docs = instruments if instruments is not None else instrument_docs(meta)
     if create_file(files.beh_json, _json_bytes(beh_sidecar(items, docs))):
