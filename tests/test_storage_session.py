@@ -18,7 +18,7 @@ from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.storage.ids import participant_number, validate_participant_id
-from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
+from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
 from experiment.storage.timeseries import TimeseriesWriter, read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,15 +76,8 @@ def test_layout_matches_data_layout(tmp_path: Path) -> None:
     assert [g["Description"] for g in ds["GeneratedBy"]] == [
         f"phri run: experiment exp2, protocol sha256 {EXP2.sha256}"
     ]
-    assert (
-        read_tsv(tmp_path / "data" / "participants.tsv", ("participant_id", "pilot", "created"))[0]["participant_id"]
-        == "sub-P03"
-    )
-    assert set(json.loads((tmp_path / "data" / "participants.json").read_text())) == {
-        "participant_id",
-        "pilot",
-        "created",
-    }
+    assert read_tsv(tmp_path / "data" / "participants.tsv", PARTICIPANT_COLUMNS)[0]["participant_id"] == "sub-P03"
+    assert set(json.loads((tmp_path / "data" / "participants.json").read_text())) == set(PARTICIPANT_COLUMNS)
     assert "# pHRI study tree (real)" in (tmp_path / "data" / "README").read_text()
     cid = s.order[0]
     stem = s.start_condition(cid)

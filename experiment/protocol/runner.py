@@ -41,7 +41,8 @@ from experiment.errors import UserError
 from experiment.protocol.console import ESTOP_KEYS, Console
 from experiment.protocol.instruments import Instrument, instrument_doc, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
-from experiment.protocol.runsheet import build_runsheet, format_runsheet
+from experiment.protocol.plausibility import protocol_warnings, trace_warnings
+from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.summary import json_safe, summarize_trace
 from experiment.protocol.yamlpos import read_yaml
@@ -49,6 +50,7 @@ from experiment.rt.process import ConditionSpec, RTError, build_task
 from experiment.storage.session import Session, StudyTree
 from experiment.storage.timeseries import read_timeseries
 from experiment.ui.answers import Answer, Presentation
+from experiment.ui.render import END_MESSAGE, PAUSE, READY_FOOTER, STOP_MESSAGE, WELCOME_TITLE, block_title
 
 AnyProtocol = PulsesProtocol | TargetsProtocol
 Event = tuple[float, float, str, dict[str, Any]]
@@ -242,7 +244,7 @@ class Sink:
         self.runner, self.cid = runner, cid
         self.onset = 0.0
         self.events: list[Event] = []
-        self.faults: set[tuple[float, int]] = set()
+        self.faults: set[tuple[int, str]] = set()
 
     def started(self, onset_s: float) -> None:
         self.onset = onset_s
@@ -254,9 +256,12 @@ class Sink:
             s.event(kind, onset_s=self.onset + onset, duration_s=dur, condition_id=self.cid, details=details)
 
     def fault(self, t: float, code: int, name: str, cause: str) -> None:
-        if (round(t, 6), code) in self.faults:
+        """One events.tsv row per latched fault. The RT process reports a latch twice (live, with the tick it was
+        handled on, and in the condition's summary, with the time it tripped); a latch stays until a reset, so
+        within one condition attempt (code, cause) identifies it."""
+        if (code, cause) in self.faults:
             return
-        self.faults.add((round(t, 6), code))
+        self.faults.add((code, cause))
         self.runner.session.event(
             "fault", onset_s=self.onset + t, condition_id=self.cid, details={"code": code, "name": name, "cause": cause}
         )
@@ -341,6 +346,9 @@ def _fault_name(code: int) -> str:
         return str(code)
 
 
+DISPLAY_ESTOP_KEYS = ("e", "space", "escape")  # pygame key names of ESTOP_KEYS (the display forwards keys)
+
+
 class RTExecutor:
     """``phri run``: the RT process (experiment.rt.process) runs each condition; this side relays its
     messages into the session, draws the status line and turns a signal or the e-stop key into an e-stop."""
@@ -360,6 +368,8 @@ class RTExecutor:
     def run_condition(self, spec: ConditionSpec, sink: Sink, label: str, clock: Callable[[], float]) -> ConditionRun:
         from experiment.rt.process import RTError
 
+        if self.display is not None:
+            self.display.take_keys()  # keys pressed before the condition started must not stop it
         self.rt.start_condition(spec)
         sink.started(clock())
         stop_cause: str | None = None
@@ -388,6 +398,10 @@ class RTExecutor:
                     break
                 k = key()
                 why = sink.poll() or (f"e-stop key {k!r} pressed by the experimenter" if k in ESTOP_KEYS else None)
+                if why is None and self.display is not None:  # the participant window forwards its keys
+                    pressed = [d for d in self.display.take_keys() if d in DISPLAY_ESTOP_KEYS]
+                    if pressed:
+                        why = f"e-stop key {pressed[0]!r} pressed on the participant display"
                 if why is not None and stop_cause is None:
                     stop_cause = why
                     stop_sent_at = time.monotonic()
@@ -396,8 +410,10 @@ class RTExecutor:
                         self.rt.conn.send(("stop",))
                     except (OSError, BrokenPipeError):
                         pass
-                if not self.rt.proc.is_alive() and not self.rt.conn.poll():
-                    raise RTError(f"RT process died during condition {sink.cid} (exit code {self.rt.proc.exitcode})")
+                died = self.rt.death()  # pipe EOF or the process gone: noticed within one 20 ms poll
+                if died is not None:
+                    sink.runner.session.event("rt_process_lost", condition_id=sink.cid, details={"cause": died})
+                    raise RTError(f"RT process died during condition {sink.cid} ({died})")
                 if time.monotonic() - stop_sent_at > 10.0:
                     raise RTError(f"RT process did not stop condition {sink.cid} within 10 s")
                 if self.display is not None and not self.display.alive() and self.display.events:
@@ -502,17 +518,26 @@ class SessionRunner:
         extra: Mapping[str, Any] | None = None,
         stdin: Any = None,
         stdout: Any = None,
+        sim_handle: bool = True,
+        sim_answers: bool = True,
+        demographics: Mapping[str, Any] | None = None,
     ) -> None:
         self.p, self.tree, self.pid = protocol, tree, participant
+        self.sim_handle = sim is not None and sim_handle  # the simulated human pushes the handle
+        self.sim_answers = sim is not None and sim_answers  # the response model answers (unless scripted)
+        self.kind = participant_kind(self.sim_handle, scripted is not None or self.sim_answers)
+        self.demographics = dict(demographics or {})
         self.executor, self.console, self.signals = executor, console, signals
         self.resume, self.scripted, self.sim, self.display = resume, scripted, sim, display
         self.virtual = virtual
         self.extra = dict(extra or {})
         self.stdin, self.stdout = stdin, stdout
         self.session: Session = None  # type: ignore[assignment]
+        self.sheet: dict[str, Any] = {}  # condition id -> its run sheet row
         self.vt = 0.0  # virtual session time (s), pilot only
         self.running_cid: str | None = None
         self.on_condition: Callable[[str, str], None] | None = None  # (condition id, status) after each one
+        self.experiences: dict[str, dict[str, Any]] = {}  # simulated participant: what the responses answered from
 
     # -- helpers ---------------------------------------------------------------------------------------------
     def clock(self) -> float:
@@ -524,8 +549,9 @@ class SessionRunner:
     def _open(self) -> Draws:
         p = self.p
         if self.resume:
-            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256)
+            self.session = Session.resume(self.tree, self.pid, p.experiment, protocol_sha256=p.sha256, kind=self.kind)
             draws = Draws.from_dict(self.session.draws)
+            self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
             self.console.say(
                 f"resuming {self.session.dir}: next condition {self.session.next_condition} of {len(draws.order)} "
                 f"(order {' '.join(draws.order)})"
@@ -543,31 +569,52 @@ class SessionRunner:
             ),
             "controller": controllers,
             "limits": limits,
+            "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
             "instruments": {q: instrument_doc(load_instrument(q)) for q in p.all_questionnaires()},
             **self.extra,
         }
         if self.sim is not None:
-            extra["simulated_participant"] = {"seed": self.sim.seed, **self.sim.params.as_dict()}
+            extra["simulated_participant"] = {
+                "seed": self.sim.seed,
+                "handle": self.sim_handle,
+                "answers": self.sim_answers and self.scripted is None,
+                **self.sim.params.as_dict(),
+            }
         # the listed conditions with their resolved peak force (Exp 2: force_scale x the identified force), which the
         # analysis and the figures read (docs/data-layout.md)
         key = "force_N" if p.task == "targets" else "peak_N"
         conditions = [{**c.model_dump(exclude_none=True), "id": c.id, key: p.peak_force_N(c.id)} for c in p.conditions]
         self.session = Session.create(
-            self.tree, self.pid, p.experiment, p.text, p.sha256, draws.to_dict(), conditions=conditions, extra=extra
+            self.tree,
+            self.pid,
+            p.experiment,
+            p.text,
+            p.sha256,
+            draws.to_dict(),
+            conditions=conditions,
+            extra=extra,
+            kind=self.kind,
+            demographics=self.demographics,
         )
+        self.sheet = {r.condition: r for r in build_runsheet(p, self.pid, draws).rows}
         if self.virtual:
             self.session.clock = self.clock  # type: ignore[method-assign]  # session time = simulated time
         return draws
 
     # -- the walk --------------------------------------------------------------------------------------------
     def run(self) -> tuple[str, str | None]:
-        """Run the session; returns (status, reason): completed | aborted | faulted."""
+        """Run the session; returns (status, reason): completed | aborted | faulted. However it ends, the
+        participant's screen then says so (:data:`STOP_MESSAGE` / :data:`END_MESSAGE`, an event records it)."""
         draws = self._open()
         s = self.session
         try:
+            if not self.resume:
+                for w in protocol_warnings(self.p):
+                    self.warn(w)
             if not self.resume and self.p.procedure.welcome and not self.virtual:
-                self._screen("instructions", title=self.p.title, text=self.p.procedure.welcome)
+                # a neutral title: the protocol's title names the study's aim, which the participant must not read
+                self._screen("instructions", title=WELCOME_TITLE, text=self.p.procedure.welcome, footer=READY_FOOTER)
                 with self.signals.interruptible():
                     self.console.wait_for_experimenter("welcome shown")
             first = True
@@ -583,15 +630,15 @@ class SessionRunner:
                 if self.on_condition is not None:
                     self.on_condition(cid, status)
                 if status != "completed":
-                    s.close(status, reason)
+                    self._end(status, reason)
                     return status, reason
                 stop = self._stop_rule(cid)
                 if stop is not None:
                     s.event("stop_rule", condition_id=cid, details={"rule": stop})
                     s.skip_remaining(stop)
-                    s.close("completed", stop)
+                    self._end("completed", stop)
                     return "completed", stop
-            s.close("completed", None)
+            self._end("completed", None)
             return "completed", None
         except Interrupted as exc:
             self._abort(exc.reason)
@@ -613,33 +660,55 @@ class SessionRunner:
             with contextlib.suppress(Exception):
                 s.finish_condition(self.running_cid, status, reason=reason, onset_s=self.clock())
         with contextlib.suppress(Exception):
-            s.close(status, reason)
+            self._end(status, reason)
+
+    def _end(self, status: str, reason: str | None) -> None:
+        """Close the session; first the participant's screen says it ended (a fault, an abort, the e-stop or a
+        stop rule: :data:`STOP_MESSAGE`; all conditions done: :data:`END_MESSAGE`), recorded in events.tsv."""
+        if not self.virtual:
+            text = END_MESSAGE if status == "completed" and reason is None else STOP_MESSAGE
+            self._screen("text", title="", text=text)
+            self.session.event("participant_message", details={"text": text, "display": self.display is not None})
+        self.session.close(status, reason)
 
     def _screen(self, screen: str, **fields: Any) -> None:
         if self.display is not None:
             self.display.show(screen, **fields)
 
     def _before(self, cd: ConditionDraw, first: bool) -> None:
-        p, cid = self.p, cd.condition
+        p, cid, s = self.p, cd.condition, self.session
         pause = p.break_s(cid)
+        attempt = len(s.condition(cid)["attempts"]) + 1  # the attempt the break precedes
         if not first and pause > 0:
-            self.session.event("break", duration_s=pause, condition_id=cid)
+            onset = self.clock()
             if self.virtual:
                 self.vt += pause
+                waited = pause
             else:
-                self._screen("pause", title="Break", text=f"Please rest for {pause:g} s.")
+                self._screen("pause", **PAUSE)
                 with self.signals.interruptible():
-                    self.console.countdown(pause)
+                    waited = self.console.countdown(pause)
+            s.event(
+                "break",
+                onset_s=onset,
+                duration_s=waited,
+                condition_id=cid,
+                attempt=attempt,
+                details={"planned_s": pause, "ended_early": waited < pause - 0.5},
+            )
         text = p.instructions(cid)
-        self._screen("instructions", title=f"Block {cd.index} of {len(p.conditions)}", text=text)
+        self._screen("instructions", title=block_title(cd.index, len(p.conditions)), text=text, footer=READY_FOOTER)
+        row = self.sheet[cid]
+        if not self.virtual:
+            self.console.say(f"next [{cd.index}/{len(p.conditions)}]: {brief(row)} (attempt {attempt})")
         if p.procedure.wait_for_experimenter and not self.virtual:
             with self.signals.interruptible():
-                self.console.wait_for_experimenter(f"next: condition {cd.index} ({cid}); participant ready?")
+                self.console.wait_for_experimenter("participant ready?")
 
     def _spec(self, cd: ConditionDraw, stem: Path, attempt: int) -> ConditionSpec:
         p, cid = self.p, cd.condition
         params = task_params(p, cd)
-        human = make_human(p, self.sim, cid) if self.sim is not None else None
+        human = make_human(p, self.sim, cid) if self.sim_handle else None
         where = f"{p.path}: conditions[{[c.id for c in p.conditions].index(cid)}]"
         limits = condition_limits(p, cd)
         meta = {
@@ -650,7 +719,7 @@ class SessionRunner:
             "task_params": params,
             "controller": chain_config(p, cid),
             "limits": limits,
-            "envelope_N": None,
+            "envelope_N": p.envelope_N(cid),
             "device": self.extra.get("device", {}),
         }
         return ConditionSpec(
@@ -659,7 +728,7 @@ class SessionRunner:
             trace=str(stem),
             meta=meta,
             limits=dict(limits),
-            envelope_N=None,
+            envelope_N=p.envelope_N(cid),
             task=BoundTask(p.task_name, params, human, where),
             human=human,
             duration_s=duration_cap_s(p, params),
@@ -716,7 +785,10 @@ class SessionRunner:
             f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
             + (f", hits {summary['hits']}, misses {summary['misses']}" if isinstance(p, TargetsProtocol) else "")
         )
+        for w in trace_warnings(trace, run.events):
+            self.warn(w, cid)
         answers = self._questionnaires(cd, summary)
+        self._echo(label, cid, answers)
         for a in answers:
             shown = dict(a.shown)
             if a.history:
@@ -726,6 +798,23 @@ class SessionRunner:
         self.running_cid = None
         self._last_answers = {(a.instrument, a.item): a.value for a in answers}
         return "completed", None
+
+    def warn(self, text: str, cid: str | None = None) -> None:
+        """A plausibility warning: shown to the experimenter and recorded (``plausibility`` event)."""
+        self.console.say(f"WARNING: {text}")
+        self.session.event("plausibility", condition_id=cid, details={"warning": text})
+
+    def _echo(self, label: str, cid: str, answers: list[Answer]) -> None:
+        """Tell the experimenter every answer (the stop rule depends on them) and record skipped items."""
+        by: dict[str, list[Answer]] = {}
+        for a in answers:
+            by.setdefault(a.instrument, []).append(a)
+        for qid, items in by.items():
+            vals = " ".join(f"{a.item}={'skipped' if a.value is None else f'{a.value:g}'}" for a in items)
+            self.console.say(f"{label}: {qid}: {vals}")
+            skipped = [a.item for a in items if a.value is None]
+            if skipped:
+                self.session.event("items_skipped", condition_id=cid, details={"instrument": qid, "items": skipped})
 
     def _questionnaires(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> list[Answer]:
         """Collect every questionnaire's answers of the condition (written only when all are in)."""
@@ -738,7 +827,7 @@ class SessionRunner:
             s.event("questionnaire_start", onset_s=self.clock(), condition_id=cid, details={"instrument": qid})
             if self.scripted is not None:
                 out += _answers_from_values(inst, pres, self.scripted.values(self.pid, cid, inst), "scripted")
-            elif self.sim is not None:
+            elif self.sim_answers:
                 if model is None:
                     model = self._model_answers(cd, summary)
                 out += _answers_from_values(inst, pres, model.get(qid, {}), "simulated")
@@ -748,21 +837,17 @@ class SessionRunner:
         return out
 
     def _model_answers(self, cd: ConditionDraw, summary: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        from experiment.humans.experience import condition_experience
         from experiment.humans.population import participant_rng
         from experiment.humans.responses import respond_exp1, respond_exp2
 
         sp = self.sim
         assert sp is not None
-        from experiment.humans import responses
-
         rng = participant_rng(sp.seed, self.pid, self.p.experiment, cd.condition, "responses")
-        df, events = self._trace, self._events
-        pos, force = df[["px", "py"]].to_numpy(), df[["fx", "fy"]].to_numpy()
-        if isinstance(self.p, PulsesProtocol):  # the response model's own summary of the same trace, on top
-            rs = responses.summarize_exp1(pos, force)
-            return respond_exp1({**summary, **rs}, sp.params, rng, sp.config)
-        rs = responses.summarize_exp2(pos, force, events, u_robot=df[["usx", "usy"]].to_numpy())
-        return respond_exp2({**summary, **rs}, sp.params, rng, sp.config)
+        exp = condition_experience(self.p.experiment, summary, self._trace, self._events)
+        self.experiences[cd.condition] = exp
+        respond = respond_exp1 if isinstance(self.p, PulsesProtocol) else respond_exp2
+        return respond(exp, sp.params, rng, sp.config)
 
     def _ask(self, inst: Instrument, pres: Presentation) -> list[Answer]:
         from experiment.ui.terminal import ask_terminal
@@ -788,16 +873,37 @@ class SessionRunner:
         return None
 
 
+def participant_kind(simulated_handle: bool, simulated_answers: bool) -> str:
+    """``person`` | ``simulated_handle`` | ``simulated_answers`` | ``simulated`` (both): who held the handle and
+    who answered (scripted answers count as simulated: no person answered)."""
+    if simulated_handle and simulated_answers:
+        return "simulated"
+    if simulated_handle:
+        return "simulated_handle"
+    return "simulated_answers" if simulated_answers else "person"
+
+
 def runsheet_text(protocol: AnyProtocol, participant: str, draws: Draws | None = None) -> str:
     """The run sheet the console shows before the first condition."""
     return format_runsheet(build_runsheet(protocol, participant, draws))
 
 
-def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, human: Any = None) -> dict[str, Any]:
+def device_settings(
+    protocol: AnyProtocol,
+    backend: str,
+    cd0: ConditionDraw,
+    human: Any = None,
+    can_given: dict[str, Any] | None = None,
+    can_config: Any = None,
+) -> dict[str, Any]:
     """``RTConfig`` device name and keywords for ``backend`` (sim | can) from the protocol's device block.
 
-    For ``can`` on python-can's ``virtual`` interface the firmware emulator runs inside the RT process (the
-    virtual bus joins buses of one process only); its human is set per condition.
+    ``can``: the bus settings are resolved the python-can way
+    (:func:`experiment.devices.can_device.resolve_bus_config`: protocol ``device.can`` overridden by ``can_given``
+    -- the ``phri run --can-*`` options -- then the environment, then ``can_config`` or python-can's config file).
+    On an emulated interface the firmware emulator is started too: ``virtual`` (python-can's in-process bus) as a
+    thread of the RT process, ``udp_multicast`` in its own process (docs/can-bus.md); its human is set per
+    condition. ``can`` in the result is the resolved configuration (recorded in session.json).
     """
     d = protocol.device
     if backend == "sim":
@@ -809,11 +915,18 @@ def device_settings(protocol: AnyProtocol, backend: str, cd0: ConditionDraw, hum
         }
         return {"device": "sim", "device_kw": kw, "emulator": None}
     if backend == "can":
-        kw = {"interface": d.can.interface, "channel": d.can.channel, "bitrate": d.can.bitrate}
+        from experiment.devices.can_device import EMULATED_INTERFACES, resolve_bus_config
+
+        given = {**d.can.given(), **{k: v for k, v in (can_given or {}).items() if v is not None}}
+        kw = resolve_bus_config(given, can_config)
         emu = None
-        if d.can.interface == "virtual":
-            emu = {"channel": d.can.channel, "mode": "realtime", "seed": int(cd0.device_seed)}
-        return {"device": "can", "device_kw": kw, "emulator": emu}
+        if kw["interface"] in EMULATED_INTERFACES:
+            if kw["interface"] == "virtual" and kw.get("channel") is None:
+                kw["channel"] = "phri-emulated"
+            emu = {"mode": "realtime", "seed": int(cd0.device_seed)}
+            if kw["interface"] == "virtual":
+                emu["channel"] = kw["channel"]
+        return {"device": "can", "device_kw": kw, "emulator": emu, "can": dict(kw)}
     raise UserError(f"--device: unknown backend {backend!r} (sim or can)")
 
 

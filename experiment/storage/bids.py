@@ -137,14 +137,22 @@ PARTICIPANT_COLUMN_DOCS: dict[str, dict[str, Any]] = {
     "pilot": {"Description": "1 when the row belongs to a pilot tree", "Levels": {"0": "real", "1": "pilot"}},
     "created": {"Description": "when the participant was first listed (ISO 8601, UTC)"},
     "kind": {
-        "Description": "who produced the data",
-        "Levels": {"human": "a human participant", "simulated": "a simulated participant (phri pilot)"},
+        "Description": "who produced the data (experiment.storage.session.PARTICIPANT_KINDS)",
+        "Levels": {
+            "person": "a human participant",
+            "simulated_handle": "a simulated human at the handle, a person answering",
+            "simulated_answers": "a person at the handle, simulated questionnaire answers",
+            "simulated": "a simulated participant (handle and answers; phri pilot)",
+        },
     },
-    "age": {"Description": "age of the participant", "Units": "year"},
-    "sex": {"Description": "sex of the participant", "Levels": {"F": "female", "M": "male", "O": "other"}},
+    "age": {"Description": "age of the participant (n/a = not given)", "Units": "year"},
+    "sex": {
+        "Description": "sex of the participant (n/a = not given)",
+        "Levels": {"female": "female", "male": "male", "diverse": "diverse"},
+    },
     "handedness": {
-        "Description": "handedness of the participant",
-        "Levels": {"R": "right", "L": "left", "A": "ambidextrous"},
+        "Description": "handedness of the participant (n/a = not given)",
+        "Levels": {"right": "right", "left": "left", "ambidextrous": "ambidextrous"},
     },
 }
 
