@@ -138,13 +138,15 @@ def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -
 
 def find_trace(session: dict, condition: str) -> Path | None:
     """The BIDS ``*_motion.tsv`` of ``condition``'s completed attempt in a :class:`Study` session record (None when
-    the condition did not complete or was recorded without a trace)."""
+    the condition did not complete or the session was recorded without traces, session.json ``traces_kept``
+    false; a motion file missing otherwise is reported by :func:`read_motion`, never skipped)."""
     sj = session["session"]
+    if sj.get("traces_kept", True) is False:
+        return None
     for c in sj["conditions"]:
         if str(c["id"]) == condition and c.get("completed_attempt") is not None:
             lay = Layout(Path(session["path"]).parents[2])  # <tree>/sourcedata/sub-P07/ses-exp1
-            path = lay.run(session["participant"], sj["experiment"], int(c["index"])).motion_tsv
-            return path if path.exists() else None
+            return lay.run(session["participant"], sj["experiment"], int(c["index"])).motion_tsv
     return None
 
 

@@ -239,7 +239,7 @@ def test_uncorrupted_trees_load(trees: dict[str, Path]) -> None:
     assert s.status == "running" and s.next_condition == 3
     exp1 = load_sessions(trees["exp1"], "exp1")
     assert len(exp1.sessions) == 2
-    for stem in sorted(trees["exp1"].glob("sub-*/exp1/cond-*.json")):
+    for stem in sorted(trees["exp1"].glob("sourcedata/sub-*/ses-exp1/cond-*.json")):
         assert len(read_timeseries(stem)) == 200
 
 

@@ -110,7 +110,7 @@ def test_can_interface_from_the_environment_is_used_and_recorded(tmp_path: Path)
     the RT process), and session.json records the configuration python-can resolved."""
     r = _run(tmp_path, _env(tmp_path, CAN_INTERFACE="virtual", CAN_CHANNEL="lab-bench"), "--simulate-participant")
     assert r.returncode == 0, r.stderr
-    meta = json.loads((tmp_path / "data" / "sub-P01" / "exp1" / "session.json").read_text())
+    meta = json.loads((tmp_path / "data" / "sourcedata" / "sub-P01" / "ses-exp1" / "session.json").read_text())
     dev = meta["extra"]["device"] if "extra" in meta else meta["device"]
     assert dev["backend"] == "can"
     assert dev["device_kw"]["interface"] == "virtual" and dev["device_kw"]["channel"] == "lab-bench"

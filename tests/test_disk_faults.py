@@ -88,7 +88,7 @@ def test_full_disk_refuses_to_start_and_writes_nothing(tmp_path: Path, mnt: Path
     assert r.returncode == 2, r.stderr[-2000:]
     line = error_line(r)
     assert str(mnt / "data") in line and "No space left on device" in line
-    assert not (mnt / "data" / "sub-P01").exists(), files(mnt)
+    assert not (mnt / "data" / "sourcedata" / "sub-P01").exists(), files(mnt)
     assert_no_corrupt_file(mnt)
 
 

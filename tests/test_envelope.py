@@ -95,7 +95,7 @@ def test_the_limiter_enforces_the_condition_envelope_in_a_run(tmp_path: Path) ->
         timeout=300,
     )
     assert r.returncode == 0, r.stderr
-    sdir = data / "sub-P01" / "exp1"
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp1"
     a = read_timeseries(sdir / "cond-01_1")
     assert a.attrs["meta"]["envelope_N"] == 1.0
     cmd = np.maximum(np.abs(a["cmdx"]), np.abs(a["cmdy"]))

@@ -204,7 +204,8 @@ def test_storage_refuses_names_and_symlinks_out_of_the_tree(tmp_path: Path) -> N
             tree.session_dir("P01", bad)
     outside = tmp_path / "outside"
     outside.mkdir()
-    (tree.root / "sub-P02").symlink_to(outside)
+    (tree.root / "sourcedata").mkdir()
+    (tree.root / "sourcedata" / "sub-P02").symlink_to(outside)
     with pytest.raises(UserError, match="resolves outside the study tree"):
         tree.session_dir("P02", "exp1")
 

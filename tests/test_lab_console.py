@@ -96,7 +96,7 @@ def test_participant_kind_in_session_json_and_participants_tsv_and_resume_refuse
     # another experiment of the same id with a simulated handle: refused, nothing left behind
     with pytest.raises(UserError, match="P01 is listed as 'person'"):
         Session.create(tree, "P01", "exp1", EXP1.text, EXP1.sha256, draw(EXP1, "P01").to_dict(), kind="simulated")
-    assert not (tree.root / "sub-P01" / "exp1").exists()
+    assert not (tree.root / "sourcedata" / "sub-P01" / "ses-exp1").exists()
     Session.resume(tree, "P01", "exp2", EXP2.sha256, kind="person").close("aborted", "again")
 
 
@@ -230,7 +230,7 @@ def test_ctrl_c_with_the_display_prints_no_traceback_and_writes_each_event_once(
         env=env, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         start_new_session=True, text=True,
     )  # fmt: skip
-    sdir = data / "sub-P01" / "exp1"
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp1"
     try:
         end = time.monotonic() + 90
         while time.monotonic() < end:

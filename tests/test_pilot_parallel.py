@@ -69,7 +69,7 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def events(tree: Path, pid: str) -> list[dict[str, str]]:
-    rows = read_tsv(tree / f"sub-{pid}" / "exp2" / "events.tsv", EVENT_COLUMNS)
+    rows = read_tsv(tree / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "events.tsv", EVENT_COLUMNS)
     for r in rows:  # the session's start is stamped before the virtual clock takes over: a wall-clock time
         if r["type"] == "session_start":
             r["onset_s"] = "-"
@@ -77,7 +77,7 @@ def events(tree: Path, pid: str) -> list[dict[str, str]]:
 
 
 def session(tree: Path, pid: str) -> dict:
-    return json.loads((tree / f"sub-{pid}" / "exp2" / "session.json").read_text())
+    return json.loads((tree / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "session.json").read_text())
 
 
 def results_of(meta: dict) -> list[dict]:
@@ -97,8 +97,8 @@ def test_parallel_pilot_equals_serial(trees: dict[str, Path], mode: str) -> None
     a, b = trees["serial"], trees[mode]
     assert [r["participant_id"] for r in read_tsv(b / "participants.tsv", PARTICIPANT_COLUMNS)] == [*PIDS]
     for pid in PIDS:
-        ra = read_tsv(a / f"sub-{pid}" / "exp2" / "ratings.tsv", RATING_COLUMNS)
-        rb = read_tsv(b / f"sub-{pid}" / "exp2" / "ratings.tsv", RATING_COLUMNS)
+        ra = read_tsv(a / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "ratings.tsv", RATING_COLUMNS)
+        rb = read_tsv(b / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "ratings.tsv", RATING_COLUMNS)
         assert len(ra) == 16 and ra == rb  # 4 conditions x (3 Godspeed items + comfort), every column
         assert events(a, pid) == events(b, pid)
         ma, mb = session(a, pid), session(b, pid)
@@ -111,8 +111,11 @@ def test_parallel_pilot_traces_equal_serial_but_timing(trees: dict[str, Path]) -
     a, b = trees["serial"], trees["jobs2"]
     n = 0
     for pid in PIDS:
-        for f in sorted((a / f"sub-{pid}" / "exp2").glob("*.f64")):
-            ta, tb = read_timeseries(f.with_suffix("")), read_timeseries(b / f"sub-{pid}" / "exp2" / f.stem)
+        for f in sorted((a / "sourcedata" / f"sub-{pid}" / "ses-exp2").glob("*.f64")):
+            ta, tb = (
+                read_timeseries(f.with_suffix("")),
+                read_timeseries(b / "sourcedata" / f"sub-{pid}" / "ses-exp2" / f.stem),
+            )
             assert list(ta.columns) == list(tb.columns) and len(ta) == len(tb) > 0
             for c in ta.columns:
                 if c not in TIMING_TRACE_COLUMNS:
@@ -124,7 +127,7 @@ def test_parallel_pilot_traces_equal_serial_but_timing(trees: dict[str, Path]) -
 def test_no_traces_keeps_ratings_events_and_summaries_only(trees: dict[str, Path]) -> None:
     tree = trees["scheduler"]
     for pid in PIDS:
-        d = tree / f"sub-{pid}" / "exp2"
+        d = tree / "sourcedata" / f"sub-{pid}" / "ses-exp2"
         assert sorted(p.name for p in d.iterdir()) == [".lock", "events.tsv", "ratings.tsv", "session.json"]
         meta = session(tree, pid)
         assert meta["traces_kept"] is False

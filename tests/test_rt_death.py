@@ -67,7 +67,7 @@ def test_release_stale_removes_only_blocks_of_dead_creators() -> None:
 
 def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Path) -> None:
     inp = write_inputs(tmp_path, HarnessConfig())
-    sdir = inp.data / "sub-P01" / "exp1"
+    sdir = inp.data / "sourcedata" / "sub-P01" / "ses-exp1"
     proc = PhriProcess(phri_run_argv(inp, "P01", False), child_env(), inp.logs / "P01.log", 120)
     try:
         end = time.monotonic() + 60

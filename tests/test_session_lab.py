@@ -205,7 +205,7 @@ def test_shipped_exp2_fullscreen_on_one_screen_estop_from_the_participant_window
     assert rc == 1, out
     assert "Traceback" not in out and "KeyboardInterrupt" not in out
     assert f"--participant P01 --data {data} --resume --simulate-handle" in out  # the resume hint
-    sdir = data / "sub-P01" / "exp2"
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp2"
     events = read_tsv(sdir / "events.tsv", EVENT_COLUMNS)
     faults = [e for e in events if e["type"] == "fault"]
     assert len(faults) == 1 and "participant display" in json.loads(faults[0]["details"])["cause"]

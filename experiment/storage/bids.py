@@ -32,7 +32,7 @@ from experiment.storage.layout import (
     Layout,
     trace_name,
 )
-from experiment.storage.timeseries import fsync_dir, read_timeseries, write_json_atomic
+from experiment.storage.timeseries import check_trace_rows, fsync_dir, read_timeseries, write_json_atomic
 
 DATASET_FORMAT = "phri-data/2"
 NA = "n/a"
@@ -332,7 +332,8 @@ def write_run(
         return []
     stem = source_dir / trace_name(run, str(cond["id"]), att_no)
     written: list[Path] = []
-    if stem.with_suffix(".json").exists():  # a session recorded without traces (phri pilot --no-traces) has none
+    # a session recorded without traces (phri pilot --no-traces: session.json traces_kept false) gets no motion files
+    if meta.get("traces_kept", True) and stem.with_suffix(".json").exists():
         written += _write_motion(lay, meta, cond, att, stem, files)
     # events of this run: onsets from the run's first sample, sorted
     t0 = float(att["onset_s"])
@@ -437,43 +438,71 @@ def _write_motion(
 # ------------------------------------------------------------------------------------------------------- reading
 def read_motion(motion_tsv: Path) -> pd.DataFrame:
     """A run's ``*_motion.tsv`` as a DataFrame named by its ``*_channels.tsv`` (the trace column names; ``n/a``
-    -> NaN); a file whose rows do not match the channel list is a UserError naming it."""
+    -> NaN). Refused (UserError naming the file, line and field): a channel list without ``name`` or with
+    duplicated names, rows whose field count differs from the channel list, text cells, and rows that cannot be
+    the trace (``tick`` not a counter, ``t`` not a time: a channel list that lies about the column order)."""
     from experiment.errors import UserError
     from experiment.storage.layout import channels_of
 
     chans_path = channels_of(motion_tsv)
-    try:
-        head, *rows = chans_path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise UserError(f"{chans_path}: cannot read the channel list ({exc})") from None
+    head, rows = _tsv_lines(chans_path)
     cols = head.split("\t")
     if "name" not in cols:
-        raise UserError(f"{chans_path}:1: header: no 'name' column")
-    names = [r.split("\t")[cols.index("name")] for r in rows if r]
+        raise UserError(f"{chans_path}:1: name: no 'name' column in the header")
+    names = []
+    for i, r in enumerate(rows, start=2):
+        cells = r.split("\t")
+        if len(cells) != len(cols):
+            raise UserError(f"{chans_path}:{i}: expected {len(cols)} tab-separated fields, got {len(cells)}")
+        names.append(cells[cols.index("name")])
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise UserError(f"{chans_path}: name: duplicated channel name(s) {dup}")
+    first, body = _tsv_lines(motion_tsv)
+    for i, r in enumerate([first, *body], start=1):
+        n = r.count("\t") + 1
+        if n != len(names):
+            raise UserError(f"{motion_tsv}:{i}: {n} tab-separated fields, {chans_path.name} lists {len(names)}")
     try:
         df = pd.read_csv(motion_tsv, sep="\t", header=None, names=names, na_values=[NA], dtype=float)
     except (OSError, ValueError, pd.errors.ParserError) as exc:
-        raise UserError(f"{motion_tsv}: rows do not match {chans_path.name} ({exc})") from None
-    if df.shape[1] != len(names):
-        raise UserError(f"{motion_tsv}: {df.shape[1]} columns, {chans_path.name} lists {len(names)}")
+        raise UserError(f"{motion_tsv}: not numbers ({exc})") from None
+    check_trace_rows(df, motion_tsv, chans_path)
     return df
 
 
-def read_beh(beh_tsv: Path) -> dict[str, str]:
-    """The one row of a run's ``*_beh.tsv`` as ``{column: cell}`` (UserError naming the file otherwise)."""
+def _tsv_lines(path: Path) -> tuple[str, list[str]]:
+    """First line and the others of a text file; a missing/unreadable/non-UTF-8/empty file is a UserError."""
     from experiment.errors import UserError
 
     try:
-        lines = beh_tsv.read_text(encoding="utf-8").splitlines()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise UserError(
-            f"{beh_tsv}: missing (a completed condition without its BIDS files: resume the session to write them)"
+            f"{path}: missing (a completed condition without its BIDS files: resume the session to write them)"
         ) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{beh_tsv}: cannot read ({exc})") from None
-    if len(lines) != 2:
-        raise UserError(f"{beh_tsv}:{min(len(lines), 2) + 1}: expected a header and one row, got {len(lines)} lines")
-    head, row = lines[0].split("\t"), lines[1].split("\t")
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise UserError(f"{path}:{line}: encoding: not UTF-8 (byte {exc.start})") from None
+    lines = text.splitlines()
+    if not lines:
+        raise UserError(f"{path}:1: empty file")
+    return lines[0], lines[1:]
+
+
+def read_beh(beh_tsv: Path) -> dict[str, str]:
+    """The one row of a run's ``*_beh.tsv`` as ``{column: cell}`` (UserError naming the file and line otherwise)."""
+    from experiment.errors import UserError
+
+    first, rows = _tsv_lines(beh_tsv)
+    if len(rows) != 1:
+        line = 3 if len(rows) > 1 else 2  # the first extra row, or the missing one
+        raise UserError(f"{beh_tsv}:{line}: expected a header and one row, got {len(rows) + 1} lines")
+    head, row = first.split("\t"), rows[0].split("\t")
     if len(head) != len(row):
         raise UserError(f"{beh_tsv}:2: expected {len(head)} tab-separated fields, got {len(row)}")
     return dict(zip(head, row, strict=True))

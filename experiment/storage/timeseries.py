@@ -130,12 +130,12 @@ def read_timeseries(stem_or_path: Path | str) -> pd.DataFrame:
     raw = np.fromfile(data_path, dtype="<f8") if data_path.exists() else np.zeros(0)
     n = raw.size // len(names)
     df = pd.DataFrame(raw[: n * len(names)].reshape(n, len(names)), columns=names)
-    _check_rows(df, data_path, Path(stem_or_path).with_suffix(".json"))
+    check_trace_rows(df, data_path, Path(stem_or_path).with_suffix(".json"))
     df.attrs["meta"] = meta
     return df
 
 
-def _check_rows(df: pd.DataFrame, data_path: Path, meta_path: Path) -> None:
+def check_trace_rows(df: pd.DataFrame, data_path: Path, meta_path: Path) -> None:
     """Refuse rows that cannot be what the column dictionary says: ``tick`` must be strictly increasing whole
     numbers and ``t`` (s) finite and non-decreasing. A dictionary that lies about the columns (count or order)
     misaligns every row and fails this at once."""

@@ -141,24 +141,6 @@ def _append(rel: str, text: bytes) -> Callable[[Path], None]:
     return _bytes(rel, lambda b: b + text)
 
 
-def _trace_json(fn: Callable[[dict], None]) -> Callable[[Path], None]:
-    def corrupt(root: Path) -> None:
-        p = sorted((root / "sub-P01" / "exp1").glob("cond-01_*.json"))[0]
-        d = json.loads(p.read_text())
-        fn(d)
-        p.write_text(json.dumps(d, indent=2) + "\n")
-
-    return corrupt
-
-
-def _trace_bytes(fn: Callable[[bytes], bytes]) -> Callable[[Path], None]:
-    def corrupt(root: Path) -> None:
-        p = sorted((root / "sub-P01" / "exp1").glob("cond-01_*.json"))[0]
-        p.write_bytes(fn(p.read_bytes()))
-
-    return corrupt
-
-
 def _mkdir(rel: str) -> Callable[[Path], None]:
     def corrupt(root: Path) -> None:
         (root / rel).mkdir(parents=True)
@@ -170,9 +152,12 @@ def _mkdir(rel: str) -> Callable[[Path], None]:
 ANALYZE = ["analyze", "{data}", "--out", "{out}", "--no-figures"]
 RESUME = ["run", str(EXP2), "--participant", "P02", "--data", "{data}", "--resume", "--no-display"]
 IDENTIFY = ["identify", "{data}", "--out", "{out}/constraints.json", "--no-figure"]
-S1, R1, E2 = "sub-P01/exp2/session.json", "sub-P01/exp2/ratings.tsv", "sub-P02/exp2/events.tsv"
-S2 = "sub-P02/exp2/session.json"
-T1 = "sub-P01/exp1/cond-01_"  # + condition id + .json (the first condition of P01's order)
+S1, E2 = "sourcedata/sub-P01/ses-exp2/session.json", "sourcedata/sub-P02/ses-exp2/events.tsv"
+S2 = "sourcedata/sub-P02/ses-exp2/session.json"
+R1 = "sub-P01/ses-exp2/beh/sub-P01_ses-exp2_task-exp2_run-01_beh.tsv"  # the BIDS ratings of P01's first run
+M1 = "sub-P01/ses-exp1/motion/sub-P01_ses-exp1_task-exp1_tracksys-haptic_run-01_motion.tsv"
+C1 = M1.replace("_motion.tsv", "_channels.tsv")
+DS = "dataset_description.json"
 
 Case = tuple[str, Callable[[Path], None], list[str], str, int | None, str, str]
 CASES: dict[str, Case] = {
@@ -204,46 +189,70 @@ CASES: dict[str, Case] = {
     ),  # fmt: skip
     "session_order_missing": ("exp2", _drop(S1, "order"), ANALYZE, S1, None, "order", "no order key"),
     "session_pilot_in_real_tree": ("exp2", _set(S1, "pilot", True), ANALYZE, S1, None, "pilot", "pilot session"),
-    "dataset_json_corrupt": ("exp2", _bytes("dataset.json", lambda b: b"{"), ANALYZE, "dataset.json", 1, "-", "{"),
-    "dataset_json_pilot": ("exp2", _set("dataset.json", "pilot", True), ANALYZE, "dataset.json", None, "pilot", ""),
-    "sub_folder_bad_name": ("exp2", _mkdir("sub-P1/exp2"), ANALYZE, "sub-P1", None, "-", "not sub-<id>"),
-    "ratings_torn_last_row": ("exp2", _bytes(R1, lambda b: b[:-7]), ANALYZE, R1, -1, "-", "crash mid-write"),
-    "ratings_extra_field": ("exp2", _tsv_line(R1, 2, lambda s: s + "\tx"), ANALYZE, R1, 2, "-", "12 fields"),
-    "ratings_short_row": ("exp2", _tsv_line(R1, 3, lambda s: s.rsplit("\t", 3)[0]), ANALYZE, R1, 3, "-", "8 fields"),
+    "dataset_json_corrupt": ("exp2", _bytes(DS, lambda b: b"{"), ANALYZE, DS, 1, "-", "{"),
+    "dataset_json_pilot": (
+        "exp2",
+        _edit_json(DS, lambda d: d["PhriTree"].update(pilot=True)),
+        ANALYZE,
+        DS,
+        None,
+        "PhriTree.pilot",
+        "a real tree marked pilot",
+    ),  # fmt: skip
+    "sub_folder_bad_name": (
+        "exp2",
+        _mkdir("sourcedata/sub-P1/ses-exp2"),
+        ANALYZE,
+        "sourcedata/sub-P1",
+        None,
+        "-",
+        "not sub-<id>",
+    ),  # fmt: skip
+    # the ratings the analysis reads: the BIDS beh file of each completed run (one header, one row)
+    "ratings_torn_last_row": ("exp2", _bytes(R1, lambda b: b[:-7]), ANALYZE, R1, 2, "-", "crash mid-write"),
+    "ratings_extra_field": ("exp2", _tsv_line(R1, 2, lambda s: s + "\tx"), ANALYZE, R1, 2, "-", "one field more"),
+    "ratings_short_row": ("exp2", _tsv_line(R1, 2, lambda s: s.rsplit("\t", 3)[0]), ANALYZE, R1, 2, "-", "3 fewer"),
     "ratings_header_renamed": (
         "exp2",
-        _tsv_line(R1, 1, lambda s: s.replace("value", "answer")),
+        _tsv_line(R1, 1, lambda s: s.replace("comfort\t", "answer\t")),
         ANALYZE,
         R1,
         1,
-        "header",
-        "value column renamed",
+        "answer",
+        "item column renamed",
     ),  # fmt: skip
-    "ratings_participant_lies": ("exp2", _tsv_cell(R1, 2, "participant", "P02"), ANALYZE, R1, 2, "participant", ""),
-    "ratings_experiment_lies": ("exp2", _tsv_cell(R1, 2, "experiment", "exp1"), ANALYZE, R1, 2, "experiment", ""),
-    "ratings_unknown_condition": ("exp2", _tsv_cell(R1, 2, "condition", "e"), ANALYZE, R1, 2, "condition", "e"),
-    "ratings_unknown_instrument": (
+    "ratings_condition_lies": ("exp2", _tsv_cell(R1, 2, "condition", "e"), ANALYZE, R1, 2, "condition", "e"),
+    "ratings_attempt_lies": ("exp2", _tsv_cell(R1, 2, "attempt", "2"), ANALYZE, R1, 2, "attempt", "2"),
+    "ratings_unknown_item": (
         "exp2",
-        _tsv_cell(R1, 2, "instrument", "nasa_tlx"),
+        _tsv_line(R1, 1, lambda s: s.replace("agitated_calm\t", "happy_sad\t")),
+        ANALYZE,
+        R1,
+        1,
+        "happy_sad",
+        "no such item",
+    ),  # fmt: skip
+    "ratings_duplicated_cell": ("exp2", _dup_line(R1, 2), ANALYZE, R1, 3, "-", "the row twice"),
+    "ratings_value_out_of_range": (
+        "exp2",
+        _tsv_cell(R1, 2, "anxious_relaxed", "9"),
         ANALYZE,
         R1,
         2,
-        "instrument",
-        "not administered",
+        "anxious_relaxed",
+        "9 of 1..5",
     ),  # fmt: skip
-    "ratings_unknown_item": ("exp2", _tsv_cell(R1, 2, "item", "happy_sad"), ANALYZE, R1, 2, "item", "no such item"),
-    "ratings_duplicated_cell": ("exp2", _dup_line(R1, 2), ANALYZE, R1, -1, "item", "line 2 again at the end"),
-    "ratings_value_out_of_range": ("exp2", _tsv_cell(R1, 2, "value", "9.0"), ANALYZE, R1, 2, "value", "9 of 1..5"),
-    "ratings_value_text": ("exp2", _tsv_cell(R1, 2, "value", "calm"), ANALYZE, R1, 2, "value", "a word"),
+    "ratings_value_text": ("exp2", _tsv_cell(R1, 2, "agitated_calm", "calm"), ANALYZE, R1, 2, "agitated_calm", "word"),
     "ratings_not_utf8": (
         "exp2",
-        _bytes(R1, lambda b: b.replace(b"\tgodspeed_v\t", b"\tgodspeed_v\xe9\t", 1)),
+        _bytes(R1, lambda b: b.replace(b"\tagitated_calm", b"\tagitated_calm\xe9", 1)),
         ANALYZE,
         R1,
-        2,
+        1,
         "encoding",
         "a Latin-1 byte",
     ),  # fmt: skip
+    "ratings_missing": ("exp2", lambda root: (root / R1).unlink(), ANALYZE, R1, None, "-", "BIDS file lost"),
     # -- phri run --resume validates session.json, events.tsv, ratings.tsv and participants.tsv before anything
     "resume_format_tag": ("exp2", _set(S2, "format", "phri-session/0"), RESUME, S2, None, "format", "old tag"),
     "resume_status_unknown": ("exp2", _set(S2, "status", "paused"), RESUME, S2, None, "status", "no such status"),
@@ -281,16 +290,16 @@ CASES: dict[str, Case] = {
     "resume_events_not_utf8": ("exp2", _append(E2, b"\xff\xfe\n"), RESUME, E2, -1, "-", "junk bytes"),
     "resume_ratings_short": (
         "exp2",
-        _append("sub-P02/exp2/ratings.tsv", b"P02\texp2\n"),
+        _append("sourcedata/sub-P02/ses-exp2/ratings.tsv", b"P02\texp2\n"),
         RESUME,
-        "sub-P02/exp2/ratings.tsv",
+        "sourcedata/sub-P02/ses-exp2/ratings.tsv",
         -1,
         "-",
         "2 of 11 fields",
     ),  # fmt: skip
     "resume_participants_bad_id": (
         "exp2",
-        _tsv_cell("participants.tsv", 2, "participant_id", "P0\u04401"),
+        _tsv_cell("participants.tsv", 2, "participant_id", "sub-P0\u04401"),
         RESUME,
         "participants.tsv",
         2,
@@ -299,61 +308,71 @@ CASES: dict[str, Case] = {
     ),  # fmt: skip
     "resume_dataset_format": (
         "exp2",
-        _set("dataset.json", "format", "bids/1"),
+        _edit_json(DS, lambda d: d["PhriTree"].update(format="bids/1")),
         RESUME,
-        "dataset.json",
+        DS,
         None,
-        "format",
-        "not phri-data/1",
+        "PhriTree.format",
+        "not phri-data/2",
     ),  # fmt: skip
     "resume_dataset_pilot": (
         "exp2",
-        _set("dataset.json", "pilot", True),
+        _edit_json(DS, lambda d: d["PhriTree"].update(pilot=True)),
         RESUME,
-        "dataset.json",
+        DS,
         None,
-        "pilot",
+        "PhriTree.pilot",
         "a pilot tree opened as real",
     ),  # fmt: skip
-    # -- phri identify reads the 1 kHz traces: column dictionaries that lie, corrupt or missing
-    "trace_json_corrupt": ("exp1", _trace_bytes(lambda b: b[:50]), IDENTIFY, T1, -1, "-", "cut"),
-    "trace_json_format": ("exp1", _trace_json(lambda d: d.update(format="csv")), IDENTIFY, T1, None, "format", ""),
-    "trace_json_fewer_columns": (
+    # -- phri identify reads the BIDS motion files: channel lists that lie, corrupt or missing motion rows
+    "motion_cut": ("exp1", _bytes(M1, lambda b: b[: len(b) // 2]), IDENTIFY, M1, "any", "-", "cut mid-row"),
+    "motion_text_cell": (
         "exp1",
-        _trace_json(lambda d: d.update(columns=d["columns"][:20])),
+        _tsv_line(M1, 3, lambda s: "abc" + s[s.index("\t") :]),
         IDENTIFY,
-        T1.replace(".json", ".f64"),
+        M1,
         None,
-        "columns",
-        "says 20 columns, rows have 33",
-    ),
-    "trace_json_swapped_columns": (
+        "-",
+        "a word in a number column",
+    ),  # fmt: skip
+    "channels_fewer": (
         "exp1",
-        _trace_json(lambda d: d["columns"].insert(0, d["columns"].pop(5))),
+        _bytes(C1, lambda b: b.rsplit(b"\n", 2)[0] + b"\n"),
         IDENTIFY,
-        T1,
+        M1,
+        1,
+        "-",
+        "one dropped",
+    ),
+    "channels_swapped": (
+        "exp1",
+        _bytes(
+            C1, lambda b: b"\n".join([b.split(b"\n")[0], *b.split(b"\n")[2:4], b.split(b"\n")[1], *b.split(b"\n")[4:]])
+        ),
+        IDENTIFY,
+        M1,
         None,
         "columns",
         "t moved",
     ),  # fmt: skip
-    "trace_json_duplicate_name": (
+    "channels_duplicate_name": (
         "exp1",
-        _trace_json(lambda d: d["columns"][3].update(name="t")),
+        _tsv_cell(C1, 4, "name", "t"),
         IDENTIFY,
-        T1,
+        C1,
         None,
-        "columns",
-        "two columns named t",
+        "name",
+        "two channels named t",
     ),  # fmt: skip
-    "trace_json_columns_strings": (
+    "channels_no_name": (
         "exp1",
-        _trace_json(lambda d: d.update(columns=["t", "tick"])),
+        _tsv_line(C1, 1, lambda s: s.replace("name", "label", 1)),
         IDENTIFY,
-        T1,
-        None,
-        "columns",
-        "names without objects",
-    ),  # fmt: skip
-    "trace_json_dtype": ("exp1", _trace_json(lambda d: d.update(dtype=">f4")), IDENTIFY, T1, None, "dtype", "f4"),
-    "trace_json_list": ("exp1", _trace_bytes(lambda b: b"[]\n"), IDENTIFY, T1, None, "format", "a JSON list"),
+        C1,
+        1,
+        "name",
+        "",
+    ),
+    "channels_short_row": ("exp1", _tsv_line(C1, 5, lambda s: s.split("\t")[0]), IDENTIFY, C1, 5, "-", "1 field"),
+    "motion_missing": ("exp1", lambda root: (root / M1).unlink(), IDENTIFY, M1, None, "-", "BIDS file lost"),
 }
