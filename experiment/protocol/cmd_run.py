@@ -249,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
         chain=chain_config(proto, draws.order[0]),
         supervisor=sim_supervisor(backend, emulated),
         realtime=realtime,
+        lsl={"participant": pid, "protocol_sha256": proto.sha256} if proto.lsl.enabled else None,
     )
     console = Console()
     console.say(runsheet_text(proto, pid, draws))

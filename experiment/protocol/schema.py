@@ -301,6 +301,13 @@ class Display(_Strict):
     colours: Colours = Colours()
 
 
+class Lsl(_Strict):
+    """Lab Streaming Layer (optional extra ``[lsl]``): with ``enabled`` the RT process publishes the 1 kHz state and
+    a marker stream (experiment.rt.lsl)."""
+
+    enabled: bool = False
+
+
 # --------------------------------------------------------------------------------------------- conditions
 class _ConditionBase(_Strict):
     id: ConditionId
@@ -484,6 +491,7 @@ class _ProtocolBase(_Strict):
     procedure: Procedure = Procedure()
     stop_on: list[StopRule] = []
     display: Display = Display()
+    lsl: Lsl = Lsl()
     envelope: Envelope = Envelope()
     simulated_participant: dict[str, Any] = {}  # handed to experiment.humans by `phri pilot`
 

@@ -99,6 +99,9 @@ class RTConfig:
     emulator: dict[str, Any] | None = None
     switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator *thread* shares the process (s)
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
+    # Lab Streaming Layer (experiment.rt.lsl; protocol lsl.enabled): None = off, else the stream metadata
+    # {"participant": pseudonym, "protocol_sha256": hash}; the outlets exist from the RT process's start on
+    lsl: dict[str, str] | None = None
 
 
 def build_task(spec: Any) -> Any:
@@ -131,15 +134,29 @@ class _RTServer:
         self.core: Any = None
         self.state: SharedState | None = None
         self.emulator: Any = None
+        self.lsl: Any = None  # experiment.rt.lsl.LslPublisher, made at the first recorded condition with cfg.lsl
 
     # -- messaging -----------------------------------------------------------------------------------------
     def send(self, *msg: Any) -> None:
+        if self.lsl is not None and msg and msg[0] in ("fault", "task_events"):
+            self._lsl_marker(msg)
         if self.parent_lost:
             return
         try:
             self.conn.send(msg)
         except (OSError, EOFError, BrokenPipeError):
             self.parent_lost = True
+
+    def _lsl_marker(self, msg: tuple) -> None:
+        """Faults (e-stop included) and task events as LSL markers; a failing outlet never stops the RT process."""
+        t0 = None if self.core is None else self.core.t0_monotonic_s
+        try:
+            if msg[0] == "fault":
+                self.lsl.fault(msg[1], t0)
+            else:
+                self.lsl.task_events(msg[1]["events"], t0, msg[1]["condition"])
+        except Exception:  # noqa: BLE001
+            pass
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.signal_name = signal.Signals(signum).name
@@ -174,6 +191,13 @@ class _RTServer:
         self.state = SharedState(cfg.state_name) if cfg.state_name else None
         self.core = LoopCore(device, chain, sup, self.state, cfg.period_s)
         self.core.on_fault = self._on_fault
+        if cfg.lsl is not None:  # before SCHED_FIFO: liblsl's own threads stay ordinary threads
+            from experiment.rt.lsl import LslPublisher
+
+            meta = cfg.lsl
+            self.lsl = LslPublisher(
+                str(meta.get("participant", "")), str(meta.get("protocol_sha256", "")), 1 / cfg.period_s
+            )
         if cfg.realtime:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
             if self.emulator is not None:
@@ -308,7 +332,8 @@ class _RTServer:
             elif self.emulator is not None:
                 self.emulator.set_human(spec.human)
         meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
-        recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s) if spec.trace else None
+        pub = self.lsl
+        recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / cfg.period_s, publisher=pub) if spec.trace else None
         self._drain_device()
         try:
             core.start_condition(task, recorder, spec.condition, spec.limits, spec.envelope_N)
@@ -319,6 +344,8 @@ class _RTServer:
         self.stop_requested = False
         self.pending_stop = 0
         self.send("ok", "start", {"condition": spec.condition, "trace": spec.trace})
+        if pub is not None:
+            pub.marker("condition_start", condition=spec.condition, name=spec.name)
         self._ticks = 0
         reason = "exception"
         try:
@@ -339,6 +366,9 @@ class _RTServer:
             summary["reason"] = reason
             summary["condition"] = spec.condition
             summary["events"] = [{"t": t, "code": c, "cause": s} for t, c, s in core.drain_events()]
+            if pub is not None:
+                with contextlib.suppress(Exception):
+                    pub.marker("condition_end", condition=spec.condition, name=spec.name, reason=reason)
             self.send("done", summary)
 
     def _flush_task_events(self) -> None:

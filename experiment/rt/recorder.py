@@ -9,8 +9,10 @@ loses the handed block, not yet written, *and* the current one: half-second bloc
 storage contract's 1 s (1 s blocks allowed up to 2 s in that instant). A full block is handed to a writer thread
 through a queue (one small tuple per block); the thread appends it to the
 :class:`~experiment.storage.timeseries.TimeseriesWriter` (file I/O releases the GIL), and ``sync()`` / ``close()``
-fsync at condition boundaries. Nothing is allocated per tick. If the writer falls behind by the whole
-ring, a new block is allocated (counted in ``overflow_blocks``) rather than dropping data or blocking the loop.
+fsync at condition boundaries; with an LSL publisher (``experiment.rt.lsl``) the same thread then pushes the
+block to the state outlet, so the tick never touches LSL. Nothing is allocated per tick. If the writer falls
+behind by the whole ring, a new block is allocated (counted in ``overflow_blocks``) rather than dropping data or
+blocking the loop.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import os
 import queue
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -82,6 +85,7 @@ class Recorder:
         rate_hz: float = 1000.0,
         block_rows: int = 500,
         ring: int = 8,
+        publisher: Any = None,
     ) -> None:
         if block_rows < 1 or ring < 2:
             raise ValueError("block_rows must be >= 1 and ring >= 2")
@@ -111,6 +115,9 @@ class Recorder:
         self._thread.start()
         self.closed = False
         self.t0_monotonic_s: float | None = None  # set by the loop's run(): t = 0 on CLOCK_MONOTONIC (LSL clock)
+        # an LSL publisher (experiment.rt.lsl.LslPublisher): the writer thread pushes each block it has written
+        self.publisher = publisher
+        self.publish_errors = 0
 
     @property
     def path(self) -> Path | None:
@@ -192,6 +199,11 @@ class Recorder:
                     self._writer.append(block[:n])
                 else:
                     self._memory.append(block[:n].copy())
+                if self.publisher is not None and self.t0_monotonic_s is not None:
+                    try:  # after the block is safe on disk; a failing outlet never stops the recording
+                        self.publisher.push_block(block[:n], self.t0_monotonic_s)
+                    except Exception:  # noqa: BLE001
+                        self.publish_errors += 1
             except BaseException as exc:  # noqa: BLE001 - reported by close(); the loop must not die of it
                 self.error = exc
                 self._synced.set()
