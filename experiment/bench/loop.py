@@ -118,6 +118,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="add a third run with the real participant display process (game screen at 60 Hz; SDL's dummy "
         "driver when there is no X display) to compare the loop's lateness with the display running vs not",
     )
+    p.add_argument("--lsl", action="store_true", help="add a run with LSL outlets on (experiment.bench.lsl_run)")
 
 
 def _row(name: str, s: dict[str, Any]) -> str:
@@ -173,6 +174,11 @@ def main(args: argparse.Namespace) -> int:
         with_display = None
         if args.display:
             with_display = _run_with_display(rt, spec, seconds, tmp)
+        with_lsl = None
+        if args.lsl:
+            from experiment.bench.lsl_run import run_with_lsl
+
+            with_lsl = run_with_lsl(cfg, spec, seconds, tmp)
         reader.join(10 + seconds)
         display = q.get(timeout=5) if not q.empty() else {"snapshots": 0, "misses": 0}
         if reader.is_alive():
@@ -193,6 +199,10 @@ def main(args: argparse.Namespace) -> int:
     print(_row("full", full))
     if with_display is not None:
         print(_row("+display", with_display))
+    if with_lsl is not None:
+        print(_row("+lsl", with_lsl))
+        r = with_lsl["frac_late_0p5ms"] / full["frac_late_0p5ms"] if full["frac_late_0p5ms"] > 0 else math.inf
+        print(f"+lsl/full late>0.5ms: {r:.2f}x (same run; inlet received {with_lsl['received']} samples)")
     ratio = full["frac_late_0p5ms"] / base["frac_late_0p5ms"] if base["frac_late_0p5ms"] > 0 else math.inf
     ok_ratio = full["frac_late_0p5ms"] <= 1.5 * base["frac_late_0p5ms"]
     ok_abs = full["frac_late_0p5ms"] < 0.005
