@@ -1,6 +1,6 @@
 """``phri bench analysis``: wall time of the Exp. 2 analysis of a session tree (issue 5: 16 participants < 5 s).
 
-Timed per repeat, in one process, against a baseline measured in the same run: *reading* every ``ratings.tsv``
+Timed per repeat, in one process, against a baseline measured in the same run: *reading* every BIDS ``beh/*_beh.tsv``
 of the tree with pandas (the I/O floor any analysis pays). The full analysis is what ``phri analyze`` does:
 load and validate every session (``analysis.load``), score, RM-ANOVA + planned comparisons + Cronbach's alpha
 (``analysis.exp2.analyze_study``), and write the tables and Fig. 9 (PNG + PDF) into a temporary folder. The
@@ -30,7 +30,7 @@ def _baseline(tree: Path, experiment: str) -> float:
     import pandas as pd
 
     t0 = time.perf_counter()
-    for f in sorted(tree.glob(f"sub-*/{experiment}/ratings.tsv")):
+    for f in sorted(tree.glob(f"sub-*/ses-{experiment}/beh/*_beh.tsv")):  # what analysis.load reads
         pd.read_csv(f, sep="\t", dtype=str, keep_default_na=False)
     return time.perf_counter() - t0
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         base.append(_baseline(args.tree, args.experiment))
         t, n = _full(args.tree, args.experiment, args.include_pilot)
         full.append(t)
-        print(f"  repeat {i + 1}: analysis {t:6.2f} s   baseline (read ratings.tsv) {base[-1]:6.3f} s", flush=True)
+        print(f"  repeat {i + 1}: analysis {t:6.2f} s   baseline (read beh.tsv) {base[-1]:6.3f} s", flush=True)
     med, bmed = statistics.median(full), statistics.median(base)
     verdict = "met" if med < args.target_s else "NOT met"
     print(
