@@ -23,7 +23,7 @@ from experiment.errors import UserError, where
 from experiment.protocol.instruments import Instrument, load_instrument
 from experiment.storage.bids import read_beh, tree_mark
 from experiment.storage.layout import OLD_DATASET, SESSION_JSON, Layout, is_old_tree
-from experiment.storage.session import unstarted_leftover
+from experiment.storage.session import unstarted_leftover, within
 
 PARTICIPANT_RE = re.compile(r"^P[0-9]{2,4}$")
 
@@ -55,6 +55,7 @@ class Study:
     incomplete: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=["participant", "status", "missing"]))
     pilot: bool = False
     source: str = ""
+    excluded: list[tuple[str, str]] = field(default_factory=list)  # (participant, kind) of simulated sessions left out
 
     @property
     def condition_ids(self) -> list[str]:
@@ -320,15 +321,28 @@ def session_dirs(data: Path, experiment: str) -> list[Path]:
         if not PARTICIPANT_RE.match(sub.name[4:]):
             raise UserError(f"{sub}: folder name is not sub-<participant id>")
         if (d / SESSION_JSON).exists():
+            within(data, d / SESSION_JSON, "session folder")  # a symlink out of the tree is refused
             out.append(d)
         elif unstarted_leftover(d) is None:  # data without its session.json: never skipped silently
             raise UserError(f"{d / SESSION_JSON}: missing, but the folder holds recorded files; left untouched")
     return out
 
 
-def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: bool = False) -> Study:
+def session_kind(sj: dict) -> str:
+    """A session's participant kind (``person``, ``simulated_handle``, ``simulated_answers``, ``simulated``); a
+    session.json written before the field existed is ``simulated`` when it carries ``simulated_participant``."""
+    return str(sj.get("participant_kind") or ("simulated" if "simulated_participant" in sj else "person"))
+
+
+def load_sessions(
+    data: str | Path, experiment: str = "exp2", include_pilot: bool = False, include_simulated: bool = False
+) -> Study:
     """Read every session of ``experiment`` in a BIDS study tree (``docs/data-layout.md``): session.json from
     ``sourcedata/sub-*/ses-<experiment>/``, the ratings from the BIDS ``beh/`` files of each completed condition.
+
+    Sessions whose participant was not a person (a simulated handle or simulated/scripted answers:
+    :func:`session_kind`) are left out, named in ``Study.excluded``, unless ``include_simulated`` (pilot sessions
+    are simulated by design and count with ``include_pilot``).
 
     Pilot data (marked in dataset_description.json or in any session.json) are refused unless
     ``include_pilot``. Sessions that did not complete are kept (their ratings count where present) and listed in
@@ -351,6 +365,7 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
     conditions: list[dict] | None = None
     first_conditions_at: Path | None = None
     sessions, records, status = [], [], {}
+    excluded: list[tuple[str, str]] = []
     for d in dirs:
         sj_path = d / SESSION_JSON
         sj = _read_json(sj_path)
@@ -375,6 +390,10 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
                 raise UserError(f"{sj_path}: pilot: pilot session; pass --include-pilot to analyse it")
         if inst_names is None:
             raise UserError(f"{sj_path}: experiment: no analysis is defined for {experiment!r}")
+        kind = session_kind(sj)
+        if kind != "person" and not include_simulated and not _is_pilot(sj.get("pilot", False)):
+            excluded.append((participant, kind))
+            continue
         insts, item_of = _instruments(inst_names)
         recs = _read_beh_runs(lay, sj_path, sj, participant, experiment, insts, item_of)
         order = [str(c) for c in sj["order"]]
@@ -394,6 +413,9 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
                 "session": sj,
             }
         )
+    if not sessions:
+        names = ", ".join(f"{p} ({k})" for p, k in excluded)
+        raise UserError(f"{data}: only simulated sessions ({names}); pass --include-simulated to analyse them")
     assert conditions is not None
     insts, item_of = _instruments(inst_names)
     items = list(item_of)
@@ -410,4 +432,5 @@ def load_sessions(data: str | Path, experiment: str = "exp2", include_pilot: boo
         incomplete=_incomplete_table(df, cond_ids, items, status),
         pilot=pilot,
         source=str(data),
+        excluded=excluded,
     )

@@ -132,8 +132,8 @@ def load_with_overrides(protocol_path: str | Path, overrides: Sequence[str] = ()
     """Load the protocol and apply ``controller.<path>=VALUE`` overrides (``phri replay --set`` syntax) to its
     controller mapping; UserError for a bad override or a controller the chain rejects."""
     from experiment.control.chain import ChainConfig
-    from experiment.protocol.cmd_replay import apply_sets, parse_sets
     from experiment.protocol.loader import load_protocol
+    from experiment.protocol.replay import apply_sets, parse_sets
 
     proto = load_protocol(protocol_path)
     sets = parse_sets(list(overrides))
@@ -179,16 +179,12 @@ def closed_loop_participant(
 ) -> dict[str, Any]:
     """Run one simulated participant's whole session in virtual time, as ``phri pilot`` does; return what the
     response model needs (see the module docstring). Picklable inputs and output: usable as a Dask task."""
+    from experiment.humans.participant import simulated
     from experiment.protocol.console import Console
+    from experiment.protocol.executors import VirtualExecutor, device_settings
     from experiment.protocol.ordering import draw
-    from experiment.protocol.runner import (
-        SessionRunner,
-        Signals,
-        VirtualExecutor,
-        chain_config,
-        device_settings,
-        simulated,
-    )
+    from experiment.protocol.runner import SessionRunner, chain_config
+    from experiment.protocol.signals import Signals
     from experiment.storage.session import StudyTree
 
     proto = load_with_overrides(protocol_path, overrides)

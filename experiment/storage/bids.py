@@ -163,7 +163,7 @@ def participants_json(columns: Sequence[str]) -> dict[str, Any]:
 
 def write_dataset_files(lay: Layout, pilot: bool, created: str) -> None:
     """A new tree's dataset_description.json (atomically, first), README, participants.json, .bidsignore."""
-    write_json_atomic(lay.dataset_description, dataset_description(pilot, created))
+    write_json_atomic(lay.dataset_description, dataset_description(pilot, created), True)  # FileExistsError: made
     refresh_dataset_files(lay)
 
 
