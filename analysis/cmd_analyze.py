@@ -10,7 +10,7 @@ from experiment.errors import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("data", nargs="?", type=Path, help="study tree (sub-P*/exp2/...) written by phri run/pilot")
+    parser.add_argument("data", nargs="?", type=Path, help="BIDS study tree written by phri run/pilot")
     parser.add_argument("--ratings", type=Path, help="ratings CSV instead of a tree (shared/data/exp2_synth_SCHEMA.md)")
     parser.add_argument("--out", type=Path, required=True, help="output folder for tables and figures")
     parser.add_argument("--experiment", default="exp2", help="experiment folder name in the tree (default exp2)")

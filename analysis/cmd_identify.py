@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("data", type=Path, help="study tree with sub-P*/exp1/ sessions")
+    parser.add_argument("data", type=Path, help="BIDS study tree with ses-exp1 sessions")
     parser.add_argument("--out", type=Path, required=True, help="constraint file to write (never overwritten)")
     parser.add_argument(
         "--rule",

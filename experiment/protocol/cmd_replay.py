@@ -17,7 +17,7 @@ from experiment.protocol.replay import METRICS, configure, find_traces, parse_se
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", type=Path, help="session folder (sub-P07/exp2) or one trace (.f64/.json/stem)")
+    parser.add_argument("source", type=Path, help="session folder (sourcedata/sub-P07/ses-exp2) or one trace (stem)")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="change controller.* or limits.* (repeatable)"
     )
