@@ -10,7 +10,8 @@ every file; a real tree is refused.
 Participants are independent units (:mod:`experiment.parallel`): ``--jobs 1`` runs them one after the other in this
 process, ``--jobs N`` on a local Dask cluster, ``--scheduler`` on an existing one; every random stream derives from
 (seed, participant, condition), so the tree is the same in every mode (timing fields excepted). Each unit writes
-only its own session folder; in parallel mode this process creates dataset.json and lists every participant in
+only its own session (sourcedata/ and BIDS folders); in parallel mode this process creates the dataset metadata
+(dataset_description.json with GeneratedBy, README, participants.json) and lists every participant in
 participants.tsv (in id order) before any unit starts, so no two writers share a file. ``--no-traces`` deletes each
 condition's 1 kHz trace once its summary and ratings are recorded (ratings, events and per-condition summaries
 stay; ``phri identify`` and ``phri replay`` need traces); session.json says ``"traces_kept": false``.
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     proto = load_protocol(args.protocol)
     pids = participant_ids(args.participants)
     simulated(proto, args.seed, pids[0])  # simulated_participant is validated before the tree is touched
-    tree = StudyTree(args.data, pilot=True)  # dataset.json and participants.tsv: created here, by one writer
+    tree = StudyTree(args.data, pilot=True)  # dataset_description.json, participants.tsv: created here, one writer
     for pid in pids:  # refuse before writing anything
         d = tree.session_dir(pid, proto.experiment)
         if d.exists():
@@ -135,6 +136,11 @@ def run(args: argparse.Namespace) -> int:
     if not serial:
         for pid in pids:  # listed here, in id order, so that no two units append to participants.tsv
             tree.add_participant(pid, "simulated")  # a pilot participant is simulated (handle and answers)
+        # the dataset metadata (GeneratedBy, README, participants.json) written here too: the units find it current
+        from experiment import __version__
+        from experiment.storage import bids
+
+        bids.note_protocol(tree.layout, proto.experiment, proto.sha256, __version__, True)
     units = [
         (str(Path(args.protocol).resolve()), proto.sha256, str(tree.root), pid, args.seed, not args.no_traces)
         for pid in pids
