@@ -111,7 +111,7 @@ def test_eight_concurrent_first_starts_never_race(tmp_path: Path) -> None:
         for r in mine:
             assert r == "started" or "session exists" in r or "open in another process" in r, r
     rows = [r["participant_id"] for r in read_tsv(root / "participants.tsv", PARTICIPANT_COLUMNS)]
-    assert sorted(rows) == sorted(set(pids))  # every participant once
+    assert sorted(rows) == sorted(f"sub-{p}" for p in set(pids))  # every participant once
     assert json.loads((root / "dataset_description.json").read_text())["PhriTree"]["format"] == "phri-data/2"
     assert not [p for p in root.rglob("*.tmp")]
 
