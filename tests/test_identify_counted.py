@@ -12,6 +12,7 @@ import pytest
 
 from analysis.identify import find_trace, identify
 from experiment.errors import UserError
+from experiment.storage.bids import read_motion
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
@@ -28,9 +29,18 @@ def run_until(inp, pid: str, condition: float, resume: bool = False) -> PhriProc
     raise AssertionError("condition not reached")
 
 
+def record(sdir: Path) -> dict:
+    """The Study session record find_trace reads (as analysis.load builds it)."""
+    return {
+        "path": str(sdir),
+        "participant": sdir.parent.name[4:],
+        "session": json.loads((sdir / "session.json").read_text()),
+    }
+
+
 def test_identify_reads_the_rerun_attempt_and_refuses_a_live_session(tmp_path: Path) -> None:
     inp = write_inputs(tmp_path, HarnessConfig())
-    p1 = inp.data / "sub-P01" / "exp1"
+    p1 = inp.data / "sourcedata" / "sub-P01" / "ses-exp1"
     proc = run_until(inp, "P01", 2.0)
     proc.kill("group")
     proc.wait_all()
@@ -38,17 +48,20 @@ def test_identify_reads_the_rerun_attempt_and_refuses_a_live_session(tmp_path: P
     # crashed mid-condition 2: session.json says running, nobody holds it; nothing counted yet, nothing blocks
     assert json.loads((p1 / "session.json").read_text())["status"] == "running"
     assert (p1 / "cond-02_2.json").exists()
-    assert [find_trace(p1, c) for c in "123"] == [None, None, None]
+    assert [find_trace(record(p1), c) for c in "123"] == [None, None, None]
     again = PhriProcess(phri_run_argv(inp, "P01", True), child_env(), inp.logs / "P01.log", 120)
     assert again.proc.wait(120) == 0, "\n".join(again.lines[-10:])
     again.wait_all()
     meta = json.loads((p1 / "session.json").read_text())
     c2 = next(c for c in meta["conditions"] if c["id"] == "2")
     assert c2["completed_attempt"] == 2 and c2["attempts"][0]["status"] == "interrupted"
-    stem = find_trace(p1, "2")
-    assert stem is not None and stem.name == "cond-02_2-r2"  # used to glob cond-02_2 only: the partial trace
-    rows = len(read_timeseries(stem))
-    assert rows == c2["attempts"][1]["timing"]["rows"] > len(read_timeseries(p1 / "cond-02_2"))
+    motion = find_trace(record(p1), "2")  # the BIDS run of the counted attempt: cond-02_2-r2, not the partial one
+    assert motion is not None and json.loads(motion.with_name(motion.name.replace(".tsv", ".json")).read_text())[
+        "PhriSourceTrace"
+    ].endswith("cond-02_2-r2")
+    rows = len(read_motion(motion))
+    assert rows == len(read_timeseries(p1 / "cond-02_2-r2")) == c2["attempts"][1]["timing"]["rows"]
+    assert rows > len(read_timeseries(p1 / "cond-02_2"))
     # an interrupted attempt shorter than 2 rows (a kill right at the start) must not refuse the tree
     (p1 / "cond-02_2.f64").write_bytes(b"")
     res = identify(inp.data)
