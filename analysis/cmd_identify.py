@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     for target in targets:
         if target.exists():
             raise UserError(f"{target}: already exists; refusing to overwrite (choose another --out / --fig)")
-    from analysis.identify import load_constraints
+    from experiment.protocol.constraints import load_constraints
     from experiment.protocol.plausibility import limit_warnings
 
     res = identify(args.data, rule, include_pilot=args.include_pilot, include_simulated=args.include_simulated)

@@ -160,9 +160,9 @@ def test_scripted_run_writes_the_documented_tree_and_refuses_to_overwrite(files:
         assert float(e["onset_s"]) >= starts[e["condition"]]
     ratings = read_tsv(sdir / "ratings.tsv", RATING_COLUMNS)
     assert [(r["condition"], r["item"], r["value"]) for r in ratings] == [
-        ("1", "force", "2.0"),
-        ("2", "force", "2.0"),
-        ("3", "force", "3.0"),
+        ("1", "force", "2"),
+        ("2", "force", "2"),
+        ("3", "force", "3"),
     ]
     assert all(r["pilot"] == "0" for r in ratings) and json.loads(ratings[0]["shown"])["medium"] == "scripted"
 

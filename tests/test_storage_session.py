@@ -105,7 +105,7 @@ def test_layout_matches_data_layout(tmp_path: Path) -> None:
     assert onset["condition_index"] == "1" and onset["pilot"] == "0"
     rt = read_tsv(d / "ratings.tsv", RATING_COLUMNS)
     assert [(r["item"], r["value"], r["rt_s"]) for r in rt] == [
-        ("anxious_relaxed", "4.0", "2.5"),
+        ("anxious_relaxed", "4", "2.5"),  # an integral rating is written as an integer
         ("quiescent_surprised", "", ""),
     ]
     assert read_timeseries(stem)["fx"].tolist() == [1.0, 2.0]
