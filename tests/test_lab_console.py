@@ -251,3 +251,21 @@ def test_ctrl_c_with_the_display_prints_no_traceback_and_writes_each_event_once(
     faults = [(e["type"], e["details"]) for e in events if e["type"] == "fault"]
     assert len(faults) == len(set(faults)) >= 1
     assert [e["type"] for e in events].count("participant_message") == 1
+
+
+def test_demographics_are_asked_once_optional_and_validated() -> None:
+    import argparse
+
+    from experiment.protocol.cmd_run import ask_demographics
+
+    args = argparse.Namespace(age=None, sex=None, handedness="left")
+    out = io.StringIO()
+    c = Console(stdin=io.StringIO("abc\n34\nfemalee\nfemale\n"), out=out, interactive=True)
+    assert ask_demographics(args, c) == {"age": 34, "sex": "female", "handedness": "left"}  # invalid input re-asked
+    c = Console(stdin=io.StringIO("\n\n"), out=io.StringIO(), interactive=True)
+    assert ask_demographics(argparse.Namespace(age=None, sex=None, handedness=None), c) == {
+        "age": None, "sex": None, "handedness": None,
+    }  # fmt: skip
+    with pytest.raises(UserError, match="--age: 300"):
+        ask_demographics(argparse.Namespace(age=300, sex=None, handedness=None), c)
+    assert "never names" in out.getvalue()
