@@ -76,6 +76,8 @@ class ChainConfig:
     def __post_init__(self) -> None:
         if self.force_bound not in ("axis", "norm"):
             raise ValueError(f"force_bound must be axis or norm, got {self.force_bound!r}")
+        if isinstance(self.norm_sides, bool) or not isinstance(self.norm_sides, int) or not 4 <= self.norm_sides <= 64:
+            raise ValueError(f"norm_sides must be an integer in 4..64, got {self.norm_sides!r}")
         if self.pulse_drive not in PULSE_DRIVES:
             raise ValueError(f"pulse_drive must be one of {', '.join(PULSE_DRIVES)}, got {self.pulse_drive!r}")
 
