@@ -192,6 +192,13 @@ def test_plausibility_warnings() -> None:
     text = EXP2.text.replace("constraints: {force_N: 12.5,", "constraints: {force_N: 0.22,")
     low = load_protocol_text(text)
     assert any("condition a: force bound 0.11 N" in w for w in protocol_warnings(low))
+    with __import__("tempfile").TemporaryDirectory() as d:
+        (Path(d) / "exp2.yaml").write_text(text)
+        r = subprocess.run(
+            [sys.executable, "-m", "experiment", "check", str(Path(d) / "exp2.yaml")], capture_output=True, text=True,
+            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=60,
+        )  # fmt: skip
+    assert r.returncode == 0 and "WARNING:" in r.stderr and "force bound 0.11 N is below 1 N" in r.stderr
     assert protocol_warnings(EXP2) == []
     assert limit_warnings({"force_N": 0.223, "velocity_mps": 0.03, "acceleration_mps2": 0.3})[0].startswith(
         "force_N 0.223 is far from the paper's 12.5"

@@ -22,7 +22,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from experiment.protocol.plausibility import protocol_warnings
+
     proto = load_protocol(args.protocol)
+    for w in protocol_warnings(proto):  # valid but implausible: said, never silently accepted
+        print(f"WARNING: {w}", file=sys.stderr)
     if args.participant is not None:  # "" is an (invalid) id, not "no id"
         sheet = check_runsheet(proto, args.participant)
         print(json.dumps(sheet.to_dict(), indent=2) if args.json else format_runsheet(sheet))
