@@ -35,7 +35,7 @@ FIGURE_METRICS = ("peak_force_N", "time_at_force_bound_s", "rms_error_m", "misse
 
 def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
     """``KEY=V1,V2`` strings -> [(key, [raw values])]; each value checked as a ``--set`` would be."""
-    from experiment.protocol.cmd_replay import parse_sets
+    from experiment.protocol.replay import parse_sets
 
     grid: list[tuple[str, list[str]]] = []
     for item in items:
@@ -66,7 +66,7 @@ def grid_points(grid: list[tuple[str, list[str]]]) -> list[dict[str, str]]:
 def replay_point(stems: list[str], set_text: list[str], out_dir: str) -> list[dict[str, Any]]:
     """Replay every trace with ``set_text`` into ``out_dir`` (a Dask unit); per trace its recorded and replayed
     summaries (recorded hits/misses from the session) and the replay info."""
-    from experiment.protocol.cmd_replay import parse_sets, replay_trace, session_summary
+    from experiment.protocol.replay import parse_sets, replay_trace, session_summary
 
     sets = parse_sets(set_text)
     out = Path(out_dir)
@@ -91,7 +91,7 @@ def tables(
     points: list[dict[str, str]], results: list[list[dict[str, Any]]]
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """(grid rows, long condition rows) from the per-point results."""
-    from experiment.protocol.cmd_replay import METRICS
+    from experiment.protocol.replay import METRICS
 
     grid_rows, long_rows = [], []
     for k, (pt, conds) in enumerate(zip(points, results, strict=True), start=1):
@@ -153,7 +153,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def run_grid(args: argparse.Namespace) -> int:
     from experiment import parallel
-    from experiment.protocol.cmd_replay import configure, find_traces, parse_sets
+    from experiment.protocol.replay import configure, find_traces, parse_sets
 
     parallel.check_jobs(args.jobs, args.scheduler)
     base = parse_sets(args.set)
