@@ -204,7 +204,8 @@ def test_storage_refuses_names_and_symlinks_out_of_the_tree(tmp_path: Path) -> N
             tree.session_dir("P01", bad)
     outside = tmp_path / "outside"
     outside.mkdir()
-    (tree.root / "sub-P02").symlink_to(outside)
+    (tree.root / "sourcedata").mkdir()
+    (tree.root / "sourcedata" / "sub-P02").symlink_to(outside)
     with pytest.raises(UserError, match="resolves outside the study tree"):
         tree.session_dir("P02", "exp1")
 
@@ -279,5 +280,5 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     assert rc == 0, capsys.readouterr().err
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all(p.is_relative_to(tmp_path / "tree") for p in created), sorted(map(str, created))
-    assert (tmp_path / "tree" / "sub-P01" / "exp1" / "session.json").is_file()
+    assert (tmp_path / "tree" / "sourcedata" / "sub-P01" / "ses-exp1" / "session.json").is_file()
     assert no_network == []

@@ -97,7 +97,7 @@ def test_participant_kind_in_session_json_and_participants_tsv_and_resume_refuse
     # another experiment of the same id with a simulated handle: refused, nothing left behind
     with pytest.raises(UserError, match="P01 is listed as 'person'"):
         Session.create(tree, "P01", "exp1", EXP1.text, EXP1.sha256, draw(EXP1, "P01").to_dict(), kind="simulated")
-    assert not (tree.root / "sub-P01" / "exp1").exists()
+    assert not (tree.root / "sourcedata" / "sub-P01" / "ses-exp1").exists()
     Session.resume(tree, "P01", "exp2", EXP2.sha256, kind="person").close("aborted", "again")
 
 
@@ -192,6 +192,13 @@ def test_plausibility_warnings() -> None:
     text = EXP2.text.replace("constraints: {force_N: 12.5,", "constraints: {force_N: 0.22,")
     low = load_protocol_text(text)
     assert any("condition a: force bound 0.11 N" in w for w in protocol_warnings(low))
+    with __import__("tempfile").TemporaryDirectory() as d:
+        (Path(d) / "exp2.yaml").write_text(text)
+        r = subprocess.run(
+            [sys.executable, "-m", "experiment", "check", str(Path(d) / "exp2.yaml")], capture_output=True, text=True,
+            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=60,
+        )  # fmt: skip
+    assert r.returncode == 0 and "WARNING:" in r.stderr and "force bound 0.11 N is below 1 N" in r.stderr
     assert protocol_warnings(EXP2) == []
     assert limit_warnings({"force_N": 0.223, "velocity_mps": 0.03, "acceleration_mps2": 0.3})[0].startswith(
         "force_N 0.223 is far from the paper's 12.5"
@@ -231,7 +238,7 @@ def test_ctrl_c_with_the_display_prints_no_traceback_and_writes_each_event_once(
         env=env, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         start_new_session=True, text=True,
     )  # fmt: skip
-    sdir = data / "sub-P01" / "exp1"
+    sdir = data / "sourcedata" / "sub-P01" / "ses-exp1"
     try:
         end = time.monotonic() + 90
         while time.monotonic() < end:
@@ -251,3 +258,21 @@ def test_ctrl_c_with_the_display_prints_no_traceback_and_writes_each_event_once(
     faults = [(e["type"], e["details"]) for e in events if e["type"] == "fault"]
     assert len(faults) == len(set(faults)) >= 1
     assert [e["type"] for e in events].count("participant_message") == 1
+
+
+def test_demographics_are_asked_once_optional_and_validated() -> None:
+    import argparse
+
+    from experiment.protocol.cmd_run import ask_demographics
+
+    args = argparse.Namespace(age=None, sex=None, handedness="left")
+    out = io.StringIO()
+    c = Console(stdin=io.StringIO("abc\n34\nfemalee\nfemale\n"), out=out, interactive=True)
+    assert ask_demographics(args, c) == {"age": 34, "sex": "female", "handedness": "left"}  # invalid input re-asked
+    c = Console(stdin=io.StringIO("\n\n"), out=io.StringIO(), interactive=True)
+    assert ask_demographics(argparse.Namespace(age=None, sex=None, handedness=None), c) == {
+        "age": None, "sex": None, "handedness": None,
+    }  # fmt: skip
+    with pytest.raises(UserError, match="--age: 300"):
+        ask_demographics(argparse.Namespace(age=300, sex=None, handedness=None), c)
+    assert "never names" in out.getvalue()

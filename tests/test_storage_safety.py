@@ -1,5 +1,6 @@
 """Writes stay in the tree and fresh-tree starts never race (issue 10, findings 8, 9, 10): O_NOFOLLOW on every
-file a session appends to or replaces, unique temporaries and atomic creation of dataset.json / participants.tsv,
+file a session appends to or replaces, unique temporaries and atomic creation of dataset_description.json /
+participants.tsv,
 strict JSON, nothing written before the inputs are validated, one-line refusals."""
 
 from __future__ import annotations
@@ -110,8 +111,8 @@ def test_eight_concurrent_first_starts_never_race(tmp_path: Path) -> None:
         for r in mine:
             assert r == "started" or "session exists" in r or "open in another process" in r, r
     rows = [r["participant_id"] for r in read_tsv(root / "participants.tsv", PARTICIPANT_COLUMNS)]
-    assert sorted(rows) == sorted(set(pids))  # every participant once
-    assert json.loads((root / "dataset.json").read_text())["format"] == "phri-data/1"
+    assert sorted(rows) == sorted(f"sub-{p}" for p in set(pids))  # every participant once
+    assert json.loads((root / "dataset_description.json").read_text())["PhriTree"]["format"] == "phri-data/2"
     assert not [p for p in root.rglob("*.tmp")]
 
 

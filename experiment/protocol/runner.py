@@ -39,7 +39,7 @@ from experiment.humans.participant import BoundTask, Participant, make_human
 from experiment.protocol.answers_file import ScriptedAnswers, answers_from_values, presentation_of
 from experiment.protocol.console import Console
 from experiment.protocol.executors import Sink
-from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.protocol.instruments import Instrument, instrument_doc, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.plausibility import protocol_warnings, trace_warnings
 from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
@@ -164,6 +164,7 @@ class SessionRunner:
             "limits": limits,
             "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
+            "instruments": {q: instrument_doc(load_instrument(q)) for q in p.all_questionnaires()},
             **self.extra,
         }
         if self.sim is not None:

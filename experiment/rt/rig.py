@@ -107,6 +107,7 @@ class Rig:
         if supervisor is None:
             supervisor = Supervisor(dev.spec, SupervisorConfig.from_dict(cfg.supervisor))
         self.core = LoopCore(dev, chain, supervisor, state, self.period_s)
+        self.publisher: Any = None  # an LSL publisher (experiment.rt.lsl) each condition's recorder pushes to
 
     # -- what callers read -----------------------------------------------------------------------------------
     @property
@@ -167,7 +168,7 @@ class Rig:
             self.attach_human(spec.human)
         if recorder is None and spec.trace:
             meta = {"condition": spec.condition, "name": spec.name, **spec.meta}
-            recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / self.period_s)
+            recorder = Recorder(Path(spec.trace), meta, rate_hz=1.0 / self.period_s, publisher=self.publisher)
         self.device.drain()
         if sync:
             self.core.sync()
