@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from analysis.identify import constraints_document, force_average, identify, parse_rule
     from experiment.errors import UserError
-    from experiment.protocol.constraints import write_constraints
+    from experiment.protocol.constraints import load_constraints, write_constraints
 
     rule = parse_rule(args.rule)
     fig_stem = args.fig or args.out.with_name(args.out.stem + "_fig8")
@@ -36,7 +36,6 @@ def run(args: argparse.Namespace) -> int:
     for target in targets:
         if target.exists():
             raise UserError(f"{target}: already exists; refusing to overwrite (choose another --out / --fig)")
-    from analysis.identify import load_constraints
     from experiment.protocol.plausibility import limit_warnings
 
     res = identify(args.data, rule, include_pilot=args.include_pilot, include_simulated=args.include_simulated)
