@@ -19,8 +19,9 @@ import time
 from pathlib import Path
 
 from experiment.errors import UserError
+from experiment.resources import data_dir
 
-REPO = Path(__file__).resolve().parents[1]
+PROTOCOLS = data_dir("protocols")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,8 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated participants")
     p.add_argument("--exp1-participants", type=int, default=14)
     p.add_argument("--exp2-participants", type=int, default=16)
-    p.add_argument("--exp1-protocol", type=Path, default=REPO / "protocols" / "exp1_pilot.yaml")
-    p.add_argument("--exp2-protocol", type=Path, default=REPO / "protocols" / "exp2_pilot.yaml")
+    p.add_argument("--exp1-protocol", type=Path, default=PROTOCOLS / "exp1_pilot.yaml")
+    p.add_argument("--exp2-protocol", type=Path, default=PROTOCOLS / "exp2_pilot.yaml")
     p.add_argument("--force", action="store_true", help="replace an existing demo folder")
 
 

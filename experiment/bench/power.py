@@ -22,17 +22,19 @@ import time
 import timeit
 from pathlib import Path
 
+from experiment.resources import data_dir
+
 REPO = Path(__file__).resolve().parents[2]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--protocol", type=Path, default=REPO / "protocols" / "exp2.yaml", help="phri power's protocol")
+    p.add_argument("--protocol", type=Path, default=data_dir("protocols") / "exp2.yaml", help="phri power's protocol")
     p.add_argument("--cache", type=Path, default=REPO / "out" / "fastpath", help="closed-loop cache folder")
     p.add_argument("--cache-participants", type=int, default=40, help="closed-loop participants in the cache")
     p.add_argument("--n", default="8:44:4", help="sample sizes (default 8:44:4: 10 sizes)")
     p.add_argument("--sims", type=int, default=1000, help="studies per sample size (default 1000)")
     p.add_argument("--jobs", type=int, default=2, help="Dask workers of phri power (default 2)")
-    p.add_argument("--pilot-protocol", type=Path, default=REPO / "protocols" / "exp2_pilot.yaml")
+    p.add_argument("--pilot-protocol", type=Path, default=data_dir("protocols") / "exp2_pilot.yaml")
     p.add_argument("--pilot-participants", type=int, default=4)
     p.add_argument("--skip-pilot", action="store_true", help="only the power part")
     p.add_argument("--skip-power", action="store_true", help="only the pilot part")

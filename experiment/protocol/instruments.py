@@ -14,8 +14,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from experiment.errors import UserError
 from experiment.protocol.yamlpos import format_loc, line_of, read_yaml
+from experiment.resources import data_dir
 
-QUESTIONNAIRE_DIR = Path(__file__).resolve().parents[2] / "questionnaires"
+QUESTIONNAIRE_DIR = data_dir("questionnaires")  # experiment.resources: checkout, wheel or PHRI_QUESTIONNAIRES_DIR
 
 
 class _Strict(BaseModel):

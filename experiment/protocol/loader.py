@@ -36,6 +36,7 @@ from experiment.protocol.schema import (
     controller_range_problems,
 )
 from experiment.protocol.yamlpos import compose, format_loc, line_of
+from experiment.resources import shipped_protocol
 
 _NUMBER_LIKE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _ADAPTER: TypeAdapter = TypeAdapter(Protocol)
@@ -204,8 +205,9 @@ def _check_resolved_forces(proto: PulsesProtocol | TargetsProtocol, path: Path, 
 
 
 def load_protocol(path: Path | str) -> PulsesProtocol | TargetsProtocol:
-    """Load and validate the protocol file at ``path``; raises UserError ``FILE:LINE: field: message``."""
-    path = Path(path)
+    """Load and validate the protocol file at ``path`` (a shipped one also by its path inside ``protocols/``, see
+    :func:`experiment.resources.shipped_protocol`); raises UserError ``FILE:LINE: field: message``."""
+    path = shipped_protocol(path)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:

@@ -30,6 +30,7 @@ import pygame  # noqa: E402
 from pydantic import BaseModel, ConfigDict, Field, ValidationError  # noqa: E402
 
 from experiment.errors import UserError  # noqa: E402
+from experiment.resources import data_dir  # noqa: E402
 
 if TYPE_CHECKING:
     from experiment.ui.questionnaire import Form
@@ -355,7 +356,7 @@ EXAMPLE_STATE: dict[str, float] = {
 }  # fmt: skip
 
 
-SHIPPED_PROTOCOL = Path(__file__).resolve().parents[2] / "protocols" / "exp2.yaml"
+SHIPPED_PROTOCOL = data_dir("protocols") / "exp2.yaml"
 
 
 def render_examples(out_dir: str | Path, protocol: str | Path = SHIPPED_PROTOCOL) -> list[Path]:
