@@ -26,6 +26,7 @@ set there: the cached closed-loop experiences were run with the population's own
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -156,3 +157,27 @@ def parse_n_grid(text: str) -> list[int]:
     if not ns or min(ns) < 3 or max(ns) > 9999 or sorted(set(ns)) != ns:
         raise UserError(f"--n {text}: sample sizes must be increasing integers in 3..9999")
     return ns
+
+
+def simulate_study(cache: Any, population: str, seed: int, participant_ids: Sequence[str], protocol: Any = None) -> Any:
+    """:func:`experiment.humans.fastpath.simulate_ratings` as an :class:`analysis.load.Study` (pilot, source
+    ``fastpath:<key>``)."""
+    from analysis.load import Study
+    from experiment.humans.fastpath import load_with_overrides, simulate_ratings
+    from experiment.protocol.instruments import load_instrument
+
+    proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)
+    df = simulate_ratings(cache, population, seed, participant_ids, proto)
+    cids = [c.id for c in proto.conditions]
+    insts = {qid: load_instrument(qid) for qid in proto.questionnaires(cids[0])}
+    key = "force_N" if proto.task == "targets" else "peak_N"
+    conditions = [{"id": c.id, key: proto.peak_force_N(c.id)} for c in proto.conditions]
+    return Study(
+        experiment=proto.experiment,
+        ratings=df,
+        conditions=conditions,
+        items=[it.id for inst in insts.values() for it in inst.items],
+        instruments=insts,
+        pilot=True,
+        source=f"fastpath:{cache.key[:12]}",
+    )

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from analysis.load import load_sessions
+from analysis.power_sim import simulate_study
 from experiment.cli import main
 from experiment.errors import UserError
 from experiment.humans import fastpath as fp
@@ -44,7 +45,7 @@ def test_fast_path_reproduces_the_closed_loop_pilot_ratings(pilot_and_cache) -> 
     fast = fp.simulate_ratings(cache, "paper", 7, ["P01", "P02"])
     assert list(fast.columns) == list(pilot.columns)
     pd.testing.assert_frame_equal(fast, pilot, check_dtype=False)
-    study = fp.simulate_study(cache, "paper", 7, ["P01", "P02"])
+    study = simulate_study(cache, "paper", 7, ["P01", "P02"])
     assert study.condition_ids == ["a", "b", "c", "d"] and study.pilot
 
 

@@ -38,8 +38,8 @@ API (stable; ``phri population`` and ``phri power`` build on it):
   stop rule of the protocol (Exp 1 "too high") leaves the later conditions unanswered, as in a session.
   Missing answers as the population's :class:`~experiment.humans.responses.ResponseConfig` (or the protocol's
   ``simulated_participant`` block) models them.
-* ``simulate_study(cache, population, seed, participant_ids) -> analysis.load.Study``: the same wrapped for
-  :func:`analysis.exp2.analyze_study`.
+* ``analysis.power_sim.simulate_study(cache, population, seed, participant_ids) -> analysis.load.Study``: the
+  same wrapped for :func:`analysis.exp2.analyze_study` (in the analysis package: experiment never imports it).
 """
 
 from __future__ import annotations
@@ -386,27 +386,3 @@ def simulate_ratings(
     for it in items:
         df[it] = df[it].astype(float)
     return df
-
-
-def simulate_study(
-    cache: SummaryCache, population: str, seed: int, participant_ids: Sequence[str], protocol: Any = None
-) -> Any:
-    """:func:`simulate_ratings` as an :class:`analysis.load.Study` (pilot, source ``fastpath:<key>``)."""
-    from analysis.load import Study
-    from experiment.protocol.instruments import load_instrument
-
-    proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)
-    df = simulate_ratings(cache, population, seed, participant_ids, proto)
-    cids = [c.id for c in proto.conditions]
-    insts = {qid: load_instrument(qid) for qid in proto.questionnaires(cids[0])}
-    key = "force_N" if proto.task == "targets" else "peak_N"
-    conditions = [{"id": c.id, key: proto.peak_force_N(c.id)} for c in proto.conditions]
-    return Study(
-        experiment=proto.experiment,
-        ratings=df,
-        conditions=conditions,
-        items=[it.id for inst in insts.values() for it in inst.items],
-        instruments=insts,
-        pilot=True,
-        source=f"fastpath:{cache.key[:12]}",
-    )
