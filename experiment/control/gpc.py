@@ -547,7 +547,7 @@ class PlanarGPC:
         ok, z = False, None
         try:
             for i, g in enumerate(self.ax):
-                g._update_vectors(float(p[i]), float(v[i]), float(u_prev[i]), float(f_h[i]), r[i])
+                g.update_vectors(float(p[i]), float(v[i]), float(u_prev[i]), float(f_h[i]), r[i])
             self._fill(u_prev)
             d = self._model
             d.update(f=self.f, bupper=self.ub, blower=self.lb)
