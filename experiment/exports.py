@@ -8,12 +8,18 @@ from collections.abc import Callable
 from typing import Any
 
 
-def lazy(package: str, names: dict[str, str]) -> Callable[[str], Any]:
-    """A module ``__getattr__`` for ``package`` serving ``names`` (public name -> module that defines it)."""
+def lazy(package: str, table: str) -> tuple[list[str], Callable[[str], Any]]:
+    """``(__all__, __getattr__)`` for ``package`` from ``table``: one line per submodule, ``module: Name Name ...``
+    (``module`` relative to ``package``)."""
+    names: dict[str, str] = {}
+    for line in filter(None, (ln.strip() for ln in table.splitlines())):
+        module, _, listed = line.partition(":")
+        for name in listed.split():
+            names[name] = f"{package}.{module.strip()}"
 
     def getattr_(name: str) -> Any:
         if name in names:
             return getattr(importlib.import_module(names[name]), name)
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
-    return getattr_
+    return list(names), getattr_

@@ -3,8 +3,9 @@ attack it (faults, crash) are the checkout's top-level harness/ package."""
 
 from experiment.exports import lazy
 
-_EXPORTS = {
-    "BENCHES": "experiment.bench.cmd_bench",
-}
-__all__ = list(_EXPORTS)
-__getattr__ = lazy(__name__, _EXPORTS)
+__all__, __getattr__ = lazy(
+    __name__,
+    """
+    cmd_bench: BENCHES
+""",
+)

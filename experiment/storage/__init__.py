@@ -3,15 +3,11 @@ crash-safe 1 kHz time series."""
 
 from experiment.exports import lazy
 
-_EXPORTS = {
-    "StudyTree": "experiment.storage.session",
-    "Session": "experiment.storage.session",
-    "read_tsv": "experiment.storage.session",
-    "TimeseriesWriter": "experiment.storage.timeseries",
-    "read_timeseries": "experiment.storage.timeseries",
-    "read_timeseries_meta": "experiment.storage.timeseries",
-    "validate_participant_id": "experiment.storage.ids",
-    "validate_condition_id": "experiment.storage.ids",
-}
-__all__ = list(_EXPORTS)
-__getattr__ = lazy(__name__, _EXPORTS)
+__all__, __getattr__ = lazy(
+    __name__,
+    """
+    session: StudyTree Session read_tsv
+    timeseries: TimeseriesWriter read_timeseries read_timeseries_meta
+    ids: validate_participant_id validate_condition_id
+""",
+)

@@ -2,11 +2,11 @@
 
 from experiment.exports import lazy
 
-_EXPORTS = {
-    "Task": "experiment.tasks.base",
-    "make_task": "experiment.tasks.base",
-    "PulseTask": "experiment.tasks.exp1",
-    "TargetTask": "experiment.tasks.exp2",
-}
-__all__ = list(_EXPORTS)
-__getattr__ = lazy(__name__, _EXPORTS)
+__all__, __getattr__ = lazy(
+    __name__,
+    """
+    base: Task make_task
+    exp1: PulseTask
+    exp2: TargetTask
+""",
+)
