@@ -28,7 +28,7 @@ def trace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (tmp / "exp2.yaml").write_text(text)
     r = phri("pilot", str(tmp / "exp2.yaml"), "--participants", "1", "--seed", "5", "--data", str(tmp / "pilot"))
     assert r.returncode == 0, r.stderr
-    sdir = tmp / "pilot" / "sub-P01" / "exp2"
+    sdir = tmp / "pilot" / "sourcedata" / "sub-P01" / "ses-exp2"
     meta = json.loads((sdir / "session.json").read_text())
     return sdir / next(c for c in meta["conditions"] if c["index"] == 1)["attempts"][0]["stem"]
 

@@ -47,6 +47,7 @@ R_FHX, R_FHY, R_RX, R_RY, R_USX, R_USY, R_PDX, R_PDY = (
 )
 R_UCX, R_UCY, R_CMDX, R_CMDY, R_SOLVER, R_SLACK = (COL[n] for n in ("ucx", "ucy", "cmdx", "cmdy", "solver", "slack"))
 R_SOLVE_US, R_CLIP, R_FAULT, R_STATUS = (COL[n] for n in ("solve_us", "clip", "fault", "status"))
+R_DEV_T = COL["dev_t"]
 S_T, S_TICK, S_PX, S_PY, S_VX, S_VY, S_FX, S_FY = (INDEX[n] for n in ("t", "tick", "px", "py", "vx", "vy", "fx", "fy"))
 S_UX, S_UY, S_STATUS, S_FAULT, S_ESTOP, S_RUNNING = (
     INDEX[n] for n in ("ux", "uy", "status", "fault", "estop", "running")
@@ -213,6 +214,7 @@ class LoopCore:
         self.state = state
         self.period_s = float(period_s or device.spec.period_s)
         self.stats = TimingStats(self.period_s)
+        self.t0_monotonic_s: float | None = None  # set by run(): t = 0 on CLOCK_MONOTONIC (the LSL clock)
         self.task: Task | None = None
         self.recorder: Recorder | None = None
         self.condition = -1
@@ -270,6 +272,7 @@ class LoopCore:
         summary["clips"] = self.sup.clips
         summary["fault"] = self.sup.fault
         summary["fault_cause"] = self.sup.cause
+        summary["t0_monotonic_s"] = self.t0_monotonic_s
         if self.recorder is not None:
             summary["rows"] = self.recorder.rows
             summary["overflow_blocks"] = self.recorder.overflow_blocks
@@ -406,6 +409,7 @@ class LoopCore:
                 row[R_FX] = s.f[0]
                 row[R_FY] = s.f[1]
                 row[R_STATUS] = s.status
+                row[R_DEV_T] = s.t
             row[R_FHX] = out.fh[0]
             row[R_FHY] = out.fh[1]
             row[R_RX] = self.r[0]
@@ -490,6 +494,10 @@ def run(
     """
     core.time_stages = not getattr(clock, "virtual", False)
     clock.start()
+    # t = 0 of this condition on CLOCK_MONOTONIC (= the LSL clock, pylsl.local_clock); None in virtual time
+    core.t0_monotonic_s = None if getattr(clock, "virtual", False) else clock.t0_ns * 1e-9
+    if core.recorder is not None:
+        core.recorder.t0_monotonic_s = core.t0_monotonic_s
     n = 0
     end_tick = None
     if duration_s is not None:

@@ -77,6 +77,9 @@ class RTConfig:
     emulator: dict[str, Any] | None = None
     switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator *thread* shares the process (s)
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
+    # Lab Streaming Layer (experiment.rt.lsl; protocol lsl.enabled): None = off, else the stream metadata
+    # {"participant": pseudonym, "protocol_sha256": hash}; the outlets exist from the RT process's start on
+    lsl: dict[str, str] | None = None
 
 
 class _RTServer:
@@ -94,15 +97,29 @@ class _RTServer:
         self.rig: Rig | None = None
         self.state: SharedState | None = None
         self.emulator: Any = None
+        self.lsl: Any = None  # experiment.rt.lsl.LslPublisher when cfg.lsl (made in build)
 
     # -- messaging -----------------------------------------------------------------------------------------
     def send(self, *msg: Any) -> None:
+        if self.lsl is not None and msg and msg[0] in ("fault", "task_events"):
+            self._lsl_marker(msg)
         if self.parent_lost:
             return
         try:
             self.conn.send(msg)
         except (OSError, EOFError, BrokenPipeError):
             self.parent_lost = True
+
+    def _lsl_marker(self, msg: tuple) -> None:
+        """Faults (e-stop included) and task events as LSL markers; a failing outlet never stops the RT process."""
+        t0 = None if self.rig is None else self.rig.core.t0_monotonic_s
+        try:
+            if msg[0] == "fault":
+                self.lsl.fault(msg[1], t0)
+            else:
+                self.lsl.task_events(msg[1]["events"], t0, msg[1]["condition"])
+        except Exception:  # noqa: BLE001
+            pass
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.signal_name = signal.Signals(signum).name
@@ -129,6 +146,14 @@ class _RTServer:
         rig_cfg = RigConfig(cfg.device, cfg.device_kw, cfg.chain, cfg.supervisor, cfg.period_s)
         self.rig = Rig(rig_cfg, self.state)
         self.rig.on_fault = self._on_fault
+        if cfg.lsl is not None:  # before SCHED_FIFO: liblsl's own threads stay ordinary threads
+            from experiment.rt.lsl import LslPublisher
+
+            meta = cfg.lsl
+            self.lsl = LslPublisher(
+                str(meta.get("participant", "")), str(meta.get("protocol_sha256", "")), 1 / cfg.period_s
+            )
+            self.rig.publisher = self.lsl  # the recorder's writer thread pushes each block it has written
         if cfg.realtime:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
             if self.emulator is not None:
@@ -243,6 +268,8 @@ class _RTServer:
         self.stop_requested = False
         self.pending_stop = 0
         self.send("ok", "start", {"condition": spec.condition, "trace": spec.trace})
+        if self.lsl is not None:
+            self.lsl.marker("condition_start", condition=spec.condition, name=spec.name)
         self._ticks = 0
         reason = "exception"
         try:
@@ -258,6 +285,9 @@ class _RTServer:
             summary["reason"] = reason
             summary["condition"] = spec.condition
             summary["events"] = summary.pop("events")  # last, as the parent reads it
+            if self.lsl is not None:
+                with contextlib.suppress(Exception):
+                    self.lsl.marker("condition_end", condition=spec.condition, name=spec.name, reason=reason)
             self.send("done", summary)
 
     def _flush_task_events(self) -> None:
