@@ -234,10 +234,9 @@ def read_ratings_csv(path: str | Path) -> Study:
 
 def _read_text(path: Path, what: str) -> str:
     """The whole file as UTF-8 text; an unreadable file or a bad byte is a UserError (with the byte's line)."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    from experiment.protocol.yamlpos import read_bounded
+
+    raw = read_bounded(path, what)  # size-limited (docs/bad-inputs.md): /dev/zero is refused, not read
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 from experiment import __version__
 from experiment.errors import UserError
@@ -26,6 +27,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("analysis.cmd_demo", "the whole study headless: Exp 1 pilot, identify, Exp 2 pilot, analyze"),
     "bench": ("experiment.bench.cmd_bench", "benchmarks: controller latency, real-time loop"),
 }
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the platform's error contract: one line on stderr (no usage block), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -51,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         top.parse_args([name])  # prints the choices and exits 2
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"phri {name}", description=help_text)
+    parser = OneLineParser(prog=f"phri {name}", description=help_text)
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])
     try:

@@ -27,7 +27,7 @@ CASES = [  # (base, old, new, field named)
     (EXP1, "  mpc_enabled: false", "  mpc_enabled: false\n  admittance: {x: {M: 40, D: 1.0e+6, K: 0}}", "x.D"),
     (EXP1, "peak_N: 4}", "peak_N: 1.0e+6}", "conditions[0].peak_N"),
     (EXP1, "peak_N: 12}", "peak_N: 300.5}", "conditions[2].peak_N"),
-    (EXP1, "n_pulses: 16 ", "n_pulses: 1000000 ", "pulses.n_pulses"),
+    (EXP1, "  settle_s: 2.0 ", "  n_pulses: 1000000\n  settle_s: 2.0 ", "pulses.n_pulses"),
     (EXP2, "force_N: 250}", "force_N: 1.0e+6}", "conditions[3].force_N"),
     (EXP2, "force_scale: 0.5}", "force_scale: 1.0e+308}", "conditions[0].force_scale"),
     (EXP2, "force_N: 12.5,", "force_N: 200,", "conditions[2].force_scale"),  # 2 x 200 N > 300 N

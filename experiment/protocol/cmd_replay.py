@@ -27,6 +27,7 @@ from typing import Any
 import yaml
 
 from experiment.errors import UserError
+from experiment.protocol.yamlpos import yaml12_scalar
 
 METRICS = (
     "peak_force_N",
@@ -65,7 +66,7 @@ def parse_sets(items: list[str]) -> list[tuple[tuple[str, ...], Any]]:
         if path[0] == "limits" and (len(path) != 2 or path[1] not in LIMIT_KEYS):
             raise UserError(f"--set {item}: limits: one of {', '.join('limits.' + k for k in LIMIT_KEYS)}")
         try:
-            value = yaml.safe_load(raw)
+            value = yaml12_scalar(raw)  # YAML 1.2 numbers: 1e+6 is a number, not a string
         except yaml.YAMLError:
             raise UserError(f"--set {item}: value {raw!r} is not valid YAML") from None
         if path[0] == "limits" and (isinstance(value, bool) or not isinstance(value, int | float) or value <= 0):

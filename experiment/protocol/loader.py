@@ -34,7 +34,7 @@ from experiment.protocol.schema import (
     TargetsProtocol,
     controller_range_problems,
 )
-from experiment.protocol.yamlpos import compose, format_loc, line_of
+from experiment.protocol.yamlpos import check_document, compose, format_loc, line_of, read_bounded
 
 _NUMBER_LIKE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _ADAPTER: TypeAdapter = TypeAdapter(Protocol)
@@ -108,9 +108,9 @@ def load_constraints_file(path: Path) -> tuple[ConstraintsFile, str]:
     importable; otherwise the same keys are checked here, so ``phri check`` works without the analysis package.
     """
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from exc
+        text = read_bounded(path, "constraints file").decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}:1: constraints file is not UTF-8 text") from exc
     sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
     try:
         from analysis.identify import load_constraints
@@ -166,6 +166,7 @@ def _raise_at(path: Path, text: str, loc: Loc, msg: str) -> None:
 def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol | TargetsProtocol:
     """Validate protocol ``text`` (as read from ``path``, used for messages and relative paths)."""
     path = Path(path)
+    check_document(text, path, "protocol")  # aliases bounded, duplicate keys refused (both lines named)
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -224,11 +225,9 @@ def load_protocol(path: Path | str) -> PulsesProtocol | TargetsProtocol:
     """Load and validate the protocol file at ``path``; raises UserError ``FILE:LINE: field: message``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_bounded(path, "protocol").decode("utf-8")
     except UnicodeDecodeError as exc:
         raise UserError(f"{path}: not UTF-8 text") from exc
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read protocol ({exc.strerror})") from exc
     return parse_protocol(text, path)
 
 

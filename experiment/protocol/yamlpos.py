@@ -8,6 +8,7 @@ for a missing field that is the line of its parent, for a bad value the line of 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import yaml
@@ -81,12 +82,112 @@ def format_loc(loc: Sequence[str | int], skip: Sequence[str] = ()) -> str:
     return out or "(top level)"
 
 
+#: size limits of the files the platform reads (bytes; docs/bad-inputs.md, "Size limits")
+MAX_BYTES: dict[str, int] = {
+    "protocol": 1 << 20,
+    "answers file": 1 << 20,
+    "constraints file": 1 << 20,
+    "rule file": 1 << 20,
+    "scenario": 1 << 20,
+    "ratings": 64 << 20,
+    "JSON": 64 << 20,
+}
+DEFAULT_MAX_BYTES = 1 << 20
+#: nodes a YAML document may expand to through its aliases (a protocol has ~300; "billion laughs" has 10^9)
+MAX_NODES = 100_000
+_YAML12_INT = re.compile(r"[-+]?[0-9]+")
+_YAML12_FLOAT = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
+
+
+def read_bounded(path: object, what: str = "file", max_bytes: int | None = None) -> bytes:
+    """The bytes of ``path``, at most ``max_bytes`` (default :data:`MAX_BYTES` of ``what``): a larger file (or an
+    endless one such as ``/dev/zero``) is a one-line UserError, read no further than the limit."""
+    from pathlib import Path
+
+    from experiment.errors import UserError
+
+    limit = max_bytes if max_bytes is not None else MAX_BYTES.get(what, DEFAULT_MAX_BYTES)
+    p = Path(str(path))
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as exc:
+        raise UserError(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    if len(data) > limit:
+        raise UserError(f"{p}: {what} larger than {limit // 1024} KiB (the limit); refused")
+    return data
+
+
+def check_document(text: str, path: object, what: str = "file") -> None:
+    """Refuse (UserError ``FILE:LINE``) a YAML document whose aliases expand to more than :data:`MAX_NODES` nodes,
+    that refers to itself, or that repeats a key in one mapping (naming both lines; PyYAML lets the last win)."""
+    from experiment.errors import UserError
+
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return  # the parse reports it with its line
+    if root is None:
+        return
+    sizes: dict[int, int] = {}
+    busy: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        k = id(node)
+        if k in sizes:
+            return sizes[k]
+        if k in busy:
+            raise UserError(f"{path}:{node.start_mark.line + 1}: {what}: a recursive alias (refers to itself)")
+        busy.add(k)
+        n = 1
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[str, int] = {}
+            for key, val in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.value != "<<" and key.tag != "tag:yaml.org,2002:merge":
+                    line = key.start_mark.line + 1
+                    if key.value in seen:
+                        raise UserError(
+                            f"{path}:{line}: {key.value}: duplicate key (first on line {seen[key.value]}); give it once"
+                        )
+                    seen[key.value] = line
+                n += size(key) + size(val)
+                if n > MAX_NODES:
+                    break
+        elif isinstance(node, yaml.SequenceNode):
+            for item in node.value:
+                n += size(item)
+                if n > MAX_NODES:
+                    break
+        busy.discard(k)
+        if n > MAX_NODES:
+            raise UserError(
+                f"{path}:{node.start_mark.line + 1}: {what}: aliases expand to more than {MAX_NODES} nodes; refused"
+            )
+        sizes[k] = n
+        return n
+
+    size(root)
+
+
+def yaml12_scalar(raw: str) -> object:
+    """A command-line value as YAML 1.2 reads it: numbers such as ``1e+6`` or ``1e6`` (strings in PyYAML's YAML
+    1.1) are numbers; everything else as ``yaml.safe_load``."""
+    t = raw.strip()
+    if _YAML12_INT.fullmatch(t):
+        return int(t)
+    if _YAML12_FLOAT.fullmatch(t):
+        return float(t)
+    return yaml.safe_load(raw)
+
+
 def parse_yaml(text: str, path: object, what: str = "file") -> object:
     """``yaml.safe_load`` of ``text`` read from ``path``; a syntax error is a UserError ``FILE:LINE: invalid YAML``.
 
-    The one place the platform parses YAML (safe loader only: no tag can construct Python objects)."""
+    The one place the platform parses YAML (safe loader only: no tag can construct Python objects), after
+    :func:`check_document` (alias expansion bounded, duplicate keys refused)."""
     from experiment.errors import UserError
 
+    check_document(text, path, what)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -96,19 +197,18 @@ def parse_yaml(text: str, path: object, what: str = "file") -> object:
 
 
 def read_yaml(path: object, what: str = "file", mapping: bool = True) -> tuple[str, object]:
-    """Read and parse a YAML (or JSON) file: returns ``(text, document)``; unreadable files, syntax errors and
-    (with ``mapping``) a top level that is not a mapping are UserErrors naming the file."""
+    """Read (at most :data:`MAX_BYTES` of ``what``) and parse a YAML (or JSON) file: returns ``(text, document)``;
+    unreadable or oversized files, syntax errors and (with ``mapping``) a top level that is not a mapping are
+    UserErrors naming the file."""
     from pathlib import Path
 
     from experiment.errors import UserError
 
     p = Path(str(path))
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_bounded(p, what).decode("utf-8")
     except UnicodeDecodeError:
         raise UserError(f"{p}:1: {what} is not UTF-8 text") from None
-    except OSError as exc:
-        raise UserError(f"{p}: cannot read {what} ({exc.strerror})") from None
     doc = parse_yaml(text, p, what)
     if mapping and not isinstance(doc, dict):
         raise UserError(f"{p}:1: (top level): {what} must be a mapping, got {type(doc).__name__}")
