@@ -103,3 +103,13 @@ def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Pat
     meta = json.loads((sdir / "session.json").read_text())
     assert meta["status"] == "completed"
     assert [c["status"] for c in meta["conditions"]] == ["completed"] * 3
+
+
+def test_an_overrun_fault_is_explained_to_the_experimenter() -> None:
+    from experiment.protocol.runner import fault_advice
+    from experiment.rt.supervisor import Fault
+
+    text = fault_advice(Fault.OVERRUN)
+    assert text is not None and len(text.splitlines()) <= 5
+    assert "force went to zero" in text and "phri bench loop" in text and "--resume" in text
+    assert fault_advice(Fault.VELOCITY) is None

@@ -337,6 +337,21 @@ class VirtualExecutor:
         self.device.close()
 
 
+def fault_advice(code: int) -> str | None:
+    """The short block the experimenter sees after a fault the machine, not the participant, caused (OVERRUN):
+    what happened, that the force went to zero, and how to check the machine. None for other faults."""
+    from experiment.rt.supervisor import Fault
+
+    if code != Fault.OVERRUN:
+        return None
+    return (
+        "  OVERRUN: this computer did not run the 1 kHz control loop on time (a tick started too late).\n"
+        "  Safe: the force went to zero in that tick and the device was disabled; the data so far are saved.\n"
+        "  Check the machine with `phri bench loop` (late ticks, jitter); on a lab PC use an isolated core and\n"
+        "  a real-time kernel (docs/running.md), close other programs, then continue with `phri run ... --resume`."
+    )
+
+
 def _fault_name(code: int) -> str:
     from experiment.rt.supervisor import Fault
 
@@ -780,6 +795,9 @@ class SessionRunner:
             s.finish_condition(cid, "faulted", timing=timing, reason=reason, summary=summary, onset_s=end)
             self.running_cid = None
             self.console.say(f"{label}: FAULT - {reason}")
+            advice = fault_advice(int(timing["fault"]))
+            if advice:
+                self.console.say(advice)
             return "faulted", reason
         self.console.say(
             f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
