@@ -69,11 +69,18 @@ IDS = _ids()
 
 
 def snapshot(root: Path) -> dict[str, str]:
-    """Every file and folder under ``root`` with the sha256 of its bytes (folders: "dir")."""
+    """Every file and folder under ``root`` with the sha256 of its bytes (folders: "dir"; a symlink: its target,
+    and for a file target the target's sha256, so that a write through it shows)."""
     out = {}
     for p in sorted(root.rglob("*")):
         rel = str(p.relative_to(root))
-        out[rel] = "dir" if p.is_dir() and not p.is_symlink() else hashlib.sha256(p.read_bytes()).hexdigest()
+        if p.is_symlink():
+            tgt = p.resolve()
+            out[rel] = f"symlink:{tgt}:" + (hashlib.sha256(tgt.read_bytes()).hexdigest() if tgt.is_file() else "")
+        elif any(q.is_symlink() for q in p.relative_to(root).parents if str(q) != "." and (root / q).is_symlink()):
+            continue
+        else:
+            out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
     return out
 
 

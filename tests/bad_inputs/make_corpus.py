@@ -652,6 +652,47 @@ CASES = [
     ),
 ]
 
+# issue 10: the outside tester's cases (physically absurd values that used to pass, counts, YAML tricks)
+BOMB = (
+    "  mpc_axes: [&a0 [x, x, x, x, x, x, x, x, x, x], "
+    + ", ".join(f"&a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 7))
+    + "]"
+)
+CASES += [
+    ("tester_position_kp_huge", "position gains that chatter at +-300 N", EXP1, "  mpc_enabled: false",
+     "  mpc_enabled: false\n  position:\n    kp: 1.0e+308" + M, "controller.position.kp", None),
+    ("tester_position_kd_huge", "position damping 1e308", EXP1, "  mpc_enabled: false",
+     "  mpc_enabled: false\n  position:\n    kd: 1.0e+308" + M, "controller.position.kd", None),
+    ("tester_admittance_mass_tiny", "admittance mass 1e-300 kg", EXP1, "  mpc_enabled: false",
+     "  mpc_enabled: false\n  admittance:\n    M: 1.0e-300" + M, "controller.admittance.M", None),
+    ("tester_peak_huge", "Exp 1 peak force above the device maximum", EXP1, "    peak_N: 12",
+     "    peak_N: 1.0e+6" + M, "conditions[2].peak_N", None),
+    ("tester_peak_301", "Exp 1 peak force 301 N (device maximum 300 N)", EXP1, "    peak_N: 8",
+     "    peak_N: 301" + M, "conditions[1].peak_N", None),
+    ("tester_force_huge", "Exp 2 absolute force 1e6 N", EXP2, "    force_N: 250", "    force_N: 1.0e+6" + M,
+     "conditions[3].force_N", None),
+    ("tester_force_scale_huge", "force_scale 1e308 (an infinite bound)", EXP2, "    force_scale: 0.5",
+     "    force_scale: 1.0e+308" + M, "conditions[0].force_scale", None),
+    ("tester_lam_huge", "lambda 1e308 (OverflowError in the QP)", EXP2, "    lam: 0.3", "    lam: 1.0e+308" + M,
+     "controller.mpc.lam", None),
+    ("tester_horizon_huge", "N = 100000 (a 74.5 GiB allocation)", EXP2, "    N: 30", "    N: 100000" + M,
+     "controller.mpc.N", None),
+    ("tester_mpc_dt_huge", "MPC period 1e6 s (the MPC never acts)", EXP2, "    N: 30",
+     "    dt: 1.0e+6" + M + "\n    N: 30", "controller.mpc.dt", None),
+    ("tester_u_max_huge", "MPC force bound above the device maximum", EXP2, "    u_max: 12.5",
+     "    u_max: 1000" + M, "controller.mpc.u_max", None),
+    ("tester_timeout_huge", "target timeout 1e308 s", EXP2, "  timeout_s: 10", "  timeout_s: 1.0e+308" + M,
+     "targets.timeout_s", None),
+    ("tester_velocity_huge", "velocity bound beyond the supervisor's limit", EXP2, "  velocity_mps: 0.6",
+     "  velocity_mps: 40" + M, "constraints.velocity_mps", None),
+    ("tester_n_pulses_huge", "n_pulses 1000000 (750 MB to check)", EXP1, "  n_pulses: 8",
+     "  n_pulses: 1000000" + M, "pulses.n_pulses", None),
+    ("tester_seed_twice", "seed given twice (the last used to win)", EXP2, "seed: 1", "seed: 1\nseed: 2" + M,
+     "seed", None),
+    ("tester_alias_bomb_mpc_axes", "a YAML alias bomb under controller.mpc_axes", EXP2, "    u_max: 12.5",
+     "    u_max: 12.5\n" + BOMB + M, "protocol", None),
+]  # fmt: skip
+
 
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)

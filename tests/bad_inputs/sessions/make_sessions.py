@@ -174,6 +174,18 @@ S1, R1, E2 = "sub-P01/exp2/session.json", "sub-P01/exp2/ratings.tsv", "sub-P02/e
 S2 = "sub-P02/exp2/session.json"
 T1 = "sub-P01/exp1/cond-01_"  # + condition id + .json (the first condition of P01's order)
 
+
+def _symlink_out(rel: str) -> Callable[[Path], None]:
+    """Move ``rel`` (a file or a session folder) out of the tree and leave a symlink to it in its place."""
+
+    def corrupt(root: Path) -> None:
+        outside = root.parent / f"outside-{Path(rel).name}"
+        (root / rel).rename(outside)
+        (root / rel).symlink_to(outside)
+
+    return corrupt
+
+
 Case = tuple[str, Callable[[Path], None], list[str], str, int | None, str, str]
 CASES: dict[str, Case] = {
     # -- phri analyze reads session.json and ratings.tsv of every participant
@@ -356,4 +368,33 @@ CASES: dict[str, Case] = {
     ),  # fmt: skip
     "trace_json_dtype": ("exp1", _trace_json(lambda d: d.update(dtype=">f4")), IDENTIFY, T1, None, "dtype", "f4"),
     "trace_json_list": ("exp1", _trace_bytes(lambda b: b"[]\n"), IDENTIFY, T1, None, "format", "a JSON list"),
+    # issue 10: writes and reads that would leave the tree through a symlink
+    "events_symlinked_out_resume": ("exp2", _symlink_out(E2), RESUME, E2, None, "-", "append outside the tree"),
+    "ratings_symlinked_out_resume": (
+        "exp2",
+        _symlink_out("sub-P02/exp2/ratings.tsv"),
+        RESUME,
+        "sub-P02/exp2/ratings.tsv",
+        None,
+        "-",
+        "append outside the tree",
+    ),  # fmt: skip
+    "session_folder_symlinked_out_identify": (
+        "exp1",
+        _symlink_out("sub-P01/exp1"),
+        IDENTIFY,
+        "sub-P01/exp1/session.json",
+        None,
+        "-",
+        "read outside",
+    ),  # fmt: skip
+    "session_folder_symlinked_out_analyze": (
+        "exp2",
+        _symlink_out("sub-P01/exp2"),
+        ANALYZE,
+        "sub-P01/exp2/session.json",
+        None,
+        "-",
+        "read outside",
+    ),  # fmt: skip
 }

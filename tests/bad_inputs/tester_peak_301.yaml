@@ -1,0 +1,32 @@
+# REJECT: Exp 1 peak force 301 N (device maximum 300 N).
+# expect: line=30 field=conditions[1].peak_N  (the error names this file, line 30 and the field)
+schema: phri-protocol/1
+experiment: exp1
+task: pulses
+version: 1
+seed: 1
+controller:
+  mpc_enabled: false
+order:
+  policy: fixed
+pulses:
+  shape: half_sine
+  pulse_s: 0.4
+  interval_s: 3.0
+  jitter_s: 1.0
+  first_onset_s: 3.0
+  directions: balanced
+  n_pulses: 8
+procedure:
+  questionnaires: [exp1_force_rating]
+stop_on:
+  - instrument: exp1_force_rating
+    item: force
+    values: [4]
+conditions:
+  - id: "1"
+    peak_N: 4
+  - id: "2"
+    peak_N: 301  # <-- rejected
+  - id: "3"
+    peak_N: 12
