@@ -590,7 +590,7 @@ def check_analysis(data: Path, pid: str, final: bool, exp: Expectation) -> list[
     from analysis.load import load_sessions
 
     try:
-        study = load_sessions(data, EXPERIMENT, include_pilot=False)
+        study = load_sessions(data, EXPERIMENT, include_pilot=False, include_simulated=True)  # simulated handle
     except UserError as exc:
         return [f"analysis.load.load_sessions: {exc}"]
     if not final:
