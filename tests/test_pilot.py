@@ -91,7 +91,11 @@ def test_pilot_loads_in_the_analysis_only_with_include_pilot(
     with pytest.raises(UserError, match="pilot"):
         load_sessions(tree, "exp2")
     study = load_sessions(tree, "exp2", include_pilot=True)
-    assert study.pilot and len(study.ratings) == 16 and len(study.incomplete) == 0
+    assert study.pilot and len(study.ratings) == 16
+    # answers the population leaves missing (experiment.humans.responses) list their participant as incomplete
+    items = [c for c in ("anxious_relaxed", "agitated_calm", "quiescent_surprised", "comfort") if c in study.ratings]
+    gaps = sorted(study.ratings.loc[study.ratings[items].isna().any(axis=1), "participant"].unique())
+    assert sorted(study.incomplete["participant"]) == gaps
     refused = phri("analyze", str(tree), "--out", str(tmp_path / "a0"), "--no-figures")
     assert refused.returncode == 2 and "--include-pilot" in refused.stderr
     ok = phri("analyze", str(tree), "--include-pilot", "--out", str(tmp_path / "a1"), "--no-figures")
