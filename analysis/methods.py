@@ -36,7 +36,7 @@ def methods_paragraph(tree: Path | None, participants: list[str], experiment_tit
     ages = [a for a in ages if a == a]
 
     def counts(key: str) -> str:
-        vals = [str(r.get(key) or "").strip() for r in rows]
+        vals = [str(r.get(key) or "").strip().removeprefix("n/a") for r in rows]  # BIDS n/a = not given
         given = sorted({v for v in vals if v})
         parts = [f"{vals.count(v)} {v}" for v in given]
         missing = vals.count("")
