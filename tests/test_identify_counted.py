@@ -64,16 +64,16 @@ def test_identify_reads_the_rerun_attempt_and_refuses_a_live_session(tmp_path: P
     assert rows > len(read_timeseries(p1 / "cond-02_2"))
     # an interrupted attempt shorter than 2 rows (a kill right at the start) must not refuse the tree
     (p1 / "cond-02_2.f64").write_bytes(b"")
-    res = identify(inp.data)
+    res = identify(inp.data, include_simulated=True)
     m = res["metrics"].set_index(["participant", "condition"])
     assert m.loc[("P01", "2"), "samples"] == rows
     # a session still running in another process is refused, naming it
     live = run_until(inp, "P02", 1.0)
     try:
         with pytest.raises(UserError, match="still running"):
-            identify(inp.data)
+            identify(inp.data, include_simulated=True)
     finally:
         live.kill("group")
         live.wait_all()
         live.cleanup()
-    identify(inp.data)  # crashed, not live: not counted, not blocking
+    identify(inp.data, include_simulated=True)  # crashed, not live: not counted, not blocking
