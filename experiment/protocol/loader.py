@@ -35,7 +35,7 @@ from experiment.protocol.schema import (
     TargetsProtocol,
     controller_range_problems,
 )
-from experiment.protocol.yamlpos import compose, format_loc, line_of
+from experiment.protocol.yamlpos import check_document, compose, format_loc, line_of, read_bounded
 
 _NUMBER_LIKE = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 _ADAPTER: TypeAdapter = TypeAdapter(Protocol)
@@ -106,9 +106,9 @@ def load_constraints_file(path: Path) -> tuple[ConstraintsFile, str]:
     """Read and validate a ``phri-constraints/1`` file (JSON or YAML) with the contract's reader
     (:func:`experiment.protocol.constraints.load_constraints`); returns it and its sha256."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read constraints file ({exc.strerror})") from exc
+        text = read_bounded(path, "constraints file").decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}:1: constraints file is not UTF-8 text") from exc
     sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
     doc = load_constraints(path)  # raises UserError naming file, line and field
     keys = ("format", "force_N", "velocity_mps", "acceleration_mps2", "provenance", "rule", "per_condition")
@@ -149,6 +149,7 @@ def _raise_at(path: Path, text: str, loc: Loc, msg: str) -> None:
 def parse_protocol(text: str, path: Path | str = "<protocol>") -> PulsesProtocol | TargetsProtocol:
     """Validate protocol ``text`` (as read from ``path``, used for messages and relative paths)."""
     path = Path(path)
+    check_document(text, path, "protocol")  # aliases bounded, duplicate keys refused (both lines named)
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -207,11 +208,9 @@ def load_protocol(path: Path | str) -> PulsesProtocol | TargetsProtocol:
     """Load and validate the protocol file at ``path``; raises UserError ``FILE:LINE: field: message``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_bounded(path, "protocol").decode("utf-8")
     except UnicodeDecodeError as exc:
         raise UserError(f"{path}: not UTF-8 text") from exc
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read protocol ({exc.strerror})") from exc
     return parse_protocol(text, path)
 
 

@@ -159,6 +159,18 @@ M1 = "sub-P01/ses-exp1/motion/sub-P01_ses-exp1_task-exp1_tracksys-haptic_run-01_
 C1 = M1.replace("_motion.tsv", "_channels.tsv")
 DS = "dataset_description.json"
 
+
+def _symlink_out(rel: str) -> Callable[[Path], None]:
+    """Move ``rel`` (a file or a session folder) out of the tree and leave a symlink to it in its place."""
+
+    def corrupt(root: Path) -> None:
+        outside = root.parent / f"outside-{Path(rel).name}"
+        (root / rel).rename(outside)
+        (root / rel).symlink_to(outside)
+
+    return corrupt
+
+
 Case = tuple[str, Callable[[Path], None], list[str], str, int | None, str, str]
 CASES: dict[str, Case] = {
     # -- phri analyze reads session.json and ratings.tsv of every participant
@@ -375,4 +387,33 @@ CASES: dict[str, Case] = {
     ),
     "channels_short_row": ("exp1", _tsv_line(C1, 5, lambda s: s.split("\t")[0]), IDENTIFY, C1, 5, "-", "1 field"),
     "motion_missing": ("exp1", lambda root: (root / M1).unlink(), IDENTIFY, M1, None, "-", "BIDS file lost"),
+    # issue 10: writes and reads that would leave the tree through a symlink
+    "events_symlinked_out_resume": ("exp2", _symlink_out(E2), RESUME, E2, None, "-", "append outside the tree"),
+    "ratings_symlinked_out_resume": (
+        "exp2",
+        _symlink_out("sourcedata/sub-P02/ses-exp2/ratings.tsv"),
+        RESUME,
+        "sourcedata/sub-P02/ses-exp2/ratings.tsv",
+        None,
+        "-",
+        "append outside the tree",
+    ),  # fmt: skip
+    "session_folder_symlinked_out_identify": (
+        "exp1",
+        _symlink_out("sourcedata/sub-P01/ses-exp1"),
+        IDENTIFY,
+        "sourcedata/sub-P01/ses-exp1/session.json",
+        None,
+        "-",
+        "read outside",
+    ),  # fmt: skip
+    "session_folder_symlinked_out_analyze": (
+        "exp2",
+        _symlink_out("sourcedata/sub-P01/ses-exp2"),
+        ANALYZE,
+        "sourcedata/sub-P01/ses-exp2/session.json",
+        None,
+        "-",
+        "read outside",
+    ),  # fmt: skip
 }
