@@ -346,6 +346,8 @@ def write_run(
     ev = []
     for r in _counted(events, str(cond["id"]), att_no):
         onset = float(r["onset_s"]) - t0
+        if onset < -1e-9:  # before the run's first sample (the break before it): in the sourcedata log only
+            continue
         details = json.loads(r["details"]) if r["details"] not in ("", "{}") else None
         ev.append((max(onset, 0.0), float(r["duration_s"] or 0.0), r["type"], details))
     ev.sort(key=lambda e: e[0])
