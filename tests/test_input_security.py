@@ -267,10 +267,10 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     """A real (shortened) Exp 1 pilot, in-process: every file created is inside --data, and no socket opens."""
     proto = tmp_path / "proto" / "short.yaml"
     proto.parent.mkdir()
-    short = re.sub(r"n_pulses: \d+", "n_pulses: 2", EXP1)
+    short = re.sub(r"directions: \[[^]]*\]", 'directions: ["+x", "-x"]', EXP1)  # two pulses
     short = re.sub(r"first_onset_s: [\d.]+", "first_onset_s: 1.5", short)
     short = re.sub(r"settle_s: [\d.]+", "settle_s: 0.5", short)
-    assert "n_pulses: 2" in short
+    assert 'directions: ["+x", "-x"]' in short
     proto.write_text(short, encoding="utf-8")
     wd = tmp_path / "wd"
     wd.mkdir()
