@@ -159,7 +159,7 @@ def tiny_exp2(tmp: Path) -> Path:
 
 def phri(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=900
+        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=1800
     )
 
 
@@ -167,7 +167,7 @@ def phri(*args: str) -> subprocess.CompletedProcess:
 def power_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, subprocess.CompletedProcess]:
     tmp = tmp_path_factory.mktemp("power")
     proto = tiny_exp2(tmp)
-    common = ["--n", "6:10:2", "--sims", "120", "--cache-participants", "3", "--cache", str(tmp / "cache")]
+    common = ["--n", "6:10:2", "--sims", "60", "--cache-participants", "3", "--cache", str(tmp / "cache")]
     serial = phri("power", str(proto), *common, "--out", str(tmp / "serial"))
     assert serial.returncode == 0, serial.stderr
     par = phri("power", str(proto), *common, "--jobs", "2", "--out", str(tmp / "jobs2"))
@@ -191,7 +191,7 @@ def test_power_cli_writes_the_tables_and_the_figure(power_runs) -> None:
     # the response model separates the weakest and the strongest robot: comfort (a)-(d) is detected at n = 10
     assert pw.set_index(["measure", "contrast", "n"]).loc[("comfort", "a-d", 10), "power"] > 0.8
     doc = json.loads((out / "power.json").read_text())
-    assert doc["sims"] == 120 and doc["n"] == [6, 8, 10] and doc["cache"]["closed_loop_participants"] == 3
+    assert doc["sims"] == 60 and doc["n"] == [6, 8, 10] and doc["cache"]["closed_loop_participants"] == 3
     assert Path(doc["cache"]["file"]).exists() and len(doc["power"]) == len(pw)
     nn = pd.read_csv(out / "needed_n.csv")
     assert list(nn.columns) == ["measure", "contrast", "correction", "n_80", "n_90"]

@@ -6,6 +6,7 @@ the file), whatever side the display showed it on; reversal (``x -> min + max - 
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Literal
 
@@ -125,12 +126,30 @@ class Instrument(_Strict):
 
 
 def load_instrument(name_or_path: str | Path) -> Instrument:
-    """Load an instrument by id (from ``questionnaires/``) or by path; errors name file, line and field."""
+    """Load an instrument by id (from ``questionnaires/``) or by path; errors name file, line and field.
+
+    Each file is parsed once per state (modification time and size): thousands of simulated participants
+    (``phri power``) do not re-read the YAML; every call returns its own copy."""
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
         if not str(name_or_path).isidentifier():
             raise UserError(f"{name_or_path}: not an instrument id")
         path = QUESTIONNAIRE_DIR / f"{name_or_path}.yaml"
+    try:
+        st = path.stat()
+    except OSError:
+        return parse_instrument(path)  # reports the missing / unreadable file
+    return parsed_instrument(str(path), st.st_mtime_ns, st.st_size).model_copy(deep=True)
+
+
+@functools.lru_cache(maxsize=128)
+def parsed_instrument(path: str, mtime_ns: int, size: int) -> Instrument:
+    """:func:`parse_instrument` memoised per file state (use :func:`load_instrument`, which copies)."""
+    return parse_instrument(Path(path))
+
+
+def parse_instrument(path: Path) -> Instrument:
+    """Read and validate one instrument file (no cache)."""
     text, raw = read_yaml(path, "instrument", mapping=False)
     try:
         return Instrument.model_validate(raw)

@@ -14,14 +14,12 @@ row ``(k - 1) mod rows``, so P01..P04 cover the 4 orders of 4 conditions.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from experiment.protocol.instruments import QUESTIONNAIRE_DIR, load_instrument
+from experiment.protocol.instruments import load_instrument
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.storage.ids import participant_number, validate_participant_id
 
@@ -146,33 +144,17 @@ class Draws:
         return next(c for c in self.conditions if c.condition == cid)
 
 
-@functools.lru_cache(maxsize=256)
-def _randomized_items(qid: str, stamp: tuple[int, int]) -> tuple[tuple[str, ...], bool, bool]:
-    """(item ids, item_order, pole_side) of instrument ``qid``; cached per file state ``stamp`` (mtime, size), so
-    thousands of draws (``phri power``) parse each instrument file once and an edited file is read again."""
-    inst = load_instrument(qid)
-    return tuple(it.id for it in inst.items), bool(inst.randomize.item_order), bool(inst.randomize.pole_side)
-
-
-def _instrument_stamp(qid: str) -> tuple[int, int]:
-    path = Path(qid) if Path(qid).suffix in (".yaml", ".yml") else QUESTIONNAIRE_DIR / f"{qid}.yaml"
-    try:
-        st = path.stat()
-    except OSError:
-        return (-1, -1)  # load_instrument reports the missing file
-    return (st.st_mtime_ns, st.st_size)
-
-
 def _questionnaire_draws(seed: int, participant: str, cid: str, instruments: list[str]) -> list[QuestionnaireDraw]:
     rng = rng_for(seed, participant, "questionnaire", cid)
     out = []
     for qid in instruments:
-        items, item_order, pole_side = _randomized_items(qid, _instrument_stamp(qid))
+        inst = load_instrument(qid)
+        items = [it.id for it in inst.items]
         # always consume the same number of draws so one flag does not shift the other instruments' draws
         perm = rng.permutation(len(items))
         flips = rng.random(len(items)) < 0.5
-        order = [items[i] for i in perm] if item_order else list(items)
-        flipped = [bool(f) for f in flips] if pole_side else [False] * len(items)
+        order = [items[i] for i in perm] if inst.randomize.item_order else items
+        flipped = [bool(f) for f in flips] if inst.randomize.pole_side else [False] * len(items)
         out.append(QuestionnaireDraw(qid, order, flipped))
     return out
 
