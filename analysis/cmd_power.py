@@ -32,7 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--population", default="paper", help="named population or a population file (default: paper)")
     parser.add_argument("--n", default="8:40:4", help="sample sizes: START:STOP:STEP or a,b,c (default 8:40:4)")
     parser.add_argument("--sims", type=int, default=1000, help="simulated studies per sample size (default 1000)")
-    parser.add_argument("--correction", choices=("none", "holm", "bonferroni"), default="holm")
+    parser.add_argument(
+        "--correction",
+        choices=("none", "holm", "bonferroni"),
+        default="holm",
+        help="correction of the printed needed-n table and the figure (default holm; the files hold all three)",
+    )
     parser.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the simulated studies (default 1)")
     parser.add_argument(

@@ -1,10 +1,10 @@
 """``phri bench power``: wall time of ``phri power`` (10 sample sizes x 1000 studies, fast path) and the speed-up
 of ``phri pilot --jobs 2`` over ``--jobs 1`` on the same participants, in the same run (issue 16).
 
-1. The closed-loop cache of ``--protocol`` is completed first in ``--cache`` (reported, not timed: it is built once
-   per protocol + controller + code and reused); then ``phri power PROTOCOL --n 8:44:4 --sims 1000 --jobs J`` runs
-   as a subprocess, timed from start to exit (imports, the Dask cluster, simulation, analysis, files). Target
-   < 60 s.
+1. The closed-loop cache of ``--protocol`` is completed first in ``--cache`` (on ``--jobs`` Dask workers; reported,
+   not timed: it is built once per protocol + controller + code and reused); then
+   ``phri power PROTOCOL --n 8:44:4 --sims 1000 --jobs J`` runs as a subprocess, timed from start to exit
+   (imports, the Dask cluster, simulation, analysis, files). Target < 60 s.
 2. ``phri pilot PILOT_PROTOCOL --participants 4`` with ``--jobs 1`` and with ``--jobs 2`` (fresh trees, same seed),
    each timed as a subprocess; the ratings of the two trees are checked equal. Target speed-up >= 1.7.
 
@@ -63,10 +63,19 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="phri-bench-power-") as tmp:
         if not args.skip_power:
             from analysis.power_sim import parse_n_grid
+            from experiment import parallel
             from experiment.humans import fastpath as fp
 
             t0 = time.perf_counter()
-            cache = fp.build_cache(args.protocol, n=args.cache_participants, folder=args.cache, progress=print)
+            with parallel.dask_client(args.jobs, None) as client:
+
+                def closed_loop_map(fn, *columns):  # noqa: ANN001, ANN202 - fastpath.build_cache's map_fn
+                    units = list(zip(*columns, strict=True))
+                    return parallel.run_units(fn, units, client=client, desc="closed loop", unit="participant")
+
+                cache = fp.build_cache(
+                    args.protocol, n=args.cache_participants, folder=args.cache, map_fn=closed_loop_map, progress=print
+                )
             print(f"closed-loop cache: {len(cache.usable)} participants ready in {time.perf_counter() - t0:.1f} s")
             cmd = phri(
                 "power", str(args.protocol), "--n", args.n, "--sims", str(args.sims), "--jobs", str(args.jobs),
