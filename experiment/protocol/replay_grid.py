@@ -2,12 +2,12 @@
 
 A controller sweep over one recording. The grid points are the combinations of the ``--grid`` values (first key
 slowest, last fastest), each on top of the ``--set`` changes. Point ``k`` replays every trace of SOURCE (as
-``phri replay`` does, :func:`experiment.protocol.cmd_replay.replay_trace`) into ``OUT/point-KK/``: its own folder,
+``phri replay`` does, :func:`experiment.protocol.replay.replay_trace`) into ``OUT/point-KK/``: its own folder,
 so the points run as independent Dask units (:mod:`experiment.parallel`) that never share a file; the replay is
 deterministic, so the tables are the same for every ``--jobs``. Then this process writes:
 
 * ``grid.csv``: one row per grid point: ``point``, one column per grid key (its value), and for every metric of
-  :data:`~experiment.protocol.cmd_replay.METRICS` the mean over the replayed conditions of the replayed value
+  :data:`~experiment.protocol.replay.METRICS` the mean over the replayed conditions of the replayed value
   (``<metric>``) and of its difference from the recording (``<metric>_diff``; empty where no condition has it);
 * ``grid_conditions.csv``: the long table ``point, <keys>, trace, metric, recorded, replayed, difference``;
 * ``grid.json``: source, sets, grid and per point its changes, folder and per-condition replay info;
