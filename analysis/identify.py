@@ -33,7 +33,6 @@ The identified limits (``statistic``):
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -51,7 +50,8 @@ from experiment.protocol.constraints import (
     validate_rule,
 )
 from experiment.protocol.yamlpos import read_yaml
-from experiment.storage.timeseries import read_timeseries
+from experiment.storage.bids import read_motion
+from experiment.storage.layout import Layout
 
 ACC_CUTOFF_HZ = 10.0
 ACC_FILTER_ORDER = 2
@@ -112,37 +112,33 @@ def trace_metrics(trace: pd.DataFrame, center: tuple[float, float] = CENTER_M) -
     return out
 
 
-def find_trace(session_dir: Path, condition: str) -> Path | None:
-    """The counted trace stem of ``condition`` in a session folder, or None.
+def find_trace(session: dict, condition: str) -> Path | None:
+    """The BIDS ``*_motion.tsv`` of ``condition``'s counted attempt in a :class:`Study` session record, or None.
 
-    Only counted data: the ``completed_attempt`` of a completed condition of a *completed* session, read from its
-    session.json (a re-run attempt ``cond-02_b-r2`` included); an interrupted, aborted or faulted attempt is never
-    read, so it can neither feed the limits nor block the tree. A session still running in another process is a
-    UserError (identify after it ends); a trace that resolves outside the study tree is refused.
+    Only counted data: the ``completed_attempt`` of a completed condition of a *completed* session (only that
+    attempt has BIDS files; an interrupted, aborted or faulted attempt stays in sourcedata/ and is never read).
+    None also for a session recorded without traces (session.json ``traces_kept`` false); a motion file missing
+    otherwise is reported by :func:`read_motion`, never skipped. A session still running in another process is a
+    UserError (identify after it ends); a file that resolves outside the study tree is refused.
     """
     from experiment.storage.session import session_in_use, within
 
-    d = Path(session_dir)
-    sj = d / "session.json"
-    try:
-        meta = json.loads(sj.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{sj}: cannot read ({exc})") from None
+    d = Path(session["path"])  # <tree>/sourcedata/sub-P07/ses-exp1
+    sj, meta = d / "session.json", session["session"]
     status = meta.get("status")
     if status == "running" and session_in_use(d):
         raise UserError(f"{sj}: status: the session is still running; run phri identify after it ends")
-    if status != "completed":
+    if status != "completed" or meta.get("traces_kept", True) is False:
         return None
     for c in meta.get("conditions", []):
         if not isinstance(c, dict) or str(c.get("id")) != condition or c.get("status") != "completed":
             continue
         k, atts = c.get("completed_attempt"), c.get("attempts", [])
-        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(atts) or "stem" not in atts[k - 1]:
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(atts):
             raise UserError(f"{sj}: conditions[{condition}].completed_attempt: {k!r} is not a recorded attempt")
-        stem = d / str(atts[k - 1]["stem"])
-        within(d.parent.parent, stem.with_suffix(".json"), "trace")
-        within(d.parent.parent, stem.with_suffix(".f64"), "trace")
-        return stem if stem.with_suffix(".json").exists() else None
+        tree = d.parents[2]
+        path = Layout(tree).run(session["participant"], meta["experiment"], int(c["index"])).motion_tsv
+        return within(tree, path, "motion file") if path.exists() else path
     return None
 
 
@@ -155,13 +151,13 @@ def exp1_metrics(study: Study) -> pd.DataFrame:
             row: dict[str, Any] = {"participant": s["participant"], "condition": c}
             key = (s["participant"], c)
             row["rating"] = float(ratings.loc[key, "force"]) if key in ratings.index else math.nan
-            stem = find_trace(Path(s["path"]), c)
+            stem = find_trace(s, c)
             row["has_trace"] = stem is not None
             if stem is not None:
                 try:
-                    row.update(trace_metrics(read_timeseries(stem)))
+                    row.update(trace_metrics(read_motion(stem)))
                 except (KeyError, ValueError) as exc:
-                    raise UserError(f"{stem.with_suffix('.f64')}: unusable trace ({exc})") from None
+                    raise UserError(f"{stem}: unusable trace ({exc})") from None
             rows.append(row)
     df = pd.DataFrame(rows)
     df["condition"] = pd.Categorical(df["condition"], categories=study.condition_ids, ordered=True)
@@ -201,9 +197,9 @@ def average_traces(study: Study, condition: str, columns: tuple[str, ...], dt_s:
     without traces."""
     traces = []
     for s in study.sessions:
-        stem = find_trace(Path(s["path"]), condition)
+        stem = find_trace(s, condition)
         if stem is not None:
-            tr = read_timeseries(stem)
+            tr = read_motion(stem)
             if len(tr) >= 2:
                 traces.append(tr)
     if not traces:

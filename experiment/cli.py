@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 from experiment import __version__
 from experiment.errors import UserError
@@ -18,14 +19,23 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("experiment.protocol.cmd_run", "run a protocol for one participant (experimenter console)"),
     "pilot": ("experiment.protocol.cmd_pilot", "run a whole study headless with simulated participants"),
     "replay": ("experiment.protocol.cmd_replay", "re-drive a recorded session through a changed controller"),
+    "export-bids": ("experiment.protocol.cmd_export_bids", "convert a study tree of an earlier version to BIDS"),
     "check": ("experiment.protocol.cmd_check", "validate a protocol and print a participant's run sheet"),
     "simulate": ("experiment.control.simulate", "closed-loop simulation of a scenario (paper Sec. IV)"),
     "identify": ("analysis.cmd_identify", "Experiment 1: derive force/velocity/acceleration limits"),
     "analyze": ("analysis.cmd_analyze", "Experiment 2: RM-ANOVA, Table II, figures"),
+    "population": ("analysis.cmd_population", "Experiment 2: a simulated population's means and effect sizes"),
     "power": ("analysis.cmd_power", "Experiment 2: simulated power and the n needed per contrast (fast path)"),
     "demo": ("analysis.cmd_demo", "the whole study headless: Exp 1 pilot, identify, Exp 2 pilot, analyze"),
     "bench": ("experiment.bench.cmd_bench", "benchmarks: controller latency, real-time loop"),
 }
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the platform's error contract: one line on stderr (no usage block), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -51,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         top.parse_args([name])  # prints the choices and exits 2
     module_name, help_text = COMMANDS[name]
     module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"phri {name}", description=help_text)
+    parser = OneLineParser(prog=f"phri {name}", description=help_text)
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])
     try:

@@ -62,10 +62,12 @@ from experiment.rt.clock import PERIOD_S
 from experiment.rt.recorder import MAX_LOST_S
 from experiment.rt.shared_state import FIELDS, INDEX
 from experiment.rt.supervisor import Fault
+from experiment.storage.layout import Layout
 
 #: the folder the ``experiment`` package under test was imported from: the children import the same code
 PRODUCT_ROOT = Path(experiment.__file__).resolve().parent.parent
 EXPERIMENT = "exp1"
+SESSION_PREFIX = f"ses-{EXPERIMENT}/"
 RATE_HZ = 1.0 / PERIOD_S
 MAX_LOST_SAMPLES = round(MAX_LOST_S * RATE_HZ)  # the storage contract (experiment.rt.recorder.MAX_LOST_S)
 RT_NOTICE_S = 5.0  # an RT-process kill: the protocol process ends the session and exits within this (s)
@@ -303,8 +305,11 @@ def tree_fingerprint(tree: Path, exclude: Path | None) -> dict[str, str]:
 
 
 def compare_outside(before: dict[str, str], after: dict[str, str], tree: Path, pid: str) -> list[str]:
-    """Problems if anything outside the session changed (participants.tsv may only gain ``pid``'s row;
-    a new tree may gain dataset.json and participants.tsv)."""
+    """Problems if anything outside the session changed (participants.tsv may only gain ``pid``'s row; the
+    generated dataset metadata -- dataset_description.json, README, participants.json, .bidsignore -- may be
+    created or refreshed; the BIDS files of ``pid``'s session may be created, never changed)."""
+    from experiment.storage.layout import BIDSIGNORE, DATASET_DESCRIPTION, PARTICIPANTS_JSON, README, subject
+
     problems = []
     for name in sorted(set(before) | set(after)):
         if before.get(name) == after.get(name):
@@ -312,11 +317,14 @@ def compare_outside(before: dict[str, str], after: dict[str, str], tree: Path, p
         if name == "participants.tsv":
             lines = (tree / name).read_text(encoding="utf-8").splitlines()
             rows = [ln.split("\t")[0] for ln in lines[1:]]
-            if rows.count(pid) == 1 and rows[-1] == pid and len(set(rows)) == len(rows):
+            sub = subject(pid)
+            if rows.count(sub) == 1 and rows[-1] == sub and len(set(rows)) == len(rows):
                 continue
-            problems.append(f"{name}: changed beyond adding {pid}: {rows}")
-        elif name == "dataset.json" and name not in before:
+            problems.append(f"{name}: changed beyond adding {sub}: {rows}")
+        elif name in (DATASET_DESCRIPTION, README, PARTICIPANTS_JSON, BIDSIGNORE) and name in after:
             continue
+        elif name.startswith(f"{subject(pid)}/{SESSION_PREFIX}") and name not in before:
+            continue  # the BIDS files of a condition completed in this session
         elif name.startswith(f"sub-{pid}/") and name not in before:
             problems.append(f"{name}: created outside the session folder")
         else:
@@ -590,7 +598,7 @@ def check_analysis(data: Path, pid: str, final: bool, exp: Expectation) -> list[
     from analysis.load import load_sessions
 
     try:
-        study = load_sessions(data, EXPERIMENT, include_pilot=False)
+        study = load_sessions(data, EXPERIMENT, include_pilot=False, include_simulated=True)  # simulated handle
     except UserError as exc:
         return [f"analysis.load.load_sessions: {exc}"]
     if not final:
@@ -728,7 +736,12 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
         if rc != 0:
             raise RuntimeError(f"calibration run failed (exit {rc}); see {proc.log_path}")
         bad = check_session(
-            inp.data / "sub-P99" / EXPERIMENT, expectation(inp.protocol, "P99"), Snapshot(), None, None, True
+            Layout(inp.data).source_session("P99", EXPERIMENT),
+            expectation(inp.protocol, "P99"),
+            Snapshot(),
+            None,
+            None,
+            True,
         )
         if bad.problems:
             raise RuntimeError(f"calibration session is not complete: {bad.problems}")
@@ -759,7 +772,7 @@ def _run_session(
     body_s: float,
 ) -> None:
     """Kill one participant's session up to ``per_session`` times, then resume it to the end and check it."""
-    sdir = inp.data / f"sub-{pid}" / EXPERIMENT
+    sdir = Layout(inp.data).source_session(pid, EXPERIMENT)
     exp = expectation(inp.protocol, pid)
     prev = Snapshot()
     report.sessions += 1

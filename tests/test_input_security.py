@@ -204,7 +204,8 @@ def test_storage_refuses_names_and_symlinks_out_of_the_tree(tmp_path: Path) -> N
             tree.session_dir("P01", bad)
     outside = tmp_path / "outside"
     outside.mkdir()
-    (tree.root / "sub-P02").symlink_to(outside)
+    (tree.root / "sourcedata").mkdir()
+    (tree.root / "sourcedata" / "sub-P02").symlink_to(outside)
     with pytest.raises(UserError, match="resolves outside the study tree"):
         tree.session_dir("P02", "exp1")
 
@@ -266,10 +267,10 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     """A real (shortened) Exp 1 pilot, in-process: every file created is inside --data, and no socket opens."""
     proto = tmp_path / "proto" / "short.yaml"
     proto.parent.mkdir()
-    short = re.sub(r"n_pulses: \d+", "n_pulses: 2", EXP1)
+    short = re.sub(r"directions: \[[^]]*\]", 'directions: ["+x", "-x"]', EXP1)  # two pulses
     short = re.sub(r"first_onset_s: [\d.]+", "first_onset_s: 1.5", short)
     short = re.sub(r"settle_s: [\d.]+", "settle_s: 0.5", short)
-    assert "n_pulses: 2" in short
+    assert 'directions: ["+x", "-x"]' in short
     proto.write_text(short, encoding="utf-8")
     wd = tmp_path / "wd"
     wd.mkdir()
@@ -279,5 +280,5 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     assert rc == 0, capsys.readouterr().err
     created = {p for p in tmp_path.rglob("*")} - before
     assert created and all(p.is_relative_to(tmp_path / "tree") for p in created), sorted(map(str, created))
-    assert (tmp_path / "tree" / "sub-P01" / "exp1" / "session.json").is_file()
+    assert (tmp_path / "tree" / "sourcedata" / "sub-P01" / "ses-exp1" / "session.json").is_file()
     assert no_network == []

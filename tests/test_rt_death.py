@@ -67,7 +67,7 @@ def test_release_stale_removes_only_blocks_of_dead_creators() -> None:
 
 def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Path) -> None:
     inp = write_inputs(tmp_path, HarnessConfig())
-    sdir = inp.data / "sub-P01" / "exp1"
+    sdir = inp.data / "sourcedata" / "sub-P01" / "ses-exp1"
     proc = PhriProcess(phri_run_argv(inp, "P01", False), child_env(), inp.logs / "P01.log", 120)
     try:
         end = time.monotonic() + 60
@@ -103,3 +103,13 @@ def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Pat
     meta = json.loads((sdir / "session.json").read_text())
     assert meta["status"] == "completed"
     assert [c["status"] for c in meta["conditions"]] == ["completed"] * 3
+
+
+def test_an_overrun_fault_is_explained_to_the_experimenter() -> None:
+    from experiment.protocol.runner import fault_advice
+    from experiment.rt.supervisor import Fault
+
+    text = fault_advice(Fault.OVERRUN)
+    assert text is not None and len(text.splitlines()) <= 5
+    assert "force went to zero" in text and "phri bench loop" in text and "--resume" in text
+    assert fault_advice(Fault.VELOCITY) is None

@@ -39,7 +39,7 @@ from experiment.humans.participant import BoundTask, Participant, make_human
 from experiment.protocol.answers_file import ScriptedAnswers, answers_from_values, presentation_of
 from experiment.protocol.console import Console
 from experiment.protocol.executors import Sink
-from experiment.protocol.instruments import Instrument, load_instrument
+from experiment.protocol.instruments import Instrument, instrument_doc, load_instrument
 from experiment.protocol.ordering import ConditionDraw, Draws, draw, task_params
 from experiment.protocol.plausibility import protocol_warnings, trace_warnings
 from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
@@ -56,6 +56,23 @@ from experiment.ui.answers import Answer, Presentation
 from experiment.ui.render import END_MESSAGE, PAUSE, READY_FOOTER, STOP_MESSAGE, WELCOME_TITLE, block_title
 
 AnyProtocol = PulsesProtocol | TargetsProtocol
+
+
+def fault_advice(code: int) -> str | None:
+    """The short block the experimenter sees after a fault the machine, not the participant, caused (OVERRUN):
+    what happened, that the force went to zero, and how to check the machine. None for other faults."""
+    from experiment.rt.supervisor import Fault
+
+    if code != Fault.OVERRUN:
+        return None
+    return (
+        "  OVERRUN: this computer did not run the 1 kHz control loop on time (a tick started too late).\n"
+        "  Safe: the force went to zero in that tick and the device was disabled; the data so far are saved.\n"
+        "  Check the machine with `phri bench loop` (late ticks, jitter); on a lab PC use an isolated core and\n"
+        "  a real-time kernel (docs/running.md), close other programs, then continue with `phri run ... --resume`."
+    )
+
+
 Event = tuple[float, float, str, dict[str, Any]]
 
 
@@ -164,6 +181,7 @@ class SessionRunner:
             "limits": limits,
             "envelope_N": {c.id: p.envelope_N(c.id) for c in p.conditions},
             "period_s": PERIOD_S,
+            "instruments": {q: instrument_doc(load_instrument(q)) for q in p.all_questionnaires()},
             **self.extra,
         }
         if self.sim is not None:
@@ -373,6 +391,9 @@ class SessionRunner:
             s.finish_condition(cid, "faulted", timing=timing, reason=reason, summary=summary, onset_s=end)
             self.running_cid = None
             self.console.say(f"{label}: FAULT - {reason}")
+            advice = fault_advice(int(timing["fault"]))
+            if advice:
+                self.console.say(advice)
             return "faulted", reason
         self.console.say(
             f"{label}: done in {summary.get('duration_s', 0):.1f} s; peak |f| {summary.get('peak_force_N', 0):.1f} N"
