@@ -95,7 +95,9 @@ def results_of(meta: dict) -> list[dict]:
 @pytest.mark.parametrize("mode", ["jobs2", "scheduler"])
 def test_parallel_pilot_equals_serial(trees: dict[str, Path], mode: str) -> None:
     a, b = trees["serial"], trees[mode]
-    assert [r["participant_id"] for r in read_tsv(b / "participants.tsv", PARTICIPANT_COLUMNS)] == [*PIDS]
+    assert [r["participant_id"] for r in read_tsv(b / "participants.tsv", PARTICIPANT_COLUMNS)] == [
+        f"sub-{p}" for p in PIDS
+    ]
     for pid in PIDS:
         ra = read_tsv(a / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "ratings.tsv", RATING_COLUMNS)
         rb = read_tsv(b / "sourcedata" / f"sub-{pid}" / "ses-exp2" / "ratings.tsv", RATING_COLUMNS)
