@@ -122,15 +122,19 @@ def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -
     meta = json.loads((sdir / "session.json").read_text())
     # the session is closed "faulted" with the cause although the disk is full (the session's reserve)
     assert meta["status"] == "faulted" and "No space left on device" in meta["reason"], meta["status"]
+    # the disk fills either while a condition records (that condition is faulted) or while a completed
+    # condition's BIDS files are derived between conditions (no condition faulted; --resume derives them)
     running = [c for c in meta["conditions"] if c["status"] == "faulted"]
-    assert len(running) == 1 and all(c["status"] in ("completed", "pending", "faulted") for c in meta["conditions"])
+    assert len(running) <= 1 and all(c["status"] in ("completed", "pending", "faulted") for c in meta["conditions"])
+    assert running or any(c["status"] == "completed" for c in meta["conditions"])
     events = read_tsv(sdir / "events.tsv", EVENT_COLUMNS)
     faults = [json.loads(e["details"]) for e in events if e["type"] == "fault"]
     if faults:  # the loop failed closed on the recorder error, with the cause
         assert "No space left on device" in faults[-1]["cause"]
-    stem = running[0]["attempts"][-1]["stem"]
-    assert (sdir / f"{stem}.json").exists()  # the stopped condition's trace reads up to its last whole row
-    read_timeseries(sdir / stem)
+    for c in running:
+        stem = c["attempts"][-1]["stem"]
+        assert (sdir / f"{stem}.json").exists()  # the stopped condition's trace reads up to its last whole row
+        read_timeseries(sdir / stem)
     done = {c["id"]: c["attempts"][-1]["stem"] for c in meta["conditions"] if c["status"] == "completed"}
     kept = {s: (sdir / f"{s}.f64").read_bytes() for s in done.values()}
     # free space, resume: the stopped condition is run again, the completed ones are untouched
@@ -142,6 +146,8 @@ def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -
     assert all(c["status"] == "completed" for c in meta["conditions"])
     for s, b in kept.items():
         assert (sdir / f"{s}.f64").read_bytes() == b
+    # every completed condition has its BIDS motion file, including one whose derivation the full disk stopped
+    assert len(list((data / "sub-P01" / "ses-exp1" / "motion").glob("*_motion.tsv"))) == len(meta["conditions"])
     assert_no_corrupt_file(mnt)
 
 
