@@ -74,7 +74,9 @@ def test_no_code_from_data(path: Path) -> None:
     banned = {"eval", "exec", "compile", "pickle.load", "pickle.loads", "marshal.load", "marshal.loads", "os.system"}
     banned |= {"os.popen", "shelve.open", "dill.load", "dill.loads", "__import__", "importlib.import_module"}
     # fixed tables of module names (CLI commands, bench names, device backends), never text from an input file
-    allowed_import = {REPO / "experiment" / f for f in ("cli.py", "bench/cmd_bench.py", "devices/__init__.py")}
+    # (exports.py: the lazy export tables written in the package __init__ files)
+    fixed = ("cli.py", "bench/cmd_bench.py", "devices/__init__.py", "exports.py")
+    allowed_import = {REPO / "experiment" / f for f in fixed}
     for call, name in _calls(path):
         if name in ("importlib.import_module", "__import__"):
             literal = bool(call.args) and isinstance(call.args[0], ast.Constant)
