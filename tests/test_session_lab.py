@@ -216,7 +216,7 @@ def test_shipped_exp2_fullscreen_on_one_screen_estop_from_the_participant_window
     assert meta["participant_kind"] == "simulated_handle" and meta["status"] == "aborted"
     assert meta["display_settings"]["source"] == {"screen": "protocol", "mode": "protocol", "resolution": "protocol"}
     (row,) = read_tsv(data / "participants.tsv", PARTICIPANT_COLUMNS)
-    assert row["kind"] == "simulated_handle" and row["age"] == ""
+    assert row["kind"] == "simulated_handle" and row["age"] == "n/a"  # BIDS: n/a for a value not given
 
     # a person may not continue a session a simulated handle started (nor the reverse): refused, nothing written
     before = (sdir / "session.json").read_bytes()
