@@ -284,6 +284,8 @@ def _read_beh_runs(
             path = lay.run(participant, experiment, run).beh_tsv
         except (KeyError, TypeError, ValueError):
             raise UserError(f"{sj_path}: conditions[{cid}].index: missing or not a run number") from None
+        if sj.get("status") != "completed" and not path.exists() and not path.is_symlink():
+            continue  # killed between the condition's end and its BIDS files: --resume writes them; listed incomplete
         row = read_beh(path)
         if row.get("condition") != cid:
             raise UserError(f"{where(path, 2, 'condition')}: {row.get('condition')!r}, session.json says {cid!r}")
