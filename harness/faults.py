@@ -1096,7 +1096,8 @@ def _process_row_common(
         res.got = Fault(int(f[i0])).name
         cmd = np.abs(a[i0:, [COL["cmdx"], COL["cmdy"]]]).max(axis=1) > 0.0
         res.zero_cmd_ticks = _first_zero_run(cmd)
-        pushing_before = np.abs(a[max(0, i0 - 100) : i0, [COL["cmdx"], COL["cmdy"]]]).max() > 0.2
+        before = a[max(0, i0 - 100) : i0, [COL["cmdx"], COL["cmdy"]]]  # empty if the first row already faulted
+        pushing_before = before.size > 0 and np.abs(before).max() > 0.2
         if not pushing_before:
             res.notes.append("no force before the fault")
         res.notes.append(f"trace: {a.shape[0]} rows on disk, fault row {i0} is the last-but-{a.shape[0] - 1 - i0}")
