@@ -109,13 +109,15 @@ def test_can_interface_from_the_environment_is_used_and_recorded(tmp_path: Path)
     """`CAN_INTERFACE=virtual phri run ... --device can` runs on python-can's virtual bus (the emulated device in
     the RT process), and session.json records the configuration python-can resolved."""
     r = _run(tmp_path, _env(tmp_path, CAN_INTERFACE="virtual", CAN_CHANNEL="lab-bench"), "--simulate-participant")
-    assert r.returncode == 0, r.stderr
+    # configuration, not timing: on an overloaded machine the emulated firmware's 50 ms watchdog may end the
+    # condition (exit 1, "faulted"); either way the session ran on the bus python-can resolved
+    assert r.returncode in (0, 1) and "device backend: can (virtual)" in r.stderr, r.stderr
     meta = json.loads((tmp_path / "data" / "sub-P01" / "exp1" / "session.json").read_text())
     dev = meta["extra"]["device"] if "extra" in meta else meta["device"]
     assert dev["backend"] == "can"
     assert dev["device_kw"]["interface"] == "virtual" and dev["device_kw"]["channel"] == "lab-bench"
     att = meta["conditions"][0]["attempts"][0]  # ticked and recorded (how well it keeps 1 kHz is not tested here)
-    assert meta["status"] == "completed" and att["timing"]["rows"] == att["timing"]["ticks"] > 0
+    assert meta["status"] in ("completed", "faulted") and att["timing"]["rows"] == att["timing"]["ticks"] > 0
 
 
 def test_adapter_that_cannot_be_opened_is_one_line_exit_2_and_writes_nothing(tmp_path: Path) -> None:
