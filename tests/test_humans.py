@@ -124,13 +124,15 @@ def test_exp1_active_correction_starts_after_the_reaction_delay() -> None:
     assert forces[-1] == pytest.approx(-200.0 * 0.01, rel=0.02)  # towards -K_c p
 
 
-def run_exp1(human: Exp1Human | None, peak_N: float = 8.0, seed: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def run_exp1(
+    human: Exp1Human | None, peak_N: float = 8.0, seed: int = 4, settle_s: float = 2.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Pulses driven directly as motor force on the sim device; returns true positions and measured forces."""
     dev = SimDevice(human=human, seed=seed)
     dev.open()
     dev.enable()
-    # 2 s after the last pulse: the participant's corrective push moves the handle too, give it time to settle
-    task = PulseTask(peak_N=peak_N, pulse_s=0.3, interval_s=2.0, jitter_s=0.4, n_pulses=6, seed=seed, settle_s=2.0)
+    # settle_s after the last pulse: the participant's corrective push moves the handle too, give it time to settle
+    task = PulseTask(peak_N=peak_N, pulse_s=0.3, interval_s=2.0, jitter_s=0.4, n_pulses=6, seed=seed, settle_s=settle_s)
     task.reset(0.0)
     r, u = np.zeros(2), np.zeros(2)
     ps, fs = [], []
@@ -173,8 +175,10 @@ def test_exp1_stiffer_participant_is_disturbed_less() -> None:
 @pytest.mark.parametrize("pid", ["P01", "P02", "P05", "P09", "P11", "P14"])
 def test_exp1_drawn_participants_are_stable(pid: str) -> None:
     human = Exp1Human.from_participant(draw_participant(3, pid), rng=participant_rng(3, pid, "human"))
-    p, _ = run_exp1(human, peak_N=12.0)
-    assert np.abs(p[-300:]).max() < 0.004  # settled: no sustained oscillation from the delayed loop
+    # the intermittent pushes ring down (each push's motion can trigger the next, 0.8 s later, smaller by about 0.4
+    # at G ~ 8.5): 4 s after the last pulse nothing is left of it -- no sustained oscillation
+    p, _ = run_exp1(human, peak_N=12.0, settle_s=4.0)
+    assert np.abs(p[-300:]).max() < 0.004
 
 
 def test_exp1_human_force_is_allocation_free() -> None:
@@ -369,6 +373,10 @@ def test_missing_answers_follow_the_configured_probability() -> None:
         ResponseConfig(missing_item_prob=-0.1)
 
 
+#: pulse (N) -> (median peak force N, mean peak disturbance m) of the calibrated closed-loop Exp 1 humans
+EXP1_PEAKS = {4: (20.1, 0.0255), 8: (37.8, 0.0465), 12: (45.1, 0.0631)}
+
+
 def test_exp1_rating_rises_with_force_and_most_rate_8N_high() -> None:
     """Peak forces and disturbances as the simulated Exp 1 humans produce them at 4, 8, 12 N pulses."""
     dist = {4: [], 8: [], 12: []}
@@ -377,8 +385,9 @@ def test_exp1_rating_rises_with_force_and_most_rate_8N_high() -> None:
         part = draw_participant(9, pid)
         for peak in (4, 8, 12):
             rng = participant_rng(9, pid, peak)
-            # the closed-loop Exp 1 humans' peak force is about 3 x the pulse (their corrective push)
-            s = {"peak_force_N": 3.0 * peak, "peak_disturbance_m": 0.003 * peak}
+            # the closed-loop Exp 1 humans' median peak force and mean peak disturbance (their corrective push makes
+            # the force 4-5 x the pulse; phri pilot protocols/exp1.yaml --participants 14 --seed 1)
+            s = {"peak_force_N": EXP1_PEAKS[peak][0], "peak_disturbance_m": EXP1_PEAKS[peak][1]}
             dist[peak].append(respond_exp1(s, part, rng)["exp1_force_rating"]["force"])
     means = [np.mean(dist[k]) for k in (4, 8, 12)]
     assert means[0] < means[1] < means[2]

@@ -53,7 +53,7 @@ class Participant:
     movement_time_s: float  # Exp 2 duration of a centre-out reach (minimum jerk), 0.35..0.9
     effort_rate_per_s: float  # Exp 2 growth of the extra push when stuck (fraction of strength per s), 0.3..1.5
     force_noise_N: float  # motor noise std, 0.05..0.3
-    catch_gain: float  # Exp 1 corrective push per N of felt force (over-reaction), 3..10
+    catch_gain: float  # Exp 1 corrective push per N of felt force (over-reaction), 3..14
     catch_duration_s: float  # Exp 1 duration of the corrective push, 0.08..0.18
     # --- questionnaire response model (experiment.humans.responses), drawn from the population's own stream ---
     comfort_bias: float  # personal offset on the comfort line (points), -45..45
@@ -163,7 +163,7 @@ def _draw(seed: int, participant_id: str, population: str = DEFAULT_POPULATION) 
         "movement_time_s": _lognormal(rng, 0.55, 0.2, 0.35, 0.9),
         "effort_rate_per_s": _lognormal(rng, 0.7, 0.35, 0.3, 1.5),
         "force_noise_N": _lognormal(rng, 0.12, 0.4, 0.05, 0.3),
-        "catch_gain": _lognormal(rng, 6.0, 0.2, 3.0, 10.0),
+        "catch_gain": _lognormal(rng, 8.5, 0.2, 3.0, 14.0),
         "catch_duration_s": _normal(rng, 0.12, 0.02, 0.08, 0.18),
     }
     resp: dict[str, float] = {}
