@@ -10,6 +10,7 @@
    or not) agrees, and whose label is identical.
 
 Every step is the real command (same code path as a user typing it); the data are pilot data and stay marked so.
+``--jobs N`` / ``--scheduler ADDRESS`` are passed to both pilots (participants on Dask; results identical to serial).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exp1-protocol", type=Path, default=PROTOCOLS / "exp1_pilot.yaml")
     p.add_argument("--exp2-protocol", type=Path, default=PROTOCOLS / "exp2_pilot.yaml")
     p.add_argument("--force", action="store_true", help="replace an existing demo folder")
+    from experiment import parallel
+
+    parallel.add_arguments(p, "participants of both pilots")
 
 
 def exp2_protocol_with_constraints(src: Path, constraints: Path, dst: Path) -> Path:
@@ -96,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True)
     t_all = time.perf_counter()
     seed = str(args.seed)
+    par = ["--jobs", str(args.jobs)] + (["--scheduler", args.scheduler] if args.scheduler else [])
 
     def step(title: str, argv: list[str]) -> None:
         print(f"\n== {title}: phri {' '.join(argv)}", flush=True)
@@ -108,11 +113,11 @@ def run(args: argparse.Namespace) -> int:
     exp1_data, exp2_data = out / "pilot-exp1", out / "pilot-exp2"
     constraints = out / "constraints.yaml"
     step("Experiment 1 pilot", ["pilot", str(args.exp1_protocol), "--participants", str(args.exp1_participants),
-                                "--seed", seed, "--data", str(exp1_data)])  # fmt: skip
+                                "--seed", seed, "--data", str(exp1_data), *par])  # fmt: skip
     step("identify", ["identify", str(exp1_data), "--out", str(constraints), "--include-pilot"])
     protocol2 = exp2_protocol_with_constraints(args.exp2_protocol, constraints, out / "exp2_identified.yaml")
     step("Experiment 2 pilot", ["pilot", str(protocol2), "--participants", str(args.exp2_participants),
-                                "--seed", seed, "--data", str(exp2_data)])  # fmt: skip
+                                "--seed", seed, "--data", str(exp2_data), *par])  # fmt: skip
     step("analyze", ["analyze", str(exp2_data), "--out", str(out / "analysis"), "--include-pilot"])
     print("\n== Table II: the paper beside this demo")
     print(compare_table2(out / "analysis" / "table2.csv"))
