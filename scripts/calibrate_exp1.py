@@ -9,7 +9,8 @@ figure, the paper's value, ours and the relative residual: mean position disturb
 4275 / 6595 um), the identified force (12.5 N, target +-15 %), velocity (0.6 m/s) and acceleration (0.3 m/s^2)
 of the chosen condition, and the fraction rating condition 2 "high" (64 %, target +-10 points).
 The model's parameters live in experiment/humans/population.py (catch_gain, catch_duration_s, tolerance_m) and
-experiment/humans/responses.py (EXP1_CUTS_N); docs/tasks-and-humans.md explains which figures cannot be met.
+experiment/humans/responses.py (EXP1_CUTS_N); scripts/calibrate_exp1_sweep.py searches them on a plain loop;
+docs/tasks-and-humans.md has the fit and explains which figures cannot be met.
 """
 
 from __future__ import annotations

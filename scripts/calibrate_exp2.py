@@ -27,6 +27,7 @@ sys.path.insert(0, str(REPO))
 
 from analysis.effects import PAPER_SIGNS  # noqa: E402
 from analysis.paper_notes import CONTRASTS, MEASURES, PRINTED  # noqa: E402
+from analysis.power_sim import simulate_study  # noqa: E402
 from experiment.humans import fastpath as fp  # noqa: E402
 from experiment.humans import population as pop  # noqa: E402
 from experiment.humans import responses as rs  # noqa: E402
@@ -131,11 +132,14 @@ def unpack(theta: np.ndarray) -> tuple[dict[str, np.ndarray], float, float, floa
     return curves, float(theta[16]), float(theta[17]), float(theta[18]), float(theta[19])
 
 
-def residuals(theta: np.ndarray, exp: np.ndarray, n: int, target_dz, ps_d: float) -> np.ndarray:
+def residuals(
+    theta: np.ndarray, exp: np.ndarray, n: int, target_dz, ps_d: float, comfort_scale: float = 1.0
+) -> np.ndarray:
+    """Scaled residuals: d_z per 0.05, comfort means per ``comfort_scale`` points, perceived safety per 0.03."""
     s = simulate_vec(theta, exp, n)
     means, dz = stats(s)
     r = [(dz[m] - target_dz[m]) / 0.05 for m in MEASURES]
-    r.append((means["comfort"] - np.array(MEANS["comfort"])) / 1.0)
+    r.append((means["comfort"] - np.array(MEANS["comfort"])) / comfort_scale)
     r.append((means["perceived_safety"] - np.array([3.46, 3.38, 3.00, ps_d])) / 0.03)
     return np.concatenate(r)
 
@@ -158,7 +162,7 @@ def check(cache: fp.SummaryCache, n: int, seed: int) -> int:
     """The population's means and |d_z| through the real fast path beside the paper's; returns cells within 0.15."""
     from analysis.scoring import add_scores
 
-    study = fp.simulate_study(cache, "paper", seed, [f"P{k:04d}" for k in range(1, n + 1)])
+    study = simulate_study(cache, "paper", seed, [f"P{k:04d}" for k in range(1, n + 1)])
     scored = add_scores(study.ratings, study.instruments)
     wide = {
         m: scored.pivot(index="participant", columns="condition", values=m)[list(COND)].to_numpy() for m in MEASURES
@@ -193,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folder", default=str(fp.DEFAULT_FOLDER))
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--fit", action="store_true")
+    ap.add_argument("--comfort-scale", type=float, default=1.0, help="fit: comfort-mean residual unit (points)")
     args = ap.parse_args(argv)
     cache = fp.build_cache(args.protocol, n=args.cache_participants, folder=args.folder, progress=print)
     exp = experiences(cache)
@@ -207,7 +212,12 @@ def main(argv: list[str] | None = None) -> int:
 
         target, ps_d = paper_dz(), implied_ps_d()
         res = least_squares(
-            residuals, pack(), args=(exp, args.participants, target, ps_d), diff_step=0.02, max_nfev=60, verbose=1
+            residuals,
+            pack(),
+            args=(exp, args.participants, target, ps_d, args.comfort_scale),
+            diff_step=0.02,
+            max_nfev=60,
+            verbose=1,
         )
         apply(res.x)
         print("EXP2_CURVES =", {m: rs.EXP2_CURVES[m] for m in NAMES})
