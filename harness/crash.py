@@ -24,8 +24,10 @@ then checks, after every kill:
 4. files written before are unchanged (traces byte-identical, TSVs only grown, completed conditions kept);
 5. ``analysis.load.load_sessions(tree, "exp1")`` reads the tree (it is a real, non-pilot tree);
 
-6. no shared-state block (``/dev/shm/phri_*``) of a harness run is left at the end: the survivor or the next start
-   released it (:func:`experiment.rt.shared_state.release_stale`);
+6. no shared-memory block (``/dev/shm/phri_*``: the loop's shared state, and with ``--device can`` the emulated
+   device's status and fault switches) of a harness run is left at the end: the survivor or the next start released
+   it (:func:`experiment.shm.release_stale`); and no process of the run outlives it (the emulated device's process
+   only until its watchdog has switched the forces off);
 
 and the next run is ``--resume``: it must continue at the first unfinished condition with the stored order. Each
 session is killed up to ``per_session`` times, then resumed to the end and checked complete (every condition
@@ -72,6 +74,10 @@ RATE_HZ = 1.0 / PERIOD_S
 MAX_LOST_SAMPLES = round(MAX_LOST_S * RATE_HZ)  # the storage contract (experiment.rt.recorder.MAX_LOST_S)
 RT_NOTICE_S = 5.0  # an RT-process kill: the protocol process ends the session and exits within this (s)
 TARGETS = ("group", "protocol", "rt")
+DEVICES = ("sim", "can")
+#: ``--device can``: the emulated device in its own process on python-can's udp_multicast bus, inside the RT
+#: process's private loopback-only network namespace (as ``phri run --device can`` against the emulator runs)
+CAN_ARGS = ("--device", "can", "--can-interface", "udp_multicast")
 
 PROTOCOL = """\
 schema: phri-protocol/1
@@ -108,6 +114,7 @@ class HarnessConfig:
     startup_fraction: float = 0.1  # share of kills aimed at the start-up (before the RT process is up)
     timeout_s: float = 120.0  # one phri run
     python: str = sys.executable
+    device: str = "sim"  # sim | can (DEVICES)
 
 
 @dataclass
@@ -134,12 +141,15 @@ def write_inputs(workdir: Path, cfg: HarnessConfig) -> Inputs:
     return Inputs(proto, answers, workdir / "data", logs)
 
 
-def child_env() -> dict[str, str]:
-    """Environment of the ``phri run`` children: no display, no SCHED_FIFO, overrun-tolerant sim supervisor (the
-    shared CI machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged)."""
+def child_env(device: str = "sim") -> dict[str, str]:
+    """Environment of the ``phri run`` children: no display, overrun-tolerant simulated supervisor (the shared CI
+    machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged), and with the ``sim`` device no
+    SCHED_FIFO. With ``can`` the RT process and the emulated device keep their real-time settings, as deployed:
+    the emulated firmware's own watchdog (50 ms without a command) is not relaxed, and without SCHED_FIFO a
+    loaded machine trips it (a correct fault, but not this harness's subject)."""
     env = {
         **os.environ,
-        "PHRI_RT_REALTIME": "0",
+        **({"PHRI_RT_REALTIME": "0"} if device == "sim" else {}),
         "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
         "PYTHONPATH": str(PRODUCT_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
     }
@@ -148,10 +158,12 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def phri_run_argv(inp: Inputs, pid: str, resume: bool, python: str = sys.executable) -> list[str]:
-    """``phri run`` headless and scripted for participant ``pid``."""
+def phri_run_argv(inp: Inputs, pid: str, resume: bool, python: str = sys.executable, device: str = "sim") -> list[str]:
+    """``phri run`` headless and scripted for participant ``pid`` on the ``sim`` device or (``can``) the emulated
+    device in its own process (:data:`CAN_ARGS`)."""
     argv = [python, "-m", "experiment", "run", str(inp.protocol), "--participant", pid, "--data", str(inp.data)]
-    argv += ["--device", "sim", "--no-display", "--answers", str(inp.answers), "--simulate-participant"]
+    argv += [*(CAN_ARGS if device == "can" else ("--device", "sim"))]
+    argv += ["--no-display", "--answers", str(inp.answers), "--simulate-participant"]
     return argv + (["--resume"] if resume else [])
 
 
@@ -199,11 +211,16 @@ class PhriProcess:
 
     def _map_shared_state(self) -> None:
         """Map the RT process's shared-state block (read-only) while it exists, to read its last tick after a kill
-        (``/dev/shm/phri_*`` named in ``/proc/<pid>/maps``; mapped directly, not registered anywhere)."""
+        (the ``/dev/shm/phri_*`` of the loop's size named in ``/proc/<pid>/maps``; mapped directly, not registered
+        anywhere)."""
         with contextlib.suppress(OSError):
             for line in Path(f"/proc/{self.pid}/maps").read_text().splitlines():
-                if "/dev/shm/phri_" in line:
-                    self.shm_path = Path(line.split()[-1])
+                if "/dev/shm/phri_" not in line:
+                    continue
+                path = Path(line.split()[-1])
+                # the loop's shared state, not one of the emulated device's blocks (also ``phri_*``, smaller)
+                if path.stat().st_size == 8 * len(FIELDS):
+                    self.shm_path = path
                     self.shm = np.memmap(self.shm_path, dtype="<f8", mode="r", shape=(len(FIELDS),))
                     return
 
@@ -253,6 +270,15 @@ class PhriProcess:
                 problems.append(f"orphaned RT process {self.rt_pid} still alive {timeout_s} s after the kill")
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(self.rt_pid, signal.SIGKILL)
+        # anything else the run started (the emulated device's process, the resource tracker) must end too: the
+        # emulator outlives its host only until its watchdog has switched the forces off (PARENT_GRACE_S)
+        end = time.monotonic() + timeout_s
+        while group_members(self.pid) and time.monotonic() < end:
+            time.sleep(0.02)
+        for pid, cmd in group_members(self.pid).items():
+            problems.append(f"orphaned process {pid} ({cmd}) still alive {timeout_s} s after the kill")
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
         return problems
 
     def cleanup(self) -> None:
@@ -263,11 +289,27 @@ class PhriProcess:
 
 def leaked_blocks(pids: set[int], shm_dir: Path = Path("/dev/shm")) -> list[str]:
     """Shared-state blocks (``phri_<pid>_*``) still present whose creator is one of ``pids``."""
-    from experiment.rt.shared_state import creator_pid
+    from experiment.shm import creator_pid
 
     with contextlib.suppress(OSError):
         return sorted(p.name for p in shm_dir.iterdir() if creator_pid(p.name) in pids)
     return []
+
+
+def group_members(pgid: int) -> dict[int, str]:
+    """Live processes (zombies excluded) of process group ``pgid``: pid -> command line (first 80 characters)."""
+    out: dict[int, str] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[-1].split()
+            if fields[0] in ("Z", "X") or int(fields[2]) != pgid:
+                continue
+            out[int(d.name)] = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")[:80]
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
 
 
 def _alive(pid: int) -> bool:
@@ -639,7 +681,7 @@ class HarnessReport:
     wall_s: float = 0.0
     calibration: dict[str, float] = field(default_factory=dict)
     leaked: list[str] = field(default_factory=list)  # shared-state blocks left at the end (none expected)
-    pids: set[int] = field(default_factory=set)  # every protocol process started
+    pids: set[int] = field(default_factory=set)  # every protocol process started (the creator of every block)
 
     @property
     def tried(self) -> int:
@@ -712,6 +754,8 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
         raise UserError(f"--kills: must be >= 1, got {cfg.kills}")
     if cfg.mode not in (*TARGETS, "mixed"):
         raise UserError(f"--mode: must be group, protocol, rt or mixed, got {cfg.mode!r}")
+    if cfg.device not in DEVICES:
+        raise UserError(f"--device: must be sim or can, got {cfg.device!r}")
     rng = random.Random(cfg.seed)
     tmp = None
     if cfg.workdir is None:
@@ -722,12 +766,14 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
         if (workdir / "data").exists():
             raise UserError(f"{workdir / 'data'}: exists; the harness needs a fresh work folder")
     inp = write_inputs(workdir, cfg)
-    env = child_env()
+    env = child_env(cfg.device)
     report = HarnessReport()
     t_start = time.monotonic()
     try:
         # calibration: one uninterrupted session (a bystander whose files must never change afterwards)
-        proc = PhriProcess(phri_run_argv(inp, "P99", False, cfg.python), env, inp.logs / "P99.log", cfg.timeout_s)
+        proc = PhriProcess(
+            phri_run_argv(inp, "P99", False, cfg.python, cfg.device), env, inp.logs / "P99.log", cfg.timeout_s
+        )
         report.pids.add(proc.pid)
         rc = proc.proc.wait(cfg.timeout_s)
         proc.wait_all()
@@ -787,7 +833,9 @@ def _run_session(
         unfinished = len(exp.order) if not resume else max(1, len(_unfinished(sdir)))
         target = cfg.mode if cfg.mode != "mixed" else rng.choice(TARGETS)
         startup = rng.random() < cfg.startup_fraction and target != "rt"  # the RT process must exist to be killed
-        proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+        proc = PhriProcess(
+            phri_run_argv(inp, pid, resume, cfg.python, cfg.device), env, inp.logs / f"{pid}.log", cfg.timeout_s
+        )
         report.pids.add(proc.pid)
         if startup:
             at = rng.uniform(0.0, up_s)
@@ -867,7 +915,9 @@ def _run_session(
     else:
         resume = True
     before = tree_fingerprint(inp.data, sdir)
-    proc = PhriProcess(phri_run_argv(inp, pid, resume, cfg.python), env, inp.logs / f"{pid}.log", cfg.timeout_s)
+    proc = PhriProcess(
+        phri_run_argv(inp, pid, resume, cfg.python, cfg.device), env, inp.logs / f"{pid}.log", cfg.timeout_s
+    )
     report.pids.add(proc.pid)
     try:
         rc = proc.proc.wait(cfg.timeout_s)
@@ -916,6 +966,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="mixed",
         help="kill the whole process group, the protocol process only, the RT process only, or any (seeded; default)",
     )
+    parser.add_argument(
+        "--device",
+        choices=DEVICES,
+        default="sim",
+        help="sim (default) or can: the emulated device in its own process on udp_multicast (private netns, root)",
+    )
     parser.add_argument("--per-session", type=int, default=4, metavar="K", help="kills per session (default 4)")
     parser.add_argument("--pulses", type=int, default=2, help="pulses per condition of the harness protocol")
     parser.add_argument("--workdir", type=Path, help="keep the study tree and logs here (a new folder)")
@@ -937,6 +993,7 @@ def run(args: argparse.Namespace) -> int:
         mode=args.mode,
         per_session=args.per_session,
         n_pulses=args.pulses,
+        device=args.device,
     )
     report = run_harness(cfg, log=lambda s: print(s, flush=True))
     print(report.summary())

@@ -25,6 +25,7 @@ LAYER = {
     "experiment.errors": 0,
     "experiment.exports": 0,
     "experiment.resources": 0,
+    "experiment.shm": 0,
     "experiment.protocol.instruments": 0,
     "experiment.protocol.constraints": 0,
     "experiment.protocol.yamlpos": 0,

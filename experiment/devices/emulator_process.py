@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from experiment.devices.firmware import FaultInjector
+from experiment.shm import block_name
 
 GROUP = "239.74.163.2"  # python-can's default IPv4 group (inside a private namespace nothing else is on it)
 PORT = 43113
@@ -199,7 +200,7 @@ class EmulatorProcess:
             raise RuntimeError("emulator process already started")
         ctx = mp.get_context("spawn")
         self.faults = FaultInjector(shared=True)
-        self._shm = shared_memory.SharedMemory(create=True, size=8 * len(_STATUS))
+        self._shm = shared_memory.SharedMemory(name=block_name(), create=True, size=8 * len(_STATUS))
         self._status = np.ndarray((len(_STATUS),), dtype=np.int64, buffer=self._shm.buf)
         self._status[:] = 0
         self._status[_IDX["state"]] = 0
@@ -239,6 +240,15 @@ class EmulatorProcess:
     def set_human(self, human: Any) -> None:
         """Attach a (picklable) simulated human to the emulated handle from the next period on."""
         self._request("human", human)
+
+    @property
+    def block_names(self) -> tuple[str, ...]:
+        """The shared-memory blocks this emulator created (status, fault switches), named ``phri_<pid>_*`` by
+        :mod:`experiment.shm` so a later start releases them if their creator died (empty once stopped)."""
+        names = [] if self._shm is None else [self._shm.name]
+        if self.faults is not None and self.faults.block_name is not None:
+            names.append(self.faults.block_name)
+        return tuple(names)
 
     def stop(self, timeout: float = 5.0) -> None:
         """End the process (it stops the device thread and closes its bus) and release the shared blocks."""

@@ -48,6 +48,7 @@ import numpy as np
 from experiment.devices import can_config as cc
 from experiment.devices.base import Human, Sample
 from experiment.devices.sim import HandleSim
+from experiment.shm import block_name
 
 Mode = Literal["realtime", "lockstep"]
 _PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
@@ -76,7 +77,9 @@ class FaultInjector:
         self._owner = False
         if shared or name is not None:
             self._owner = name is None
-            self._shm = shared_memory.SharedMemory(name=name, create=self._owner, size=8 * _N_SLOTS)
+            self._shm = shared_memory.SharedMemory(
+                name=block_name() if self._owner else name, create=self._owner, size=8 * _N_SLOTS
+            )
             self._a = np.ndarray((_N_SLOTS,), dtype=np.int64, buffer=self._shm.buf)
         else:
             self._a = np.zeros(_N_SLOTS, dtype=np.int64)
@@ -90,6 +93,11 @@ class FaultInjector:
 
     def __setstate__(self, st: dict[str, object]) -> None:
         self.__init__(name=str(st["name"]))
+
+    @property
+    def block_name(self) -> str | None:
+        """Name of the shared block (``phri_<creator pid>_*``, :mod:`experiment.shm`), None for a local injector."""
+        return None if self._shm is None else self._shm.name
 
     def close(self) -> None:
         """Release the shared block (the creator also unlinks it); a local injector has nothing to release."""

@@ -29,7 +29,7 @@ still there, and the process exits. SIGKILL is covered by the device firmware's 
 The latest state is published in the :class:`~experiment.rt.shared_state.SharedState` block the parent created
 (its name is passed in :class:`RTConfig`); between conditions a heartbeat is published every 10 ms. If the
 protocol process is gone when the RT process exits, the RT process unlinks that block (the survivor releases it);
-when both are gone, the next start does (:func:`experiment.rt.shared_state.release_stale`).
+when both are gone, the next start does (:func:`experiment.shm.release_stale`).
 
 The protocol process notices the RT process's death from the pipe: :meth:`RTProcess.messages` records end-of-file
 in :attr:`RTProcess.lost` and :meth:`RTProcess.death` says why (with the exit code); ``RTExecutor`` polls it every

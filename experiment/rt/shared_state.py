@@ -7,20 +7,18 @@ The writer never waits for a reader, so no reader can delay a tick.
 Blocks are named ``phri_<creator pid>_<random>`` (``/dev/shm/phri_*`` on Linux). The creator (the protocol process)
 unlinks its block when it closes; the RT process unlinks it when it outlives its creator
 (:meth:`SharedState.unlink`); and every new creator first removes the blocks whose creator is gone
-(:func:`release_stale`), which covers a SIGKILL of the whole process group (nobody left to clean up).
+(:func:`experiment.shm.release_stale`), which covers a SIGKILL of the whole process group (nobody left to clean up).
 """
 
 from __future__ import annotations
 
-import os
-import secrets
 from multiprocessing import shared_memory
-from pathlib import Path
 
 import numpy as np
 
-PREFIX = "phri_"
-SHM_DIR = Path("/dev/shm")
+from experiment.shm import PREFIX, SHM_DIR, block_name, creator_pid, pid_alive, release_stale
+
+__all__ = ["FIELDS", "INDEX", "PREFIX", "SHM_DIR", "SharedState", "creator_pid", "pid_alive", "release_stale"]
 
 FIELDS: tuple[str, ...] = (
     "seq",  # seqlock counter
@@ -57,7 +55,7 @@ class SharedState:
         size = len(FIELDS) * 8
         if create and name is None:
             release_stale()
-            name = f"{PREFIX}{os.getpid()}_{secrets.token_hex(4)}"
+            name = block_name()
         self.shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
         self.owner = create
         self.a = np.ndarray((len(FIELDS),), dtype=np.float64, buffer=self.shm.buf)
@@ -103,39 +101,3 @@ class SharedState:
             self.shm.unlink()
         except FileNotFoundError:
             pass
-
-
-def creator_pid(name: str) -> int | None:
-    """The pid encoded in a block name ``phri_<pid>_<random>`` (None for any other name)."""
-    parts = name.split("_")
-    if len(parts) != 3 or parts[0] + "_" != PREFIX or not parts[1].isdigit():
-        return None
-    return int(parts[1])
-
-
-def pid_alive(pid: int) -> bool:
-    """True while ``pid`` runs (a zombie counts as gone)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
-
-
-def release_stale(shm_dir: Path = SHM_DIR) -> list[str]:
-    """Unlink every ``phri_*`` block whose creator process is gone; returns the names removed."""
-    removed = []
-    try:
-        names = [p.name for p in shm_dir.iterdir() if p.name.startswith(PREFIX)]
-    except OSError:
-        return removed
-    for name in names:
-        pid = creator_pid(name)
-        if pid is None or pid_alive(pid):
-            continue
-        try:
-            (shm_dir / name).unlink()
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
