@@ -62,15 +62,25 @@ def record_sequence(ticks: int, seed: int = 0) -> np.ndarray:
     return seq
 
 
-def time_backend(P: GPCParams, seq: np.ndarray) -> dict[str, float]:
+def time_backend(P: GPCParams, seq: np.ndarray, pace_s: float = 0.0) -> dict[str, float]:
+    """Time both axes' solve per row of ``seq``: back to back (hot caches, the default), or with ``pace_s`` > 0
+    one row per ``pace_s`` (s) on the loop's clock, sleeping in between as the loop does between its MPC ticks."""
     ctrl = [AxisGPC(P) for _ in range(2)]
     n = seq.shape[0]
     per_tick = np.zeros(n)
     iters = np.zeros(n)
     du = np.zeros((n, 2))
+    clock = None
+    if pace_s > 0:
+        from experiment.rt.clock import RealClock
+
+        clock = RealClock(pace_s)
+        clock.start()
     gc.disable()
     try:
         for k in range(n):
+            if clock is not None:
+                clock.wait()
             t0 = time.perf_counter_ns()
             for i in range(2):
                 row = seq[k, i]

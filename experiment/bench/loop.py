@@ -16,10 +16,12 @@ in **virtual time** with the ``sim`` backend: ticks per second of wall time / 10
 Lateness is measured at the start of each tick against its absolute deadline; a stalled period that is skipped
 counts as a late tick (the fractions are over deadlines). Then the per-stage cost of the full run's ticks
 (:data:`experiment.rt.loop.STAGES`), the tick body (busy) p99, and ``phri bench controller``'s daqp measurement
-repeated in this run (:func:`controller_p99`) so the loop's MPC solve p99 is compared on the same machine state.
+repeated in this run (:func:`controller_p99`) so the loop's MPC solve p99 is compared on the same machine state:
+back to back (hot caches, the target's reference) and paced at the loop's MPC period with sleeps in between (what
+a solve costs here after 10 ms of other work; the loop/paced ratio is what the loop itself adds).
 Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute; busy p99 <= 300 us; loop solve p99
 <= 1.5 x the bench's; ``virtual_time_factor`` >= 20. ``--json`` adds ``busy_p99_us``, ``stages`` (name ->
-p50_us/p99_us/mean_us) and ``solve_p99_us_bench`` to the keys of :data:`KEYS`.
+p50_us/p99_us/mean_us), ``solve_p99_us_bench`` and ``solve_p99_us_bench_paced`` to the keys of :data:`KEYS`.
 """
 
 from __future__ import annotations
@@ -82,15 +84,16 @@ def virtual_time_factor(seconds: float) -> dict[str, float]:
     return {"ticks": ticks, "wall_s": wall, "factor": ticks / wall / 1000.0}
 
 
-def controller_p99(ticks: int = 3000) -> dict[str, float]:
+def controller_p99(ticks: int = 3000, pace_s: float = 0.0) -> dict[str, float]:
     """``phri bench controller``'s daqp measurement (both axes per tick, recorded closed-loop inputs), here, under
-    the loop's settings for the calling thread (:func:`experiment.rt.realtime.rt_section`)."""
+    the loop's settings for the calling thread (:func:`experiment.rt.realtime.rt_section`); ``pace_s`` > 0: one
+    solve per ``pace_s`` (s), sleeping in between, as the loop solves (its MPC period)."""
     from experiment.bench.controller import bench_params, record_sequence, time_backend
     from experiment.rt.realtime import rt_section
 
     seq = record_sequence(ticks)
     with rt_section():
-        r = time_backend(bench_params(), seq)
+        r = time_backend(bench_params(), seq, pace_s=pace_s)
     return {"p50_us": r["p50_us"], "p99_us": r["p99_us"], "ticks": ticks}
 
 
@@ -185,6 +188,8 @@ def main(args: argparse.Namespace) -> int:
     vt_seconds = args.virtual_seconds if args.virtual_seconds is not None else min(10.0, max(2.0, seconds))
     vt = virtual_time_factor(vt_seconds)
     bench_ctrl = controller_p99()
+    mpc_period_s = round(full["ticks"] / max(full["solves"], 1)) * full["period_s"]  # the full run's MPC cadence
+    paced_ctrl = controller_p99(ticks=500, pace_s=mpc_period_s)
     print()
     print(
         f"{'run':<9} {'ticks':>7} {'skip':>6} {'>0.5ms%':>8} {'tick>0.5':>8} {'>1ms%':>8} {'late99':>8} {'latemax':>8} "
@@ -224,6 +229,13 @@ def main(args: argparse.Namespace) -> int:
         f"{bench_ctrl['p99_us']:.0f} us (same settings, {bench_ctrl['ticks']} ticks): {solve_ratio:.2f}x "
         f"(target <= 1.5x: {'met' if solve_ratio <= 1.5 else 'NOT met'})"
     )
+    paced_ratio = full["solve_p99_us"] / paced_ctrl["p99_us"] if paced_ctrl["p99_us"] > 0 else math.inf
+    print(
+        f"  the same solves outside the loop, one per {mpc_period_s * 1e3:.0f} ms sleeping in between (as the loop "
+        f"solves): p99 {paced_ctrl['p99_us']:.0f} us; loop/paced {paced_ratio:.2f}x (what the loop itself adds; "
+        f"paced/back-to-back {paced_ctrl['p99_us'] / max(bench_ctrl['p99_us'], 1e-9):.2f}x: the machine's cold-cache "
+        "cost)"
+    )
     print(
         f"virtual time (sim backend): {vt['ticks']} ticks in {vt['wall_s']:.2f} s = {vt['factor']:.1f}x real time "
         f"(target >= 20x: {'met' if vt['factor'] >= 20 else 'NOT met'})"
@@ -237,6 +249,7 @@ def main(args: argparse.Namespace) -> int:
         out["busy_p99_us"] = full["busy_p99_us"]
         out["stages"] = full["stages"]
         out["solve_p99_us_bench"] = bench_ctrl["p99_us"]
+        out["solve_p99_us_bench_paced"] = paced_ctrl["p99_us"]
         out["backend"] = backend
         out["seconds"] = seconds
         out["realtime"] = rt.info["realtime"]
