@@ -1,0 +1,1 @@
+"""Corrupted session trees built at test time (make_sessions.py)."""

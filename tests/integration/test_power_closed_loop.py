@@ -1,0 +1,83 @@
+"""Fast-path power against full closed-loop pilots on a small grid.
+
+Eight participants run the whole closed loop (`phri pilot`, seed 7). The fast path gives the same eight (same
+response parameters, same response noise: the streams derive from (seed, participant, condition)) experiences
+resampled from a cache of eight *other* closed-loop participants, which is what `phri power` does for every
+simulated participant. Every subset of n of them (n = 4, 5, 6) is a study; the power of each measure and contrast
+from the pilots' ratings and from the fast path's must agree on average within a bound: the only difference is
+whose closed loop each participant's experience came from. (Single cells are not bounded: with 8 participants the
+subsets of a size overlap so much that one participant's experience can flip a weak contrast in all of them; a
+run at n = 5, 6, 7 gave a mean |difference| of 0.034 with one such cell, comfort (c)-(d) at n = 7, 1.0 vs 0.0.)
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.load import load_sessions
+from analysis.power import pair_labels, study_stats
+from analysis.scoring import add_scores, measure_names
+from experiment.cli import main
+from experiment.humans import fastpath as fp
+from experiment.protocol.cmd_pilot import participant_ids
+
+ROOT = Path(__file__).resolve().parents[2]
+M = 8
+NS = (4, 5, 6)
+ALPHA = 0.05
+MEAN_BOUND = 0.08  # largest allowed mean over all measure x contrast x n cells of |power(pilot) - power(fast)|
+
+
+def tiny_exp2(tmp: Path) -> Path:
+    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
+    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 6.0", "timeout_s: 1.0")
+    p = tmp / "exp2_tiny.yaml"
+    p.write_text(text)
+    return p
+
+
+def powers(ratings: pd.DataFrame, study) -> dict[tuple[str, str, int], float]:
+    scored = add_scores(ratings, study.instruments)
+    cids = study.condition_ids
+    out = {}
+    for m in measure_names(study.instruments):
+        wide = scored.pivot(index="participant", columns="condition", values=m).reindex(columns=cids)
+        Y = wide.to_numpy(dtype=float)
+        for n in NS:
+            subsets = np.array(list(combinations(range(len(Y)), n)))
+            r = study_stats(Y[subsets])
+            for j, lab in enumerate(pair_labels(cids)):
+                out[(m, lab, n)] = float(np.mean(r["p_pairs"][:, j] < ALPHA))
+            out[(m, "omnibus", n)] = float(np.mean(r["p"] < ALPHA))
+    return out
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
+    tmp = tmp_path_factory.mktemp("closed_loop_power")
+    proto = tiny_exp2(tmp)
+    data = tmp / "pilot"
+    assert main(["pilot", str(proto), "--participants", str(M), "--seed", "7", "--data", str(data), "--jobs", "2"]) == 0
+    study = load_sessions(data, include_pilot=True)
+    ids = participant_ids(M)
+    cache = fp.build_cache(proto, n=M, folder=tmp / "cache")  # other participants (the cache's own seed)
+    assert cache.seed != 7 and len(cache.usable) >= M - 1
+    fast = fp.simulate_ratings(cache, "paper", 7, ids)
+    assert list(fast["participant"].unique()) == ids
+    return powers(study.ratings, study), powers(fast, study)
+
+
+def test_fast_path_power_is_close_to_closed_loop_power(both: tuple[dict, dict]) -> None:
+    pilot, fast = both
+    assert pilot.keys() == fast.keys() and len(pilot) == 5 * 7 * len(NS)
+    diff = np.array([abs(pilot[k] - fast[k]) for k in pilot])
+    worst = max(pilot, key=lambda k: abs(pilot[k] - fast[k]))
+    print(f"mean |diff| {diff.mean():.3f}, max {diff.max():.3f} at {worst}: {pilot[worst]:.2f} vs {fast[worst]:.2f}")
+    assert diff.mean() <= MEAN_BOUND
+    # not trivially equal at zero power: the strong contrast is detected in both
+    assert pilot[("comfort", "a-d", 6)] > 0.5 and fast[("comfort", "a-d", 6)] > 0.5
