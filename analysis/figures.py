@@ -31,7 +31,7 @@ def _save(fig: plt.Figure, stem: Path) -> list[Path]:
     return paths
 
 
-def _cond_ticks(conditions: list[dict]) -> list[str]:
+def cond_ticks(conditions: list[dict]) -> list[str]:
     out = []
     for c in conditions:
         force = c.get("force_N", c.get("peak_N"))
@@ -75,7 +75,7 @@ def fig9(
     if "perceived_safety" in set(descriptives["measure"]):
         d = series("perceived_safety")
         left.errorbar(x, d["mean"], yerr=d["sem"], ls="--", color="k", capsize=3, label=labels["perceived_safety"])
-    left.set(xticks=x, xticklabels=_cond_ticks(conditions), ylim=(1, 5), ylabel="rating (1..5)")
+    left.set(xticks=x, xticklabels=cond_ticks(conditions), ylim=(1, 5), ylabel="rating (1..5)")
     gs = descriptives[descriptives["measure"].isin([*GODSPEED_ITEMS, "perceived_safety"])]
     left.set_title(f"Godspeed V ({_n_text(gs)})", fontsize=10)
     left.legend(fontsize=7, loc="lower left")
@@ -84,7 +84,7 @@ def fig9(
         right.bar(x, d["mean"], yerr=d["sem"], capsize=4, color="0.6")
         right.set_title(f"Comfort ({_n_text(d)})", fontsize=10)
     right.axhline(0, color="k", lw=0.8)
-    right.set(xticks=x, xticklabels=_cond_ticks(conditions), ylim=(-100, 100), ylabel="comfort (-100..100)")
+    right.set(xticks=x, xticklabels=cond_ticks(conditions), ylim=(-100, 100), ylabel="comfort (-100..100)")
     fig.tight_layout()
     _caption(fig, "Means; error bars: +-1 standard error of the mean over the participants complete for each "
              "measure (n in each panel's title).", pilot)  # fmt: skip

@@ -15,6 +15,7 @@ from scipy import stats
 
 from analysis.exp2 import analyze_study
 from analysis.load import read_ratings_csv
+from analysis.power import holm as holm_adjust
 from analysis.tables import format_F, format_p
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,19 +90,11 @@ def printed_table() -> pd.DataFrame:
             F, label = PRINTED[c][m_i]
             p_raw.append(float(stats.f.sf(F, 1, n - 1)))
             rows.append({"measure": m, "contrast": c, "header_df": f"F({df1},{df2})", "n": n, "F": F, "label": label})
-        holm = _holm(np.array(p_raw))
+        holm = holm_adjust(np.array(p_raw))
         for r, p, ph in zip(rows[-6:], p_raw, holm, strict=True):
             pb = min(1.0, 6 * p)
             r.update(p=p, p_holm=ph, p_bonf=pb, label_from_p=format_p(p), label_holm=format_p(ph))
     return pd.DataFrame(rows)
-
-
-def _holm(p: np.ndarray) -> np.ndarray:
-    order = np.argsort(p)
-    adj = np.minimum(1.0, np.maximum.accumulate((len(p) - np.arange(len(p))) * p[order]))
-    out = np.empty_like(adj)
-    out[order] = adj
-    return out
 
 
 def notes() -> str:

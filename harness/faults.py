@@ -325,29 +325,23 @@ ROWS: tuple[Row, ...] = (
         "range reject -> lost count",
         20,
     ),
-    Row(
-        "stuck-all",
-        "stuck sensor (all channels frozen)",
-        "loop",
-        "lockstep",
-        _stuck("all"),
-        "STUCK_SENSOR",
-        "unchanged for 200 ticks",
-        "stuck monitor (200)",
-        201,
-        fresh_ticks=True,
-    ),
-    Row(
-        "stuck-force",
-        "stuck F/T sensor (force frozen, encoder live)",
-        "loop",
-        "lockstep",
-        _stuck("force"),
-        "STUCK_SENSOR",
-        "unchanged for 200 ticks",
-        "stuck monitor (200)",
-        201,
-        fresh_ticks=True,
+    *(
+        Row(
+            f"stuck-{which}",
+            f"stuck {what}",
+            "loop",
+            "lockstep",
+            _stuck(which),
+            "STUCK_SENSOR",
+            "unchanged for 200 ticks",
+            "stuck monitor (200)",
+            201,
+            fresh_ticks=True,
+        )
+        for which, what in (
+            ("all", "sensor (all channels frozen)"),
+            ("force", "F/T sensor (force frozen, encoder live)"),
+        )
     ),
     Row(
         "heartbeat",
@@ -727,7 +721,7 @@ def _first_zero_run(x: np.ndarray) -> int | None:
     return i if i < x.size else None
 
 
-def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result:
+def run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result:
     from experiment.rt.clock import RealClock, VirtualClock
     from experiment.rt.loop import run
     from experiment.rt.recorder import COL, Recorder
@@ -799,7 +793,7 @@ def _run_loop_row(row: Row, seed: int, end: bool, section: Any = None) -> Result
                 res.notes.append(f"after the reset: {later[:1] or Fault(int(post[post_faults][0, COL['fault']])).name}")
             elif not res.after_ok:
                 res.notes.append(f"after the reset: {post.shape[0]} ticks, not pushing")
-        res.ok = _verdict(row, res)
+        res.ok = verdict(row, res)
         return res
     finally:
         _teardown(ctx)
@@ -842,7 +836,7 @@ def _analyse(row: Row, res: Result, drv: _Driver, a: np.ndarray, log: np.ndarray
         res.cause = f"(first event: {events[0][2]})"
 
 
-def _verdict(row: Row, res: Result) -> bool:
+def verdict(row: Row, res: Result) -> bool:
     """PASS rules: the expected fault within its policy bound, zero command in the detecting tick (at most one
     tick later), zero applied force within one period of it (or within the watchdog period of the injection where
     the device cannot hear the host), the cause recorded, and the session continuing or ending as configured."""
@@ -1272,7 +1266,7 @@ def run_matrix(
                     ns = private_netns() if realtime else contextlib.nullcontext(None)
                     rt = rt_section() if realtime else contextlib.nullcontext(None)
                     with ns, rt as section:
-                        res = _run_loop_row(row, seed + attempt, end, section)
+                        res = run_loop_row(row, seed + attempt, end, section)
                     res.fifo = bool(section is not None and section.fifo)
                 elif row.kind == "display":
                     res = _run_display_row(row, seed + attempt, end)

@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from experiment.protocol.instruments import instrument_doc, load_instrument
 from experiment.rt.recorder import COL, TRACE_COLUMNS
@@ -15,12 +14,8 @@ from experiment.storage.bids import write_run
 from experiment.storage.layout import trace_name
 from experiment.storage.session import StudyTree
 from experiment.storage.timeseries import TimeseriesWriter
+from tests.paths import FIXTURE_CSV
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-FIXTURE_CSV = SHARED / "data" / "exp2_synth_seed101.csv"
-EXPECTED_MD = SHARED / "data" / "exp2_synth_seed101_expected.md"
-# a user's clone has no ../shared: the tests built on the shared ratings fixture skip, named, instead of aborting
-needs_shared = pytest.mark.skipif(not FIXTURE_CSV.exists(), reason=f"{FIXTURE_CSV} absent (../shared beside the clone)")
 EXP2_CONDITIONS = [{"id": c, "force_N": f} for c, f in (("a", 6.25), ("b", 12.5), ("c", 25.0), ("d", 250.0))]
 EXP1_CONDITIONS = [{"id": c, "peak_N": f} for c, f in (("1", 4.0), ("2", 8.0), ("3", 12.0))]
 

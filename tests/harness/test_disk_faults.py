@@ -19,8 +19,7 @@ import pytest
 from experiment.storage.session import EVENT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import HarnessConfig, child_env, phri_run_argv, write_inputs
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
 
 
 def _mount(target: Path, size: str) -> None:

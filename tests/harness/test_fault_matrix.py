@@ -115,12 +115,12 @@ def test_frames_lost_during_a_stuck_sensor_are_counted_not_hidden():
 
     base = next(r for r in faults.ROWS if r.key == "stuck-force")
     row = dataclasses.replace(base, inject=stuck_and_drop)
-    r = faults._run_loop_row(row, seed=3, end=True)
+    r = faults.run_loop_row(row, seed=3, end=True)
     assert r.ok and r.got == "STUCK_SENSOR", format_matrix([r])
     assert r.stale_ticks == 3 and r.detect_ticks == 204, r
     assert "3 tick(s) without a fresh frame" in " ".join(r.notes)
     strict = dataclasses.replace(row, fresh_ticks=False)  # without the allowance the same run is late
-    assert not faults._verdict(strict, dataclasses.replace(r, notes=[]))
+    assert not faults.verdict(strict, dataclasses.replace(r, notes=[]))
 
 
 def test_unknown_row_is_a_user_error():

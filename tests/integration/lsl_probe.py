@@ -16,8 +16,7 @@ from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw, task_params
 from experiment.rt.lsl import MARKER_STREAM, STATE_STREAM
 from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
 
 
 class SteadyPush:

@@ -14,7 +14,8 @@ from analysis.load import load_sessions, read_ratings_csv
 from experiment.cli import main
 from experiment.errors import UserError
 from experiment.storage.session import EVENT_COLUMNS
-from tests.study_trees import FIXTURE_CSV, exp2_tree_from_csv, needs_shared
+from tests.paths import FIXTURE_CSV, needs_shared
+from tests.study_trees import exp2_tree_from_csv
 
 pytestmark = needs_shared
 

@@ -15,7 +15,7 @@ import pytest
 
 from analysis.exp2 import analyze_study
 from analysis.load import read_ratings_csv
-from tests.study_trees import FIXTURE_CSV, needs_shared
+from tests.paths import FIXTURE_CSV, needs_shared
 
 pytestmark = [needs_shared, pytest.mark.skipif(shutil.which("Rscript") is None, reason="Rscript not installed")]
 

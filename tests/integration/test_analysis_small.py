@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis.figures import _cond_ticks  # noqa: PLC2701 - the tick text is the thing under test
+from analysis.figures import cond_ticks
 from analysis.load import load_sessions
 from analysis.methods import methods_paragraph
 from experiment.cli import main
@@ -103,7 +103,7 @@ def test_methods_paragraph_counts_what_was_given(tmp_path) -> None:
 
 
 def test_figures_round_ticks_state_n_and_embed_type42_fonts(tmp_path) -> None:
-    assert _cond_ticks([{"id": "a", "force_N": 2.60116}, {"id": "d", "force_N": 250}]) == ["(a)\n2.6 N", "(d)\n250 N"]
+    assert cond_ticks([{"id": "a", "force_N": 2.60116}, {"id": "d", "force_N": 250}]) == ["(a)\n2.6 N", "(d)\n250 N"]
     tree = _tree(tmp_path / "pilot", 4, pilot=True)
     assert main(["analyze", str(tree), "--include-pilot", "--out", str(tmp_path / "o")]) == 0
     pdf = (tmp_path / "o" / "fig9.pdf").read_bytes()

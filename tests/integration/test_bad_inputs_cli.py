@@ -23,10 +23,10 @@ import pytest
 
 from experiment.cli import main
 from tests.bad_inputs.sessions import make_sessions
+from tests.paths import BAD_INPUTS, ROOT
 
-HERE = Path(__file__).resolve().parent
-CORPUS = HERE.parent / "bad_inputs"
-REPO = HERE.parents[1]
+CORPUS = BAD_INPUTS
+REPO = ROOT
 
 PROTOCOLS = sorted(f for f in CORPUS.glob("*.yaml") if f.read_text(encoding="utf-8").startswith("# REJECT"))
 SCENARIOS = sorted((CORPUS / "scenarios").glob("*.yaml"))

@@ -20,8 +20,9 @@ from analysis.load import load_sessions
 from experiment.storage.bids import read_motion
 from experiment.storage.layout import Layout
 from experiment.storage.timeseries import read_timeseries
+from tests.paths import ROOT
+from tests.phri_cli import phri, short_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
 VALIDATOR = shutil.which("bids-validator-deno") or (
     str(Path(sys.executable).with_name("bids-validator-deno"))
     if Path(sys.executable).with_name("bids-validator-deno").exists()
@@ -39,26 +40,19 @@ def validate(tree: Path) -> tuple[list[dict], list[dict]]:
     return [i for i in issues if i["severity"] == "error"], [i for i in issues if i["severity"] == "warning"]
 
 
-def phri(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
-    )
-
-
-def small_exp2(tmp: Path) -> Path:
-    """protocols/exp2.yaml with 2 targets and 1 s timeouts (a few seconds of simulated time per condition)."""
-    text = (ROOT / "protocols" / "exp2.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 10.0", "timeout_s: 1.0")
-    assert "n_targets: 2" in text and "timeout_s: 1.0" in text
-    p = tmp / "exp2_small.yaml"
-    p.write_text(text)
-    return p
-
-
 @pytest.fixture(scope="module")
 def pilot_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("bids")
-    r = phri("pilot", str(small_exp2(tmp)), "--participants", "3", "--seed", "4", "--data", str(tmp / "pilot"))
+    r = phri(
+        "pilot",
+        str(short_protocol(tmp, "exp2.yaml", name="exp2_small.yaml")),
+        "--participants",
+        "3",
+        "--seed",
+        "4",
+        "--data",
+        str(tmp / "pilot"),
+    )
     assert r.returncode == 0, r.stderr
     return tmp / "pilot"
 

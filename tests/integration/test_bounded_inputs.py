@@ -14,8 +14,8 @@ from experiment.errors import UserError
 from experiment.protocol.cmd_replay import parse_sets
 from experiment.protocol.loader import parse_protocol
 from experiment.protocol.yamlpos import read_yaml, yaml12_scalar
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 EXP2 = (ROOT / "protocols" / "exp2.yaml").read_text()
 
 

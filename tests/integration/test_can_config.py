@@ -13,8 +13,8 @@ import pytest
 from experiment.devices.can_device import resolve_bus_config
 from experiment.errors import UserError
 from experiment.protocol.schema import CanSettings
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 CAN_ENV = ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG")
 
 EXP1 = """\

@@ -18,8 +18,8 @@ from experiment.devices.base import DeviceSpec
 from experiment.protocol.loader import parse_protocol
 from experiment.rt.supervisor import Fault, Supervisor, SupervisorConfig
 from experiment.storage.timeseries import read_timeseries
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 EXP2 = (ROOT / "protocols" / "exp2.yaml").read_text()
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -15,24 +14,13 @@ from analysis.power_sim import simulate_study
 from experiment.cli import main
 from experiment.errors import UserError
 from experiment.humans import fastpath as fp
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def small_exp2(tmp: Path) -> Path:
-    """exp2_pilot.yaml with 3 targets and a 2 s timeout: the same loop, a few seconds of CPU per participant."""
-    text = (REPO / "protocols" / "exp2_pilot.yaml").read_text(encoding="utf-8")
-    text = re.sub(r"n_targets: 8", "n_targets: 3", text)
-    text = re.sub(r"timeout_s: 6\.0[^\n]*", "timeout_s: 2.0", text)
-    path = tmp / "exp2_small.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
+from tests.phri_cli import short_protocol
 
 
 @pytest.fixture(scope="module")
 def pilot_and_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, fp.SummaryCache, Path]:
     tmp = tmp_path_factory.mktemp("fastpath")
-    proto = small_exp2(tmp)
+    proto = short_protocol(tmp, n_targets=3, timeout_s=2.0, name="exp2_small.yaml")
     data = tmp / "pilot"
     assert main(["pilot", str(proto), "--participants", "2", "--seed", "7", "--data", str(data)]) == 0
     cache = fp.build_cache(proto, n=2, seed=7, folder=tmp / "cache")

@@ -19,8 +19,8 @@ import yaml
 from experiment.cli import main
 from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol, parse_protocol
+from tests.paths import ROOT as REPO
 
-REPO = Path(__file__).resolve().parents[2]
 CODE = sorted(
     p
     for top in ("experiment", "analysis", "tests", "scripts", "tools")

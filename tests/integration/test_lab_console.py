@@ -26,8 +26,8 @@ from experiment.protocol.runner import participant_kind
 from experiment.protocol.runsheet import brief, build_runsheet, format_runsheet
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, Session, StudyTree, read_tsv
 from experiment.ui.lab_config import load_lab_config, resolve_display
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 EXP1 = load_protocol(ROOT / "protocols" / "exp1.yaml")
 EXP2 = load_protocol(ROOT / "protocols" / "exp2.yaml")
 

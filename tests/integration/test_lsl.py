@@ -10,15 +10,13 @@ import os
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from experiment.rt.recorder import COL, COLUMN_NAMES
 from experiment.storage.timeseries import read_timeseries
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
 
 
 def _unshare_ok() -> str | None:

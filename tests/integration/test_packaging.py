@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
+
 SKIP = {".git", ".venv", "build", "data", "out", "tests", "__pycache__", ".pytest_cache", ".ruff_cache"}
 
 

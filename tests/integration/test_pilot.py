@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,25 +14,14 @@ from experiment.errors import UserError
 from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.phri_cli import phri, short_protocol
 
 
 def small_exp2(tmp: Path, pilot: bool) -> Path:
     """protocols/exp2.yaml with 3 targets and 1.5 s timeouts (about 3-6 s of simulated time per condition)."""
-    text = (ROOT / "protocols" / "exp2.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 3").replace("timeout_s: 10.0", "timeout_s: 1.5")
-    text = text.replace("pilot: false", f"pilot: {'true' if pilot else 'false'}")
-    assert "n_targets: 3" in text and "timeout_s: 1.5" in text
-    p = tmp / ("exp2_small_pilot.yaml" if pilot else "exp2_small.yaml")
-    p.write_text(text)
+    p = short_protocol(tmp, "exp2.yaml", 3, 1.5, "exp2_small_pilot.yaml" if pilot else "exp2_small.yaml")
+    p.write_text(p.read_text().replace("pilot: false", f"pilot: {'true' if pilot else 'false'}"))
     return p
-
-
-def phri(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
-    )
 
 
 def _sims(stderr: str) -> list[str]:

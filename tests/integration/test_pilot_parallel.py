@@ -14,28 +14,17 @@ import pytest
 
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
+from tests.paths import ROOT
+from tests.phri_cli import phri, short_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
 PIDS = ("P01", "P02")
 TIMING_TRACE_COLUMNS = ("late", "solve_us")  # wall-clock measurements of the loop, not results
 TIMING_ATTEMPT_KEYS = ("started", "ended", "timing")
 
 
-def tiny_exp2(tmp: Path) -> Path:
-    """protocols/exp2_pilot.yaml with 2 targets and 1 s timeouts (a few simulated seconds per condition)."""
-    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 6.0", "timeout_s: 1.0")
-    assert "n_targets: 2" in text and "timeout_s: 1.0" in text
-    p = tmp / "exp2_tiny.yaml"
-    p.write_text(text)
-    return p
-
-
 def pilot(proto: Path, data: Path, *extra: str) -> subprocess.CompletedProcess:
     args = ["pilot", str(proto), "--participants", str(len(PIDS)), "--seed", "11", "--data", str(data), *extra]
-    r = subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=600
-    )
+    r = phri(*args)
     assert r.returncode == 0, r.stderr
     assert f"{len(PIDS)}/{len(PIDS)} pilot sessions completed" in r.stdout
     return r
@@ -46,7 +35,7 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from distributed import LocalCluster
 
     tmp = tmp_path_factory.mktemp("parallel")
-    proto = tiny_exp2(tmp)
+    proto = short_protocol(tmp, name="exp2_tiny.yaml")
     out = {name: tmp / name for name in ("serial", "jobs2", "scheduler")}
     pilot(proto, out["serial"])
     r = pilot(proto, out["jobs2"], "--jobs", "2")
@@ -142,7 +131,7 @@ def test_no_traces_keeps_ratings_events_and_summaries_only(trees: dict[str, Path
 
 
 def test_bad_jobs_is_one_line_exit_2(tmp_path: Path) -> None:
-    proto = tiny_exp2(tmp_path)
+    proto = short_protocol(tmp_path, name="exp2_tiny.yaml")
     r = subprocess.run(
         [sys.executable, "-m", "experiment", "pilot", str(proto), "--participants", "1", "--seed", "1"]
         + ["--data", str(tmp_path / "d"), "--jobs", "0"],

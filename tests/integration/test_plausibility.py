@@ -16,8 +16,8 @@ from experiment.protocol.constraints import write_constraints
 from experiment.protocol.loader import load_protocol, parse_protocol
 from experiment.protocol.replay import check_ranges
 from experiment.protocol.schema import controller_range_problems
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 EXP1 = (ROOT / "protocols" / "exp1.yaml").read_text()
 EXP2 = (ROOT / "protocols" / "exp2.yaml").read_text()
 

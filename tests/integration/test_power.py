@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +15,8 @@ from analysis.power import holm, needed_n, pair_labels, power_table, study_stats
 from analysis.power_sim import load_population, parse_n_grid, study_seed
 from analysis.rm_anova import planned_comparisons, rm_anova
 from experiment.errors import UserError
+from tests.phri_cli import phri, short_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
 CIDS = ["a", "b", "c", "d"]
 
 
@@ -149,24 +148,10 @@ def test_n_grid_population_file_and_study_seeds(tmp_path: Path) -> None:
     assert len(seeds) == 1000 and study_seed(1, 3) == study_seed(1, 3) != study_seed(2, 3)
 
 
-def tiny_exp2(tmp: Path) -> Path:
-    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 6.0", "timeout_s: 1.0")
-    p = tmp / "exp2_tiny.yaml"
-    p.write_text(text)
-    return p
-
-
-def phri(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=1800
-    )
-
-
 @pytest.fixture(scope="module")
 def power_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, subprocess.CompletedProcess]:
     tmp = tmp_path_factory.mktemp("power")
-    proto = tiny_exp2(tmp)
+    proto = short_protocol(tmp, name="exp2_tiny.yaml")
     common = ["--n", "6:10:2", "--sims", "60", "--cache-participants", "3", "--cache", str(tmp / "cache")]
     serial = phri("power", str(proto), *common, "--out", str(tmp / "serial"))
     assert serial.returncode == 0, serial.stderr

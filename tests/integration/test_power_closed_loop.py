@@ -13,7 +13,6 @@ run at n = 5, 6, 7 gave a mean |difference| of 0.034 with one such cell, comfort
 from __future__ import annotations
 
 from itertools import combinations
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -25,20 +24,12 @@ from analysis.scoring import add_scores, measure_names
 from experiment.cli import main
 from experiment.humans import fastpath as fp
 from experiment.protocol.cmd_pilot import participant_ids
+from tests.phri_cli import short_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
 M = 8
 NS = (4, 5, 6)
 ALPHA = 0.05
 MEAN_BOUND = 0.08  # largest allowed mean over all measure x contrast x n cells of |power(pilot) - power(fast)|
-
-
-def tiny_exp2(tmp: Path) -> Path:
-    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 6.0", "timeout_s: 1.0")
-    p = tmp / "exp2_tiny.yaml"
-    p.write_text(text)
-    return p
 
 
 def powers(ratings: pd.DataFrame, study) -> dict[tuple[str, str, int], float]:
@@ -60,7 +51,7 @@ def powers(ratings: pd.DataFrame, study) -> dict[tuple[str, str, int], float]:
 @pytest.fixture(scope="module")
 def both(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
     tmp = tmp_path_factory.mktemp("closed_loop_power")
-    proto = tiny_exp2(tmp)
+    proto = short_protocol(tmp, name="exp2_tiny.yaml")
     data = tmp / "pilot"
     assert main(["pilot", str(proto), "--participants", str(M), "--seed", "7", "--data", str(data), "--jobs", "2"]) == 0
     study = load_sessions(data, include_pilot=True)

@@ -11,8 +11,9 @@ import pytest
 
 from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol
+from tests.paths import BAD_INPUTS
 
-CORPUS = Path(__file__).resolve().parents[1] / "bad_inputs"
+CORPUS = BAD_INPUTS
 EXPECT = re.compile(r"^# expect: line=(\S+) field=(\S+)", re.M)
 FILES = sorted(f for f in CORPUS.glob("*.yaml") if f.read_text(encoding="utf-8").startswith("# REJECT"))
 

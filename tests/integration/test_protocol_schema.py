@@ -13,8 +13,8 @@ from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol, parse_protocol
 from experiment.protocol.schema import PulsesProtocol, TargetsProtocol
 from experiment.protocol.yamlpos import format_loc, line_of
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 PROTOCOLS = ROOT / "protocols"
 
 

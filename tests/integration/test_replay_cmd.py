@@ -4,31 +4,20 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from experiment.rt.recorder import COLUMN_NAMES
 from experiment.storage.timeseries import read_timeseries
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def phri(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=300
-    )
+from tests.phri_cli import phri, short_protocol
 
 
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One pilot participant of a small Exp 2 variant (3 targets, 1.5 s timeouts)."""
     tmp = tmp_path_factory.mktemp("replay")
-    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 3").replace("timeout_s: 6.0", "timeout_s: 1.5")
-    (tmp / "exp2.yaml").write_text(text)
+    short_protocol(tmp, n_targets=3, timeout_s=1.5, name="exp2.yaml")
     r = phri("pilot", str(tmp / "exp2.yaml"), "--participants", "1", "--seed", "5", "--data", str(tmp / "pilot"))
     assert r.returncode == 0, r.stderr
     return tmp / "pilot" / "sourcedata" / "sub-P01" / "ses-exp2"

@@ -4,28 +4,18 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def phri(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "experiment", *args], cwd=ROOT, capture_output=True, text=True, timeout=600
-    )
+from tests.phri_cli import phri, short_protocol
 
 
 @pytest.fixture(scope="module")
 def trace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The first condition's trace of one pilot participant of a tiny Exp 2 variant (2 targets, 1 s timeouts)."""
     tmp = tmp_path_factory.mktemp("grid")
-    text = (ROOT / "protocols" / "exp2_pilot.yaml").read_text()
-    text = text.replace("n_targets: 8", "n_targets: 2").replace("timeout_s: 6.0", "timeout_s: 1.0")
-    (tmp / "exp2.yaml").write_text(text)
+    short_protocol(tmp, name="exp2.yaml")
     r = phri("pilot", str(tmp / "exp2.yaml"), "--participants", "1", "--seed", "5", "--data", str(tmp / "pilot"))
     assert r.returncode == 0, r.stderr
     sdir = tmp / "pilot" / "sourcedata" / "sub-P01" / "ses-exp2"

@@ -23,8 +23,8 @@ from experiment.rt.supervisor import Fault
 from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 ENV = {
     **os.environ,
     "PHRI_RT_REALTIME": "0",

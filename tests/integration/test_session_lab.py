@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, read_tsv
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.skipif(
     any(shutil.which(t) is None for t in ("Xvfb", "xwd", "xdotool")),
     reason="needs Xvfb, xwd and xdotool (.ci/run installs them with apt)",

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from experiment.cli import main
 from experiment.control.simulate import load_scenario, simulate
+from tests.paths import PROTOCOLS
 
-SIMS = Path(__file__).resolve().parents[2] / "protocols" / "simulations"
+SIMS = PROTOCOLS / "simulations"
 
 
 def metrics_of(name: str) -> dict:

@@ -20,8 +20,8 @@ from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.storage.session import PARTICIPANT_COLUMNS, Session, StudyTree, read_tsv
 from experiment.storage.timeseries import write_json_atomic
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 P = load_protocol(ROOT / "protocols" / "exp2.yaml")
 
 

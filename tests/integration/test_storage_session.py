@@ -20,8 +20,9 @@ from experiment.protocol.ordering import draw
 from experiment.storage.ids import participant_number, validate_participant_id
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, Session, StudyTree, read_tsv
 from experiment.storage.timeseries import TimeseriesWriter, read_timeseries
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
+CHILD_ENV = {**os.environ, "PYTHONPATH": str(ROOT)}  # a child runs this checkout's code
 EXP2 = load_protocol(ROOT / "protocols" / "exp2.yaml")
 
 
@@ -162,7 +163,6 @@ def test_resume_after_a_real_kill(tmp_path: Path) -> None:
     """A child process records a condition and is SIGKILLed mid-run; the data up to then stay readable."""
     child = f"""
 import sys, time, numpy as np
-sys.path.insert(0, {str(ROOT)!r})
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
 from experiment.storage.session import Session, StudyTree
@@ -180,7 +180,7 @@ while True:
     if k == 50: print("ready", flush=True)
     time.sleep(0.001)
 """
-    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True, env=CHILD_ENV)
     assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
     time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
@@ -300,7 +300,6 @@ def _killed_start(root: Path) -> Path:
     are made, the folder is there): the state a power cut or kill -9 at that instant leaves."""
     code = f"""
 import os, signal, sys
-sys.path.insert(0, {str(ROOT / "tests")!r})
 from experiment.storage import session as S
 from experiment.protocol.loader import load_protocol
 from experiment.protocol.ordering import draw
@@ -308,7 +307,7 @@ P = load_protocol({str(ROOT / "protocols" / "exp2.yaml")!r})
 S.Session._save = lambda self: os.kill(os.getpid(), signal.SIGKILL)
 S.Session.create(S.StudyTree({str(root)!r}, pilot=False), "P03", "exp2", P.text, P.sha256, draw(P, "P03").to_dict())
 """
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=CHILD_ENV)
     assert r.returncode == -signal.SIGKILL, r.stderr
     return root / "sourcedata" / "sub-P03" / "ses-exp2"
 

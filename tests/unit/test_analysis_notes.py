@@ -10,6 +10,7 @@ import pytest
 from statsmodels.stats.multitest import multipletests
 
 from analysis import paper_notes
+from analysis.power import holm
 
 PAPER = paper_notes.SHARED / "paper" / "000_78bb6786ad9790d0.txt"
 
@@ -24,7 +25,7 @@ def test_notes_file_is_current() -> None:
 
 def test_holm_matches_statsmodels() -> None:
     p = np.array([0.01, 0.04, 0.03, 0.2, 0.0001, 0.049])
-    np.testing.assert_allclose(paper_notes._holm(p), multipletests(p, method="holm")[1], rtol=1e-12)
+    np.testing.assert_allclose(holm(p), multipletests(p, method="holm")[1], rtol=1e-12)
 
 
 @pytest.mark.skipif(not PAPER.exists(), reason="shared/paper not present")

@@ -18,7 +18,7 @@ from analysis.load import read_ratings_csv
 from analysis.rm_anova import planned_comparisons, rm_anova
 from analysis.tables import format_F, format_p
 from experiment.errors import UserError
-from tests.study_trees import EXPECTED_MD, FIXTURE_CSV, needs_shared
+from tests.paths import EXPECTED_MD, FIXTURE_CSV, needs_shared
 
 pytestmark = needs_shared
 

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
+
 PACKAGES = ("experiment", "analysis", "harness")
 
 # layer of each module prefix: a module may import only from its own layer or a lower one

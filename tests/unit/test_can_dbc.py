@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from experiment.devices import can_config as cc
+from tests.paths import ROOT
 
 _counter = itertools.count()
 
@@ -158,8 +159,7 @@ def test_bus_load_at_1kHz_fits_1Mbit() -> None:
 
 
 def test_doc_quotes_the_computed_tables() -> None:
-    from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "can-bus.md").read_text()
+    doc = (ROOT / "docs" / "can-bus.md").read_text()
     assert cc.format_bus_load() in doc
     assert cc.format_frames() in doc

@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from analysis.load import read_ratings_csv
 from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol, parse_protocol
+from tests.paths import ROOT as REPO
 
-REPO = Path(__file__).resolve().parents[2]
 PROTOCOLS = {p.name: p.read_text(encoding="utf-8") for p in sorted((REPO / "protocols").glob("*.yaml"))}
 RATINGS_HEADER = (
     "participant,condition,force_N,position,sequence,anxious_relaxed,agitated_calm,quiescent_surprised,comfort"

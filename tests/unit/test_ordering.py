@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import itertools
 from collections import Counter
-from pathlib import Path
 
 import pytest
 
 from experiment.protocol.loader import load_protocol, parse_protocol
 from experiment.protocol.ordering import draw, draw_order, latin_square_order, williams_square
 from experiment.protocol.schema import TargetsProtocol
-
-PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
+from tests.paths import PROTOCOLS
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 8])
