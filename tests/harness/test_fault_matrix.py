@@ -20,8 +20,8 @@ from experiment.control.chain import ChainConfig, ControlChain
 from experiment.devices.base import DeviceSpec, Sample, Status
 from experiment.devices.sim import SimDevice
 from experiment.errors import UserError
-from experiment.rt.loop import LoopCore
 from experiment.rt.recorder import COL, Recorder
+from experiment.rt.rig import Rig
 from experiment.rt.supervisor import Fault, Supervisor, SupervisorConfig
 from harness import faults
 from harness.faults import ROW_KEYS, WATCHDOG_PERIODS, format_matrix, run_matrix
@@ -155,7 +155,7 @@ def test_persistent_solver_failure_faults_despite_the_hold_ticks():
     dev = SimDevice(human=Spring(), seed=3)
     dev.open()
     chain = ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 1e9, "backend": "osqp"}}), dt=0.001)
-    core = LoopCore(dev, chain, Supervisor(dev.spec, SupervisorConfig(max_fallbacks=5)))
+    core = Rig(device=dev, chain=chain, supervisor=Supervisor(dev.spec, SupervisorConfig(max_fallbacks=5))).core
     rec = Recorder(None)
     core.start_condition(recorder=rec, limits={"force_N": 12.5})
     for k in range(200):

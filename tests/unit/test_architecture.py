@@ -1,4 +1,5 @@
-"""The import rules of docs/architecture.md, read from the source (AST), for experiment/, analysis/ and harness/:
+"""The import rules of docs/architecture.md, read from the source (AST), for experiment/, analysis/ and harness/
+(rules 1 and 2 also for tests/):
 
 1. nothing but ``experiment/rt/rig.py`` constructs a ``LoopCore`` (every condition runs through the Rig);
 2. no ``_private`` name is used outside the module that defines it (attribute access on another object, or a
@@ -6,7 +7,9 @@
 3. ``experiment`` imports ``analysis`` only in its CLI entry points (``cmd_*.py``, ``cli.py``, ``bench/``);
 4. the layers import downwards only (the table ``LAYER`` below; the protocol's contract modules -- instruments,
    constraints, yamlpos, schema -- count as the lowest layer, since the analysis reads the same files);
-5. the harness is not part of the shipped packages (pyproject) and the product never imports it.
+5. the harness is not part of the shipped packages (pyproject) and the product never imports it;
+6. the test layout (tests/conftest.py): a unit test starts no process, calls no ``phri`` command line and uses no
+   harness; a harness test uses the harness; no test edits ``sys.path``.
 """
 
 from __future__ import annotations
@@ -54,9 +57,9 @@ KNOWN_UPWARD = {
 }
 
 
-def modules() -> dict[str, tuple[Path, ast.Module]]:
+def modules(packages: tuple[str, ...] = PACKAGES) -> dict[str, tuple[Path, ast.Module]]:
     out = {}
-    for pkg in PACKAGES:
+    for pkg in packages:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             rel = path.relative_to(ROOT).with_suffix("")
             name = ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
@@ -65,6 +68,7 @@ def modules() -> dict[str, tuple[Path, ast.Module]]:
 
 
 MODULES = modules()
+WITH_TESTS = {**MODULES, **modules(("tests",))}  # rules 1 and 2 hold for the tests too
 
 
 def imports(name: str, tree: ast.Module) -> list[tuple[int, str, list[str]]]:
@@ -88,7 +92,7 @@ def layer(module: str) -> int | None:
 
 def test_only_the_rig_constructs_a_loop_core() -> None:
     found = []
-    for name, (path, tree) in MODULES.items():
+    for name, (path, tree) in WITH_TESTS.items():
         for node in ast.walk(tree):
             if isinstance(node, ast.Call):
                 f = node.func
@@ -115,7 +119,7 @@ def defined_private(tree: ast.Module) -> set[str]:
 
 def test_no_private_name_crosses_a_module_boundary() -> None:
     found = []
-    for name, (path, tree) in MODULES.items():
+    for name, (path, tree) in WITH_TESTS.items():
         own = defined_private(tree)
         for node in ast.walk(tree):
             attr = None
@@ -142,7 +146,7 @@ def test_no_private_name_crosses_a_module_boundary() -> None:
                     continue  # sys._getframe-like interpreter internals are not the project's names
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {attr}")
         for line, mod, names in imports(name, tree):
-            if mod.split(".")[0] in PACKAGES:
+            if mod.split(".")[0] in (*PACKAGES, "tests"):
                 found += [
                     f"{path.relative_to(ROOT)}:{line}: import {n}"
                     for n in names
@@ -207,3 +211,25 @@ def test_harness_is_not_shipped_and_not_imported_by_the_product() -> None:
         if mod.split(".")[0] == "harness"
     ]
     assert not found, found
+
+
+# what makes a test file an integration test (docs/architecture.md, tests/conftest.py): imports of these modules
+STARTS_PROCESSES = ("subprocess", "multiprocessing", "experiment.cli", "experiment.rt.process", "harness")
+
+
+def test_tests_sit_in_the_folder_their_imports_say() -> None:
+    found = []
+    for name, (path, tree) in modules(("tests",)).items():
+        used = {mod for _l, mod, _n in imports(name, tree)}
+        hits = sorted(m for m in used for p in STARTS_PROCESSES if m == p or m.startswith(p + "."))
+        if name.startswith("tests.unit.") and hits:
+            found.append(f"{path.relative_to(ROOT)}: a unit test importing {hits}")
+        if name.startswith("tests.harness.test_") and not any(m.split(".")[0] == "harness" for m in used):
+            found.append(f"{path.relative_to(ROOT)}: a harness test that does not use harness/")
+        if any(
+            isinstance(n, ast.Attribute) and n.attr == "path" and isinstance(n.value, ast.Name) and n.value.id == "sys"
+            for n in ast.walk(tree)
+        ):
+            found.append(f"{path.relative_to(ROOT)}: edits sys.path")
+    assert not found, "\n".join(found)
+    assert not list((ROOT / "tests").glob("test_*.py")), "a test file outside tests/unit, integration, harness"

@@ -267,8 +267,10 @@ def test_host_bus_errors_never_raise(channel: str) -> None:
             assert s.status == Status.ENABLED | Status.BUS_ERROR  # the failed enable's send, reported once
             s = _step(dev, fw)
             assert s.status == Status.ENABLED
-        assert bus.inner._is_shutdown is False  # a bus handed in is the caller's to close
+        bus.inner.recv(timeout=0)  # still open: a bus handed in is the caller's to close
         bus.shutdown()
+        with pytest.raises(can.CanOperationError):  # what a closed one does
+            bus.inner.recv(timeout=0)
 
 
 def test_read_never_blocks_longer_than_its_bound(channel: str) -> None:

@@ -393,7 +393,8 @@ def test_exp2_human_under_the_mpc_chain_and_responses_follow() -> None:
     """Closed loop with the real controller chain (MPC, admittance, position loop) in virtual time."""
     from experiment.control.chain import ControlChain
     from experiment.rt.clock import VirtualClock
-    from experiment.rt.loop import LoopCore
+    from experiment.rt.recorder import COL, Recorder
+    from experiment.rt.rig import Rig
 
     part = draw_participant(1, "P05")
     answers = {}
@@ -402,20 +403,20 @@ def test_exp2_human_under_the_mpc_chain_and_responses_follow() -> None:
         human = Exp2Human.from_participant(part, task, rng=participant_rng(1, "P05", "human"))
         dev = SimDevice(human=human, seed=1)
         dev.open()
-        core = LoopCore(dev, ControlChain())
-        core.start_condition(task, None, 0, {"force_N": limit, "velocity_mps": 0.6})
+        core = Rig(device=dev, chain=ControlChain()).core
+        rec = Recorder(None)
+        core.start_condition(task, rec, 0, {"force_N": limit, "velocity_mps": 0.6})
         clock = VirtualClock(DT)
         clock.start()
-        ps, fs, us, events = [], [], [], []
+        events = []
         while not task.done and clock.tick < 30000:
             clock.wait()
             core.tick(clock.t, clock.tick, 0.0)
-            ps.append(core._sample.p.copy())
-            fs.append(core._sample.f.copy())
-            us.append(core.chain.out.u_safe.copy())
             events += task.drain_events()
         core.end_condition()
-        s = summarize_exp2(np.array(ps), np.array(fs), events, np.array(us))
+        a = rec.array()  # the recorded measured position, force and u_safe of every tick
+        cols = [[COL[f"{q}x"], COL[f"{q}y"]] for q in ("p", "f", "us")]
+        s = summarize_exp2(a[:, cols[0]], a[:, cols[1]], events, a[:, cols[2]])
         if limit == 6.25:
             assert s["hits"] == 4 and s["resist_force_N"] == pytest.approx(6.25, rel=0.02)
         else:

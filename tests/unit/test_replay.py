@@ -11,8 +11,9 @@ from experiment.devices import open_device
 from experiment.devices.sim import SimDevice
 from experiment.errors import UserError
 from experiment.rt.clock import VirtualClock
-from experiment.rt.loop import LoopCore, run
+from experiment.rt.loop import run
 from experiment.rt.recorder import Recorder
+from experiment.rt.rig import Rig
 from experiment.storage.timeseries import read_timeseries
 
 NO_NOISE = {"force_noise_N": 0.0, "pos_noise_m": 0.0, "vel_noise_mps": 0.0}
@@ -29,7 +30,7 @@ def chain() -> ControlChain:
 
 
 def drive(dev, stem, ticks: int = 1500, force_N: float = 12.5) -> None:
-    core = LoopCore(dev, chain())
+    core = Rig(device=dev, chain=chain()).core
     core.start_condition(recorder=Recorder(stem), limits={"force_N": force_N})
     run(core, VirtualClock(), max_ticks=ticks)
     core.end_condition()

@@ -15,8 +15,9 @@ from experiment.devices import open_device
 from experiment.devices.sim import HANDLE, SimDevice
 from experiment.errors import UserError
 from experiment.rt.clock import RealClock, VirtualClock
-from experiment.rt.loop import LoopCore, TimingStats, run
+from experiment.rt.loop import TimingStats, run
 from experiment.rt.recorder import COL, COLUMN_NAMES, TRACE_COLUMNS, Recorder
+from experiment.rt.rig import Rig
 from experiment.rt.shared_state import SharedState
 from experiment.storage.timeseries import read_timeseries
 
@@ -94,7 +95,7 @@ def test_columns_match_data_layout_contract():
 def test_recorded_trace_matches_simulated_trajectory(tmp_path):
     dev = Capture(human=PushHuman(), seed=3, force_noise_N=0.0, pos_noise_m=0.0, vel_noise_mps=0.0)
     dev.open()
-    core = LoopCore(dev, chain())
+    core = Rig(device=dev, chain=chain()).core
     rec = Recorder(tmp_path / "cond-01_a", {"pilot": True}, block_rows=250)
     core.start_condition(recorder=rec, limits={"force_N": 12.5})
     reason = run(core, VirtualClock(), max_ticks=1500)
@@ -151,7 +152,7 @@ def test_virtual_time_is_deterministic():
     def once() -> np.ndarray:
         dev = SimDevice(human=PushHuman(), seed=11)
         dev.open()
-        core = LoopCore(dev, chain())
+        core = Rig(device=dev, chain=chain()).core
         rec = Recorder(None)
         core.start_condition(recorder=rec, limits={"force_N": 6.25})
         run(core, VirtualClock(), duration_s=1.2)
@@ -169,7 +170,7 @@ def test_tick_allocates_no_tracked_objects():
     dev.open()
     st = SharedState(create=True)
     try:
-        core = LoopCore(dev, NullChain(), state=st)
+        core = Rig(state=st, device=dev, chain=NullChain()).core
         rec = Recorder(None, block_rows=1000, ring=8)
         core.start_condition(recorder=rec)
         for k in range(100):
@@ -234,7 +235,7 @@ def test_timing_stats_percentiles_and_fractions():
 
 def test_virtual_time_speed_with_sim_and_real_chain():
     dev = open_device("sim", human=PushHuman(), seed=2)
-    core = LoopCore(dev, chain())
+    core = Rig(device=dev, chain=chain()).core
     core.start_condition(recorder=Recorder(None), limits={"force_N": 12.5})
     t = time.perf_counter()
     run(core, VirtualClock(), max_ticks=3000)

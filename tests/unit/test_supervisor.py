@@ -14,6 +14,7 @@ from experiment.devices.sim import SimDevice
 from experiment.errors import UserError
 from experiment.rt.loop import LoopCore
 from experiment.rt.recorder import Recorder
+from experiment.rt.rig import Rig
 from experiment.rt.supervisor import Fault, Supervisor, SupervisorConfig
 
 
@@ -72,7 +73,7 @@ def make(mode: str = "", at: int = 10**9, sup: dict | None = None, human=None) -
     dev = Faulty(mode, at, human=human or Push(), seed=5)
     dev.open()
     chain = ControlChain(ChainConfig.from_dict({"mpc": {"budget_us": 1e9}}), dt=0.001)
-    core = LoopCore(dev, chain, Supervisor(dev.spec, SupervisorConfig.from_dict(sup)))
+    core = Rig(device=dev, chain=chain, supervisor=Supervisor(dev.spec, SupervisorConfig.from_dict(sup))).core
     rec = Recorder(None)
     core.start_condition(recorder=rec, limits={"force_N": 12.5})
     return core, dev, rec
