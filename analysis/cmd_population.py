@@ -2,7 +2,7 @@
 expected Experiment 2 results beside the paper's.
 
 The ratings of N simulated participants (default 2000) come from the ratings fast path
-(:mod:`experiment.humans.fastpath`): closed-loop condition summaries of the protocol (+ ``--set`` controller
+(:mod:`experiment.protocol.fastpath`): closed-loop condition summaries of the protocol (+ ``--set`` controller
 overrides), built once with the real loop in virtual time and cached under ``--cache`` (default
 ``out/fastpath``), then the population's response model. Printed and written (``--json``): per measure
 (named as in ``table2.csv``) and contrast the population's |d_z| and the paper's sqrt(F / n), the condition means
@@ -38,8 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.effects import condition_means, effect_table
-    from experiment.humans import fastpath as fp
     from experiment.humans.population import DEFAULT_POPULATION, check_population
+    from experiment.protocol import fastpath as fp
 
     population = args.population or DEFAULT_POPULATION
     try:

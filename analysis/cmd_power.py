@@ -26,7 +26,7 @@ CHUNK = 50  # studies per Dask task
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from experiment import parallel
-    from experiment.humans.fastpath import CACHE_PARTICIPANTS
+    from experiment.protocol.fastpath import CACHE_PARTICIPANTS
 
     parser.add_argument("protocol", help="Experiment 2 protocol YAML (e.g. protocols/exp2.yaml)")
     parser.add_argument("--population", default="paper", help="named population or a population file (default: paper)")
@@ -85,7 +85,7 @@ def compute(args: argparse.Namespace, ns: list[int], client: Any = None) -> dict
     from analysis.power import needed_n, power_table, undefined_counts
     from analysis.power_sim import load_population, merge_chunks, simulate_chunk
     from experiment import parallel
-    from experiment.humans import fastpath as fp
+    from experiment.protocol import fastpath as fp
     from experiment.protocol.cmd_pilot import participant_ids
 
     proto = fp.load_with_overrides(args.protocol, args.set)

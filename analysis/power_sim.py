@@ -1,7 +1,7 @@
 """The simulated studies of ``phri power``: populations, study seeds and the per-chunk Dask unit.
 
 A *study* ``s`` (0-based) of the simulation draws its participants ``P01..P<n_max>`` under the study seed
-:func:`study_seed` ``(seed, s)``; its ratings come from the fast path (:func:`experiment.humans.fastpath.
+:func:`study_seed` ``(seed, s)``; its ratings come from the fast path (:func:`experiment.protocol.fastpath.
 simulate_ratings`: each participant's four condition experiences from one cached closed-loop participant, their
 own response-model parameters and response noise, missing answers as the population models them). The study of
 size n is its first n participants (P01..Pn: the Latin-square rows a real study of n would use), so the sample
@@ -19,7 +19,7 @@ Population file (YAML, ``format: phri-population/1``), every key but ``format`` 
     parameters:                  # response-model parameters fixed for every participant (units in the names)
       comfort_noise: 12.0
 
-Motor parameters (what a closed loop depends on, :data:`experiment.humans.fastpath.MOTOR_PARAMETERS`) cannot be
+Motor parameters (what a closed loop depends on, :data:`experiment.protocol.fastpath.MOTOR_PARAMETERS`) cannot be
 set there: the cached closed-loop experiences were run with the population's own motor draws.
 """
 
@@ -54,8 +54,8 @@ class Population:
 def load_population(name_or_file: str) -> Population:
     """``--population``: a name of :data:`experiment.humans.population.POPULATIONS` or a population file (see the
     module docstring); UserError naming the file and field otherwise."""
-    from experiment.humans.fastpath import MOTOR_PARAMETERS
     from experiment.humans.population import PARAMETER_NAMES, POPULATIONS
+    from experiment.protocol.fastpath import MOTOR_PARAMETERS
 
     if name_or_file in POPULATIONS:
         return Population(name_or_file, name_or_file)
@@ -117,7 +117,7 @@ def simulate_chunk(
 ) -> dict[str, dict[str, np.ndarray]]:
     """Simulate ``studies`` (each with ``participant_ids``) and analyse the first n participants of each for
     every n of ``ns`` (a Dask unit). Returns :func:`analysis.power.grid_stats` per measure."""
-    from experiment.humans.fastpath import load_with_overrides, simulate_ratings
+    from experiment.protocol.fastpath import load_with_overrides, simulate_ratings
     from experiment.protocol.instruments import load_instrument
 
     proto = load_with_overrides(protocol_path, overrides)
@@ -160,10 +160,10 @@ def parse_n_grid(text: str) -> list[int]:
 
 
 def simulate_study(cache: Any, population: str, seed: int, participant_ids: Sequence[str], protocol: Any = None) -> Any:
-    """:func:`experiment.humans.fastpath.simulate_ratings` as an :class:`analysis.load.Study` (pilot, source
+    """:func:`experiment.protocol.fastpath.simulate_ratings` as an :class:`analysis.load.Study` (pilot, source
     ``fastpath:<key>``)."""
     from analysis.load import Study
-    from experiment.humans.fastpath import load_with_overrides, simulate_ratings
+    from experiment.protocol.fastpath import load_with_overrides, simulate_ratings
     from experiment.protocol.instruments import load_instrument
 
     proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)

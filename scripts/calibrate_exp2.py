@@ -3,7 +3,7 @@
     python scripts/calibrate_exp2.py [--protocol protocols/exp2.yaml] [--participants 4000] [--fit]
 
 The experiences (robot force, misses per condition) come from the fast-path cache of the protocol
-(experiment.humans.fastpath; built with the real closed loop if missing). Without ``--fit`` it prints, for the
+(experiment.protocol.fastpath; built with the real closed loop if missing). Without ``--fit`` it prints, for the
 response model as it is in the code, the population's condition means and |d_z| per measure and contrast beside
 the paper's (d_z = mean paired difference / SD of the difference; the paper's |d_z| = sqrt(F / n), n = 16 for the
 Godspeed columns, 14 for comfort), through the real fast path (simulate_ratings + the analysis' scoring).
@@ -27,9 +27,9 @@ sys.path.insert(0, str(REPO))
 
 from analysis.effects import PAPER_SIGNS  # noqa: E402
 from analysis.paper_notes import CONTRASTS, MEASURES, PRINTED  # noqa: E402
-from experiment.humans import fastpath as fp  # noqa: E402
 from experiment.humans import population as pop  # noqa: E402
 from experiment.humans import responses as rs  # noqa: E402
+from experiment.protocol import fastpath as fp  # noqa: E402
 
 COND = ("a", "b", "c", "d")
 MEANS = {"comfort": (27.00, -0.64, -56.43, -80.07), "perceived_safety": (3.46, 3.38, 3.00, None)}

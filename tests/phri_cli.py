@@ -30,3 +30,26 @@ def short_protocol(
     path = tmp / (name or source)
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def exp1_protocol_text(
+    pilot: bool = False, n_pulses: int = 1, conditions: str = '[{id: "1", peak_N: 4}]', stop_on: bool = False
+) -> str:
+    """A small Exp 1 pulse protocol (no MPC, fixed order, one rating, no display): ``conditions`` as YAML flow
+    text; ``stop_on``: a "too high" rating (4) ends the experiment."""
+    stop = "stop_on: [{instrument: exp1_force_rating, item: force, values: [4], action: end_experiment}]\n"
+    return f"""\
+schema: phri-protocol/1
+experiment: exp1
+task: pulses
+version: 1
+seed: 7
+pilot: {"true" if pilot else "false"}
+controller: {{mpc_enabled: false}}
+order: {{policy: fixed}}
+pulses: {{shape: half_sine, pulse_s: 0.2, interval_s: 0.5, jitter_s: 0.05, first_onset_s: 0.3, n_pulses: {n_pulses},
+         settle_s: 0.3}}
+procedure: {{break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}}
+{stop if stop_on else ""}conditions: {conditions}
+display: {{enabled: false}}
+"""

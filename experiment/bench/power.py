@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.skip_power:
             from analysis.power_sim import parse_n_grid
             from experiment import parallel
-            from experiment.humans import fastpath as fp
+            from experiment.protocol import fastpath as fp
 
             t0 = time.perf_counter()
             with parallel.dask_client(args.jobs, None) as client:

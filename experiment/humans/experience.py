@@ -2,7 +2,7 @@
 
 The response model (:mod:`experiment.humans.responses`) answers from these summaries only, so they are the
 interface between the closed loop and the questionnaires: ``phri pilot`` computes them from each condition's trace
-(:func:`condition_experience`) and the ratings fast path (:mod:`experiment.humans.fastpath`) caches them.
+(:func:`condition_experience`) and the ratings fast path (:mod:`experiment.protocol.fastpath`) caches them.
 """
 
 from __future__ import annotations

@@ -14,24 +14,11 @@ from experiment.devices.can_device import resolve_bus_config
 from experiment.errors import UserError
 from experiment.protocol.schema import CanSettings
 from tests.paths import ROOT
+from tests.phri_cli import exp1_protocol_text
 
 CAN_ENV = ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG")
 
-EXP1 = """\
-schema: phri-protocol/1
-experiment: exp1
-task: pulses
-version: 1
-seed: 7
-pilot: false
-controller: {mpc_enabled: false}
-order: {policy: fixed}
-pulses: {shape: half_sine, pulse_s: 0.2, interval_s: 0.5, jitter_s: 0.05, first_onset_s: 0.3, n_pulses: 1,
-         settle_s: 0.3}
-procedure: {break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}
-conditions: [{id: "1", peak_N: 4}]
-display: {enabled: false}
-"""
+EXP1 = exp1_protocol_text()
 ANSWERS = "format: phri-answers/1\ndefault: {exp1_force_rating: {force: 2}}\n"
 
 

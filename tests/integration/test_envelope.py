@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -67,26 +68,11 @@ def test_sustained_saturation_faults() -> None:
     assert s.fault == Fault.SATURATION and (out == 0).all()
 
 
-PILOT = """\
-schema: phri-protocol/1
-experiment: exp1
-task: pulses
-version: 1
-seed: 7
-pilot: true
-controller: {mpc_enabled: false}
-order: {policy: fixed}
-pulses: {shape: half_sine, pulse_s: 0.2, interval_s: 0.5, jitter_s: 0.05, first_onset_s: 0.3, n_pulses: 2,
-         settle_s: 0.3}
-procedure: {break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}
-conditions: [{id: "1", peak_N: 12, envelope_N: 1}, {id: "2", peak_N: 8}]
-display: {enabled: false}
-"""
-
-
-def test_the_limiter_enforces_the_condition_envelope_in_a_run(tmp_path: Path) -> None:
-    proto = tmp_path / "p.yaml"
-    proto.write_text(PILOT)
+def test_the_limiter_enforces_the_condition_envelope_in_a_run(
+    tmp_path: Path, exp1_protocol: Callable[..., Path]
+) -> None:
+    conditions = '[{id: "1", peak_N: 12, envelope_N: 1}, {id: "2", peak_N: 8}]'
+    proto = exp1_protocol("p.yaml", pilot=True, n_pulses=2, conditions=conditions)
     data = tmp_path / "pilot"
     r = subprocess.run(
         [sys.executable, "-m", "experiment", "pilot", str(proto), "--participants", "1", "--seed", "1", "--data", data],

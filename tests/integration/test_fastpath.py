@@ -1,4 +1,4 @@
-"""The ratings fast path (experiment.humans.fastpath) against full closed-loop pilots."""
+"""The ratings fast path (experiment.protocol.fastpath) against full closed-loop pilots."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from analysis.load import load_sessions
 from analysis.power_sim import simulate_study
 from experiment.cli import main
 from experiment.errors import UserError
-from experiment.humans import fastpath as fp
+from experiment.protocol import fastpath as fp
 from tests.phri_cli import short_protocol
 
 

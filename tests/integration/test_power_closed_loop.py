@@ -22,7 +22,7 @@ from analysis.load import load_sessions
 from analysis.power import pair_labels, study_stats
 from analysis.scoring import add_scores, measure_names
 from experiment.cli import main
-from experiment.humans import fastpath as fp
+from experiment.protocol import fastpath as fp
 from experiment.protocol.cmd_pilot import participant_ids
 from tests.phri_cli import short_protocol
 

@@ -24,6 +24,7 @@ from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from tests.paths import ROOT
+from tests.phri_cli import exp1_protocol_text
 
 ENV = {
     **os.environ,
@@ -34,22 +35,12 @@ ENV = {
 ENV.pop("DISPLAY", None)
 ENV.pop("SDL_VIDEODRIVER", None)
 
-EXP1 = """\
-schema: phri-protocol/1
-experiment: exp1
-task: pulses
-version: 1
-seed: 7
-pilot: {pilot}
-controller: {{mpc_enabled: false}}
-order: {{policy: fixed}}
-pulses: {{shape: half_sine, pulse_s: 0.2, interval_s: 0.5, jitter_s: 0.05, first_onset_s: 0.3, n_pulses: {n},
-          settle_s: 0.3}}
-procedure: {{break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}}
-stop_on: [{{instrument: exp1_force_rating, item: force, values: [4], action: end_experiment}}]
-conditions: [{{id: "1", peak_N: 4}}, {{id: "2", peak_N: 8}}, {{id: "3", peak_N: 12}}]
-display: {{enabled: false}}
-"""
+EXP1_CONDITIONS = '[{id: "1", peak_N: 4}, {id: "2", peak_N: 8}, {id: "3", peak_N: 12}]'
+
+
+def exp1(pilot: bool, n: int) -> str:
+    return exp1_protocol_text(pilot, n, EXP1_CONDITIONS, stop_on=True)
+
 
 ANSWERS = """\
 format: phri-answers/1
@@ -63,9 +54,9 @@ participants:
 
 @pytest.fixture
 def files(tmp_path: Path) -> dict[str, Path]:
-    (tmp_path / "exp1.yaml").write_text(EXP1.format(pilot="false", n=2))
-    (tmp_path / "exp1_long.yaml").write_text(EXP1.format(pilot="false", n=4))
-    (tmp_path / "exp1_pilot.yaml").write_text(EXP1.format(pilot="true", n=2))
+    (tmp_path / "exp1.yaml").write_text(exp1(False, 2))
+    (tmp_path / "exp1_long.yaml").write_text(exp1(False, 4))
+    (tmp_path / "exp1_pilot.yaml").write_text(exp1(True, 2))
     (tmp_path / "answers.yaml").write_text(ANSWERS)
     return {
         "protocol": tmp_path / "exp1.yaml",
@@ -270,7 +261,7 @@ def test_run_uses_the_display_process_when_a_display_is_available(files: dict[st
     """With a display (SDL's dummy driver here) `phri run` starts the participant display process; without one it
     falls back to the terminal. Either way the session completes."""
     proto = files["protocol"].with_name("exp1_display.yaml")
-    proto.write_text(EXP1.format(pilot="false", n=1).replace("display: {enabled: false}", "display: {enabled: true}"))
+    proto.write_text(exp1(False, 1).replace("display: {enabled: false}", "display: {enabled: true}"))
     files["display"] = proto
     args = [a for a in phri_args(files, "P05", "display") if a != "--no-display"]
     env = {**ENV, **({"SDL_VIDEODRIVER": driver} if driver else {})}

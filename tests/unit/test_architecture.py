@@ -18,8 +18,6 @@ import ast
 import tomllib
 from pathlib import Path
 
-import pytest
-
 from tests.paths import ROOT
 
 PACKAGES = ("experiment", "analysis", "harness")
@@ -47,13 +45,6 @@ LAYER = {
     "experiment.cli": 5,
     "experiment.__main__": 5,
     "harness": 6,
-}
-# known upward imports, each a place to fix (module, imported module prefix): the report of issue 12 lists them
-KNOWN_UPWARD = {
-    # the fast path (phri power) runs whole pilot sessions: a protocol-layer job kept in humans/ (move it up)
-    ("experiment.humans.fastpath", "experiment.protocol"),
-    # the screenshot generator (python -m experiment.ui.render) loads the shipped protocol (a CLI of its own)
-    ("experiment.ui.render", "experiment.protocol"),
 }
 
 
@@ -185,18 +176,8 @@ def test_layers_import_downwards() -> None:
             theirs = layer(mod)
             if theirs is None or theirs <= own:
                 continue
-            if any(name == m and (mod == p or mod.startswith(p + ".")) for m, p in KNOWN_UPWARD):
-                continue
             found.append(f"{name}:{line} imports {mod} (layer {own} -> {theirs})")
     assert not found, "\n".join(found)
-
-
-@pytest.mark.parametrize("pair", sorted(KNOWN_UPWARD))
-def test_known_upward_imports_still_exist(pair: tuple[str, str]) -> None:
-    """An exception that is no longer needed is removed from the list (it must not hide a new one)."""
-    name, prefix = pair
-    _, tree = MODULES[name]
-    assert any(mod == prefix or mod.startswith(prefix + ".") for _l, mod, _n in imports(name, tree))
 
 
 def test_harness_is_not_shipped_and_not_imported_by_the_product() -> None:

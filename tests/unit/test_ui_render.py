@@ -13,13 +13,13 @@ import pytest  # noqa: E402
 
 from experiment.errors import UserError  # noqa: E402
 from experiment.protocol.instruments import load_instrument  # noqa: E402
+from experiment.protocol.screens import render_examples  # noqa: E402
 from experiment.ui.answers import plan  # noqa: E402
 from experiment.ui.questionnaire import Form  # noqa: E402
 from experiment.ui.render import (  # noqa: E402
     DisplayConfig,
     Renderer,
     load_display_config,
-    render_examples,
     target_positions_px,
     to_px,
 )
