@@ -32,6 +32,7 @@ from experiment.storage.layout import (
     Layout,
     trace_name,
 )
+from experiment.storage.textfile import read_utf8
 from experiment.storage.timeseries import check_trace_rows, fsync_dir, read_timeseries, write_json_atomic
 
 DATASET_FORMAT = "phri-data/2"
@@ -66,18 +67,29 @@ EVENT_TYPES: dict[str, str] = {
 
 
 # ------------------------------------------------------------------------------------------------- writing helpers
+def _synced_temp(path: Path, data: bytes) -> Path:
+    """A new hidden temp file beside ``path`` (unique across threads and processes) holding ``data``, fsynced."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
+    try:
+        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644), "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return tmp
+
+
 def create_file(path: Path, data: bytes) -> bool:
     """Create ``path`` holding ``data`` (temp file, fsync, hard link: whole or absent); False when it exists
     (left as it is)."""
     if path.exists():
         return False
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")  # unique: threads, processes
+    tmp = _synced_temp(path, data)
     try:
-        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644), "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
         try:
             os.link(tmp, path)
         except FileExistsError:
@@ -188,12 +200,8 @@ def _replace(path: Path, data: bytes) -> None:
         raise OSError(40, "is a symbolic link; refusing to replace it", str(path))
     if path.exists() and path.read_bytes() == data:
         return
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")  # unique: threads, processes
+    tmp = _synced_temp(path, data)
     try:
-        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644), "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -483,20 +491,8 @@ def _tsv_lines(path: Path) -> tuple[str, list[str]]:
     """First line and the others of a text file; a missing/unreadable/non-UTF-8/empty file is a UserError."""
     from experiment.errors import UserError
 
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise UserError(
-            f"{path}: missing (a completed condition without its BIDS files: resume the session to write them)"
-        ) from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise UserError(f"{path}:{line}: encoding: not UTF-8 (byte {exc.start})") from None
-    lines = text.splitlines()
+    missing = "a completed condition without its BIDS files: resume the session to write them"
+    lines = read_utf8(path, missing).splitlines()
     if not lines:
         raise UserError(f"{path}:1: empty file")
     return lines[0], lines[1:]

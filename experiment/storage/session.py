@@ -50,6 +50,7 @@ from experiment.storage.layout import (
     subject,
     trace_name,
 )
+from experiment.storage.textfile import read_utf8
 from experiment.storage.timeseries import fsync_dir, write_json_atomic
 
 DATASET_FORMAT = bids.DATASET_FORMAT
@@ -152,15 +153,7 @@ def ratings_frame(path: Path) -> Any:
 
 def read_tsv(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
     """Rows of a TSV written here; a wrong header, a short/long row or a torn last line is a UserError."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror})") from exc
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise UserError(f"{path}:{line}: not UTF-8; left untouched") from exc
+    text = read_utf8(path, note="; left untouched")
     if not text:
         raise UserError(f"{path}:1: empty file (no header); left untouched")
     if not text.endswith("\n"):

@@ -23,6 +23,18 @@ def channel() -> str:
     return f"fw-{next(_counter)}-{uuid.uuid4().hex[:8]}"
 
 
+def enable(host: can.BusABC, codec: cc.FrameCodec, fw: FirmwareEmulator) -> None:
+    """Send one enable request from ``host`` and wait until the firmware is active."""
+    host.send(
+        can.Message(
+            arbitration_id=cc.ID_REQUEST,
+            data=codec.encode(cc.ID_REQUEST, {"Request": cc.REQ_ENABLE, "Counter": 1}),
+            is_extended_id=False,
+        )
+    )
+    _until(lambda: fw.state == cc.STATE_ACTIVE)
+
+
 def _until(cond, timeout: float = 3.0) -> None:
     end = time.monotonic() + timeout
     while not cond():
@@ -85,14 +97,7 @@ def test_repeated_counter_does_not_feed_the_watchdog(channel: str) -> None:
     codec = cc.FrameCodec()
     with FirmwareEmulator(channel, mode="realtime", watchdog_periods=15) as fw:
         with can.Bus(interface="virtual", channel=channel) as host:
-            host.send(
-                can.Message(
-                    arbitration_id=cc.ID_REQUEST,
-                    data=codec.encode(cc.ID_REQUEST, {"Request": cc.REQ_ENABLE, "Counter": 1}),
-                    is_extended_id=False,
-                )
-            )
-            _until(lambda: fw.state == cc.STATE_ACTIVE)
+            enable(host, codec, fw)
             frame = codec.encode(cc.ID_FORCE_CMD, {"Fx": 8.0, "Fy": 0.0, "Counter": 42})
             t0 = time.perf_counter()
             while not fw.watchdog_tripped and time.perf_counter() - t0 < 2.0:
@@ -108,14 +113,7 @@ def test_lockstep_watchdog_counts_rejected_command_frames(channel: str) -> None:
     n = 10
     with FirmwareEmulator(channel, mode="lockstep", watchdog_periods=n) as fw:
         with can.Bus(interface="virtual", channel=channel) as host:
-            host.send(
-                can.Message(
-                    arbitration_id=cc.ID_REQUEST,
-                    data=codec.encode(cc.ID_REQUEST, {"Request": cc.REQ_ENABLE, "Counter": 1}),
-                    is_extended_id=False,
-                )
-            )
-            _until(lambda: fw.state == cc.STATE_ACTIVE)
+            enable(host, codec, fw)
             good = codec.encode(cc.ID_FORCE_CMD, {"Fx": 3.0, "Fy": 0.0, "Counter": 1})
             host.send(can.Message(arbitration_id=cc.ID_FORCE_CMD, data=good, is_extended_id=False))
             _until(lambda: fw.periods == 1)

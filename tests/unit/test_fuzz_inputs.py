@@ -20,20 +20,12 @@ from hypothesis import strategies as st
 from analysis.load import read_ratings_csv
 from experiment.errors import UserError
 from experiment.protocol.loader import load_protocol, parse_protocol
+from tests.bad_inputs.ratings.make_ratings import HEADER, ROWS
 from tests.paths import ROOT as REPO
 
 PROTOCOLS = {p.name: p.read_text(encoding="utf-8") for p in sorted((REPO / "protocols").glob("*.yaml"))}
-RATINGS_HEADER = (
-    "participant,condition,force_N,position,sequence,anxious_relaxed,agitated_calm,quiescent_surprised,comfort"
-)
-RATINGS_ROWS = [
-    "P01,a,6.25,1,abdc,5,4,2,100",
-    "P01,b,12.5,2,abdc,4,4,2,31",
-    "P01,d,250.0,3,abdc,2,3,4,-86",
-    "P01,c,25.0,4,abdc,3,2,4,-71",
-    "P02,b,12.5,1,bcad,4,5,1,60",
-    "P02,c,25.0,2,bcad,3,3,3,-10",
-]
+RATINGS_ROWS = ROWS[:6]  # the corpus's valid rows: two participants, six conditions
+
 FUZZ = settings(
     max_examples=int(os.environ.get("PHRI_FUZZ_EXAMPLES", "120")),
     deadline=None,
@@ -168,7 +160,7 @@ CELL_JUNK = st.one_of(
 def mutated_csv(draw: st.DrawFn) -> bytes:
     """The valid ratings CSV with 1-4 mutations: a cell replaced, a row deleted/duplicated/truncated, a header
     cell replaced, or random bytes inserted."""
-    rows = [RATINGS_HEADER.split(",")] + [r.split(",") for r in RATINGS_ROWS]
+    rows = [HEADER.split(",")] + [r.split(",") for r in RATINGS_ROWS]
     raw_edits: list[tuple[int, bytes]] = []
     for _ in range(draw(st.integers(1, 4))):
         op = draw(st.sampled_from(["cell", "cell", "cell", "delete", "duplicate", "truncate", "header", "bytes"]))
@@ -227,5 +219,5 @@ def test_random_bytes_into_ratings_import(data: bytes) -> None:
 @FUZZ
 @given(st.lists(st.lists(CELL_JUNK, min_size=0, max_size=11), min_size=1, max_size=6))
 def test_random_rows_under_valid_header(rows: list[list[str]]) -> None:
-    text = RATINGS_HEADER + "\n" + "\n".join(",".join(r) for r in rows) + "\n"
+    text = HEADER + "\n" + "\n".join(",".join(r) for r in rows) + "\n"
     _ratings_ok(text.encode("utf-8"))

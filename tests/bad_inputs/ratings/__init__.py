@@ -1,0 +1,1 @@
+"""Bad ratings CSVs for `phri analyze --ratings` (make_ratings.py writes them)."""
