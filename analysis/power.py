@@ -3,10 +3,11 @@
 :func:`study_stats` is :func:`analysis.rm_anova.analyze_measures` for a whole batch of studies at once: per study
 and measure the listwise-complete participants, the one-way RM-ANOVA F (uncorrected and Greenhouse-Geisser p)
 and the paired-t planned comparisons of every pair of conditions in protocol order (F = t^2, two-sided p, Holm
-and Bonferroni over the pairs of the measure, as ``table2.csv``'s ``p_holm``). ``tests/test_power.py`` checks it
-equals ``analyze_measures`` on random studies. Where ``phri analyze`` would refuse a study (fewer complete
-participants than conditions, no within-participant error variance, constant paired differences) the test is
-*undefined*: its p is NaN, it counts as not significant, and :func:`summarize` reports how many there were.
+and Bonferroni over the pairs of the measure, as ``table2.csv``'s ``p_holm``).
+``tests/integration/test_power.py`` checks it equals ``analyze_measures`` on random studies. Where ``phri analyze``
+would refuse a study (fewer complete participants than conditions, no within-participant error variance, constant
+paired differences) the test is *undefined*: its p is NaN, it counts as not significant, and :func:`summarize`
+reports how many there were.
 
 :func:`power_table` turns the per-study p values of every sample size into power (share of studies with
 p < alpha), and :func:`needed_n` into the smallest n of the grid that reaches 80 % and 90 %.

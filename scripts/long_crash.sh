@@ -17,4 +17,4 @@ p = argparse.ArgumentParser(prog="phri bench crash")
 crash.add_arguments(p)
 sys.exit(crash.run(p.parse_args(sys.argv[1:])))
 ' --kills "$KILLS" --seed "$SEED" --workdir "$OUT/work" --report "$OUT/crash.json"
-"$PY" -m pytest -q -rxs tests/test_crash_signals.py tests/test_disk_faults.py
+"$PY" -m pytest -q -rxs tests/harness/test_crash_signals.py tests/harness/test_disk_faults.py

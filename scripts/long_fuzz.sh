@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 [ -x "$PY" ] || PY=python3
-PHRI_FUZZ_EXAMPLES="${1:-5000}" PHRI_FUZZ_RANDOM=1 "$PY" -m pytest -q -p no:cacheprovider tests/test_fuzz_inputs.py
+PHRI_FUZZ_EXAMPLES="${1:-5000}" PHRI_FUZZ_RANDOM=1 "$PY" -m pytest -q -p no:cacheprovider tests/unit/test_fuzz_inputs.py

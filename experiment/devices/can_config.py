@@ -10,7 +10,7 @@ The per-tick work does not go through cantools: :class:`CompiledMessage` is gene
 cantools database (every signal's start bit, length, sign, scale, offset and range, all little-endian), so a
 frame is one ``int.from_bytes`` plus a shift and a mask per signal. cantools stays the source of truth (the DBC is
 parsed by it, and :meth:`FrameCodec.reference_encode` / :meth:`FrameCodec.reference_decode` are cantools itself);
-``tests/test_can_codec.py`` checks the compiled codec against cantools on many random and edge-value frames.
+``tests/unit/test_can_codec.py`` checks the compiled codec against cantools on many random and edge-value frames.
 
 ``python -m experiment.devices.can_config`` prints the frame table and the bus load at the device rate
 (the numbers in ``docs/can-bus.md`` come from :func:`bus_load_table`).

@@ -1,5 +1,5 @@
 """The protocol process: protocol schema and loader, order draws, run sheet, instruments, the session walker,
-its executors, signals, answers files, replay and the CLI modules (cmd_*)."""
+its executors, signals, answers files, replay, the ratings fast path, the screenshots and the CLI modules (cmd_*)."""
 
 from experiment.exports import lazy
 
@@ -16,5 +16,7 @@ __all__, __getattr__ = lazy(
     answers_file: ScriptedAnswers
     constraints: load_constraints write_constraints
     replay: replay_trace
+    fastpath: SummaryCache build_cache load_cache closed_loop_participant simulate_ratings
+    screens: render_examples
 """,
 )

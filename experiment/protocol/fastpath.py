@@ -14,8 +14,8 @@ motor parameters are common to every population. A study participant is given th
 summaries of one cached closed-loop participant (so the correlation between a participant's conditions is
 kept), and answers from them with their own response parameters and their own response random stream, as in
 ``phri pilot``. When the study participant *is* a cached one (same id, same seed) their own summaries are used,
-so the fast path reproduces ``phri pilot``'s ratings exactly (``tests/test_fastpath.py`` checks that), and for
-other ids the summaries are a seeded resample of the cache.
+so the fast path reproduces ``phri pilot``'s ratings exactly (``tests/integration/test_fastpath.py`` checks
+that), and for other ids the summaries are a seeded resample of the cache.
 
 API (stable; ``phri population`` and ``phri power`` build on it):
 

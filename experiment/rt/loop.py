@@ -16,7 +16,7 @@ One tick, in this fixed order (every intermediate signal goes to the trace, see
 
 On the first tick of a fault the device is disabled, the recorder's partial block is flushed to the writer and
 the cause is kept in ``events``. Nothing is allocated per tick in the loop itself (no lists, dicts or tuples;
-verified by ``tests/test_rt_loop.py`` with ``gc.get_count``).
+verified by ``tests/unit/test_rt_loop.py`` with ``gc.get_count``).
 
 :func:`run` paces a core with a :class:`~experiment.rt.clock.RealClock` (absolute deadlines, late ticks skipped
 without bursts) or a :class:`~experiment.rt.clock.VirtualClock` (no sleeping, deterministic).

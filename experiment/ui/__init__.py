@@ -10,5 +10,6 @@ __all__, __getattr__ = lazy(
     questionnaire: Form
     terminal: ask_terminal
     answers: Answer Presentation
+    render: Renderer DisplayConfig load_display_config
 """,
 )

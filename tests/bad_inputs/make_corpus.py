@@ -1,7 +1,8 @@
 """Regenerate the protocol corpus tests/bad_inputs/*.yaml: each file is one mutation of a valid base protocol.
 
-Each file starts with "# REJECT: what" and "# expect: line=N field=F"; tests/test_protocol_bad_inputs.py checks that
-loading it raises a UserError naming the file, that line and that field. Run: python tests/bad_inputs/make_corpus.py
+Each file starts with "# REJECT: what" and "# expect: line=N field=F";
+tests/integration/test_protocol_bad_inputs.py checks that loading it raises a UserError naming the file, that line
+and that field. Run: python tests/bad_inputs/make_corpus.py
 """
 
 from pathlib import Path

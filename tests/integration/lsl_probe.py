@@ -1,4 +1,4 @@
-"""Run inside ``unshare -n`` (only ``lo``) with ``LSLAPICFG`` restricting liblsl to this machine (tests/test_lsl.py):
+"""Run inside ``unshare -n`` (only ``lo``) with ``LSLAPICFG`` restricting liblsl to this machine (test_lsl.py):
 an RT process with LSL on runs one Exp 2 condition (e-stop after 2.5 s of it); inlets opened before the
 condition receive the state and the markers; everything received is written as JSON to ``argv[1]``, with the
 recorded trace's path and the condition's t0 on the LSL clock."""

@@ -2,7 +2,7 @@
 exception; what is accepted is valid.
 
 Bounded for CI (``PHRI_FUZZ_EXAMPLES``, default 120 examples per test, no deadline; the whole file runs in
-seconds). The long version: ``PHRI_FUZZ_EXAMPLES=5000 .venv/bin/python -m pytest tests/test_fuzz_inputs.py``.
+seconds). The long version: ``PHRI_FUZZ_EXAMPLES=5000 .venv/bin/python -m pytest tests/unit/test_fuzz_inputs.py``.
 """
 
 from __future__ import annotations

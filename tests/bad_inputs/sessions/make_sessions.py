@@ -7,7 +7,7 @@ crash) so ``phri run --resume`` would continue it. ``build_exp1(root)`` writes a
 ``(tree, corrupt, command, file, line, field, what)``: ``corrupt(root)`` damages the tree in place; ``command`` is
 the CLI argv with ``{data}`` / ``{out}`` placeholders; ``file`` is the path (relative to the tree) the one-line
 error must name, ``line`` its line (``None``: no line) and ``field`` the field (``-``: a line-level error).
-tests/test_bad_inputs_cli.py runs every case through the real CLI.
+tests/integration/test_bad_inputs_cli.py runs every case through the real CLI.
 """
 
 from __future__ import annotations
