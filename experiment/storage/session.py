@@ -826,7 +826,8 @@ class Session:
         out: list[Path] = []
         for c in self.meta["conditions"]:
             if c.get("completed_attempt") is not None and condition_id in (None, c["id"]):
-                out += bids.write_run(self.tree.layout, self.meta, c, self.dir, self.events(), self.ratings())
+                with writing(self.dir):  # a full disk here is one line (the files are derived again on --resume)
+                    out += bids.write_run(self.tree.layout, self.meta, c, self.dir, self.events(), self.ratings())
         return out
 
     def event(
