@@ -128,12 +128,12 @@ def draw_participant(
 RESPONSE_DISTRIBUTIONS: dict[str, dict[str, tuple[str, float, float, float, float]]] = {
     "paper": {
         "comfort_bias": ("normal", 0.0, 15.0, -45.0, 45.0),
-        "comfort_gain": ("lognormal", 1.0, 1.555, 0.4, 2.0),
-        "comfort_noise": ("normal", 39.492, 3.949, 10.0, 70.0),
+        "comfort_gain": ("lognormal", 1.0, 1.064, 0.4, 2.0),
+        "comfort_noise": ("normal", 40.901, 4.09, 10.0, 70.0),
         "safety_bias": ("normal", 0.0, 0.35, -1.0, 1.0),
         "surprise_bias": ("normal", 0.0, 0.3, -1.0, 1.0),
-        "state_noise": ("normal", 1.09, 0.109, 0.0, 1.5),
-        "answer_noise": ("normal", 0.825, 0.083, 0.1, 1.5),
+        "state_noise": ("normal", 0.847, 0.085, 0.0, 1.5),
+        "answer_noise": ("normal", 0.752, 0.075, 0.1, 1.5),
         "force_rating_bias": ("normal", 0.0, 0.25, -0.6, 0.6),
         "tolerance_m": ("lognormal", 0.09, 0.3, 0.04, 0.15),
     },

@@ -84,10 +84,10 @@ def _need(summary: Mapping[str, Any], key: str) -> float:
 EXP2_ANCHORS_N = (6.25, 12.5, 25.0, 50.0)
 #: Population curves: latent mean of each measure at the anchor forces (fitted by scripts/calibrate_exp2.py).
 EXP2_CURVES: dict[str, tuple[float, float, float, float]] = {
-    "comfort": (23.156, -0.174, -52.007, -150.926),
-    "anxious_relaxed": (6.338, 4.926, 4.175, 3.869),
-    "agitated_calm": (2.831, 2.715, 2.494, 0.616),
-    "quiescent_surprised": (3.415, 2.887, 3.568, 4.892),
+    "comfort": (25.174, -1.739, -54.652, -151.355),
+    "anxious_relaxed": (4.995, 4.108, 3.608, 3.336),
+    "agitated_calm": (3.094, 2.975, 2.848, 1.58),
+    "quiescent_surprised": (3.262, 2.859, 3.297, 4.345),
 }
 #: Effect of the miss fraction B (0..1) on each latent (points per unit B).
 EXP2_MISS = {"comfort": -10.0, "anxious_relaxed": 0.0, "agitated_calm": -0.3, "quiescent_surprised": 0.3}

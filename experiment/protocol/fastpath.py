@@ -25,7 +25,8 @@ API (stable; ``phri population`` and ``phri power`` build on it):
   ``controller.<path>=VALUE`` strings as ``phri replay --set`` takes them. The session tree goes to a temporary
   folder (deleted) unless ``data`` names a pilot tree to keep.
 * ``cache_key(protocol_path, overrides) -> str``: SHA-256 over the protocol text, its resolved constraints,
-  the overrides, :data:`CACHE_VERSION` and the source of every module the closed loop runs.
+  the overrides, :data:`CACHE_VERSION` and the code of every module the closed loop runs (its syntax tree without
+  docstrings and comments: an edited docstring keeps the cache, any change of code invalidates it).
 * ``build_cache(protocol_path, overrides=(), n=CACHE_PARTICIPANTS, seed=CACHE_SEED, folder=DEFAULT_FOLDER,
   map_fn=map) -> SummaryCache``: loads ``folder/<key>-s<seed>.json`` and runs (through ``map_fn``, e.g. a Dask
   client's ``lambda f, *a: client.gather(client.map(f, *a))``) only the participants ``P01..`` it lacks, then
@@ -44,6 +45,7 @@ API (stable; ``phri population`` and ``phri power`` build on it):
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import io
 import json
@@ -112,16 +114,32 @@ MOTOR_PARAMETERS = {
 _PKG = Path(__file__).resolve().parents[1]
 
 
+def code_fingerprint(source: str) -> bytes:
+    """The code of a module's ``source`` without its docstrings and comments (``ast.dump`` of the parse tree with
+    every module / class / function docstring removed): equal for sources that differ only in those."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) and node.body:
+            first = node.body[0]
+            if (
+                isinstance(first, ast.Expr)
+                and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)
+            ):
+                node.body = node.body[1:] or [ast.Pass()]
+    return ast.dump(tree, include_attributes=False).encode()
+
+
 def code_hash(experiment: str) -> str:
-    """SHA-256 of the source of :data:`CLOSED_LOOP_CODE` and the experiment's :data:`EXPERIMENT_CODE`, plus the
-    experiment's motor parameters of probe participants (so a changed motor-parameter draw in
-    :mod:`experiment.humans.population` invalidates the cache too)."""
+    """SHA-256 of the code (:func:`code_fingerprint`) of :data:`CLOSED_LOOP_CODE` and the experiment's
+    :data:`EXPERIMENT_CODE`, plus the experiment's motor parameters of probe participants (so a changed
+    motor-parameter draw in :mod:`experiment.humans.population` invalidates the cache too)."""
     from experiment.humans.population import draw_participant
 
     h = hashlib.sha256()
     for rel in (*CLOSED_LOOP_CODE, *EXPERIMENT_CODE[experiment]):
         h.update(rel.encode())
-        h.update((_PKG / rel).read_bytes())
+        h.update(code_fingerprint((_PKG / rel).read_text(encoding="utf-8")))
     for pid in ("P01", "P02", "P03"):
         probe = draw_participant(1, pid).as_dict()
         h.update(json.dumps({k: probe[k] for k in MOTOR_PARAMETERS[experiment]}, sort_keys=True).encode())
