@@ -38,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.effects import condition_means, effect_table
+    from analysis.power_sim import simulate_study
     from experiment.humans.population import DEFAULT_POPULATION, check_population
     from experiment.protocol import fastpath as fp
 
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         progress=lambda msg: print(msg, file=sys.stderr),
     )
     ids = [f"P{k:0{max(2, len(str(args.participants)))}d}" for k in range(1, args.participants + 1)]
-    study = fp.simulate_study(cache, population, args.seed, ids, proto)
+    study = simulate_study(cache, population, args.seed, ids, proto)
     table = effect_table(study.ratings, study.instruments)
     means = condition_means(study.ratings, study.instruments)
     print(

@@ -65,3 +65,16 @@ def test_other_participants_resample_whole_cached_participants(pilot_and_cache) 
     m = a.groupby("condition", observed=True)["comfort"].mean()
     assert m["a"] > m["d"]
     assert np.isfinite(a["anxious_relaxed"]).mean() > 0.9
+
+
+@pytest.mark.slow  # two more closed-loop participants (the command's cache seed)
+def test_population_command_prints_and_writes_every_cell(pilot_and_cache, tmp_path: Path) -> None:
+    proto, _data, _cache, folder = pilot_and_cache
+    out = tmp_path / "pop.json"
+    argv = ["population", str(proto), "--participants", "300", "--cache", str(folder), "--cache-participants", "2"]
+    assert main([*argv, "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert len(rows) == 5 * 6  # five measures x six contrasts
+    assert {"measure", "contrast", "dz_population", "dz_paper", "mean_a"} <= set(rows[0])
+    assert all(np.isfinite(r["dz_population"]) for r in rows)
+    assert main([*argv, "--json", str(out)]) == 2  # never replaces a file
