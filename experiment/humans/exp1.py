@@ -18,7 +18,7 @@ speed on an axis exceeds ``CATCH_TRIGGER_MPS``, the participant follows the forc
 pushes back with ``c(t) = G f_felt_peak sin^2(pi (t - t_0) / tau_c)`` for ``tau_c`` seconds (``G`` =
 ``catch_gain``, ``tau_c`` = ``catch_duration_s``); the next push on that axis can start ``CATCH_REFRACTORY_S``
 after. The participant over-reacts (G ~ 8.5): this is what makes the participant-averaged peak force at 4 N pulses
-about three times the pulse, as the paper's 12.5 N at 4 N (docs/tasks-and-humans.md has the calibration). Parameters
+about 3.5 times the pulse, as the paper's 12.5 N at 4 N (docs/tasks-and-humans.md has the calibration). Parameters
 come from :class:`experiment.humans.population.Participant` (see its ranges).
 """
 

@@ -27,10 +27,11 @@ safety 3.46, 3.38, 3.00, ~2.43) and effect sizes (|d_z| = sqrt(F / n) of every T
 loop's experiences; docs/tasks-and-humans.md prints the fit.
 
 Exp 1 (force rating 1 weak, 2 normal, 3 high, 4 too high): a latent ``L = ln F + force_rating_bias + N(0, 0.2)``
-(``F`` the peak interaction force, which the simulated participants' own corrective push makes about three times
-the pulse) is cut at :data:`EXP1_CUTS_N`; a peak position disturbance above the participant's ``tolerance_m``
-(the handle was not controllable) makes the answer 4. Fitted by ``scripts/calibrate_exp1.py`` so that about
-64 % rate the 8 N condition "high" and most rate the 4 N one weak or normal, as in the paper.
+(``F`` the peak interaction force, which the simulated participants' own corrective push makes 4-5 times the
+pulse) is cut at :data:`EXP1_CUTS_N`; a peak position disturbance above the participant's ``tolerance_m``
+(the handle was not controllable) makes the answer 4. Fitted with ``scripts/calibrate_exp1_sweep.py`` and
+checked by ``scripts/calibrate_exp1.py`` so that about 64 % rate the 8 N condition "high" and most rate the 4 N
+one weak or normal, as in the paper.
 
 Missing answers (:class:`ResponseConfig`, the population's default from :func:`population_config`): the
 ``paper`` population loses a comfort answer with probability 0.033 per condition, so that 1 - (1 - 0.033)^4 =
