@@ -426,6 +426,16 @@ def _events_of(events: list[dict[str, str]], cid: str, attempt: int) -> list[str
     return [e["type"] for e in events if e["condition"] == cid and e["attempt"] == str(attempt)]
 
 
+def fault_codes(events: list[dict[str, str]], cid: str, attempt: int) -> set[int]:
+    """Fault codes of the ``fault`` events recorded for condition ``cid``, attempt ``attempt``."""
+    out = set()
+    for e in events:
+        if e["type"] == "fault" and e["condition"] == cid and e["attempt"] == str(attempt):
+            with contextlib.suppress(json.JSONDecodeError, KeyError, TypeError, ValueError):
+                out.add(int(json.loads(e["details"])["code"]))
+    return out
+
+
 def check_session(
     sdir: Path,
     exp: Expectation,
@@ -568,11 +578,14 @@ def check_session(
                 lost = max(0, int(state["tick"]) - last)
                 if kill_target == "protocol" and df is not None and len(df) and last < exp.last_tick[cid]:
                     row = df.iloc[-1]  # the orphaned RT process failed closed: its last tick sent zero force
-                    if not (row["cmdx"] == 0.0 and row["cmdy"] == 0.0 and int(row["fault"]) == Fault.PARENT_LOST):
+                    # ... on noticing its parent's death, or on a fault the session recorded before the kill
+                    # (a stale sensor on a loaded machine, the protocol process killed before it ended the condition)
+                    ok_faults = {int(Fault.PARENT_LOST), *fault_codes(events, cid, a.get("attempt", 0))}
+                    if not (row["cmdx"] == 0.0 and row["cmdy"] == 0.0 and int(row["fault"]) in ok_faults):
                         problems.append(
                             f"{where}: last recorded row after the protocol process died: cmd "
                             f"({row['cmdx']:.3g}, {row['cmdy']:.3g}) N, fault {int(row['fault'])} (expected 0, 0, "
-                            f"{int(Fault.PARENT_LOST)} {Fault.PARENT_LOST.name})"
+                            f"{int(Fault.PARENT_LOST)} {Fault.PARENT_LOST.name} or a fault recorded before the kill)"
                         )
             elif state is not None and state["running"] == 1.0 and int(state["condition"]) != exp.index[cid]:
                 pass  # the RT process was still on a previous condition's tick: nothing of this one recorded
