@@ -54,7 +54,7 @@ from experiment.humans.population import DEFAULT_POPULATION, Participant, check_
 
 Answers = dict[str, dict[str, float | int | None]]
 
-EXP1_CUTS_N = (10.0, 30.0, 60.0)  # weak | normal | high | too high boundaries of the latent peak force (N)
+EXP1_CUTS_N = (10.0, 29.0, 60.0)  # weak | normal | high | too high boundaries of the latent peak force (N)
 
 
 @dataclass(frozen=True)
