@@ -14,12 +14,14 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from experiment.rt.recorder import COL, Recorder
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import MAX_LOST_SAMPLES, HarnessConfig, Snapshot, check_session, expectation, run_harness
 
 
+@pytest.mark.slow
 def test_twenty_seeded_sigkills_lose_no_session_data(tmp_path: Path) -> None:
     lines: list[str] = []
     report = run_harness(HarnessConfig(kills=20, seed=11, workdir=tmp_path / "crash", keep=True), log=lines.append)
@@ -37,6 +39,7 @@ def test_twenty_seeded_sigkills_lose_no_session_data(tmp_path: Path) -> None:
     assert any(k.resume for k in report.kills), detail  # kills of resumed runs, too
 
 
+@pytest.mark.slow
 def test_checker_catches_a_torn_trace_and_a_lost_rating(tmp_path: Path) -> None:
     """The harness's checks fail on damaged data (so a pass means something): one completed session is run, then
     copies of it are damaged in the ways a bad crash would."""

@@ -20,6 +20,8 @@ from experiment.storage.session import EVENT_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 def start(tmp_path: Path, pid: str = "P01") -> tuple[PhriProcess, Path]:
     inp = write_inputs(tmp_path, HarnessConfig())

@@ -91,6 +91,7 @@ def test_full_disk_refuses_to_start_and_writes_nothing(tmp_path: Path, mnt: Path
     assert_no_corrupt_file(mnt)
 
 
+@pytest.mark.slow
 def test_full_disk_before_the_session_folder_leaves_no_half_session(tmp_path: Path, mnt: Path) -> None:
     """Room for the tree's files but not for session.json: the half-made session folder is removed again, so the
     participant can be started once there is space (no 'session exists' without a session.json)."""
@@ -109,6 +110,7 @@ def test_full_disk_before_the_session_folder_leaves_no_half_session(tmp_path: Pa
     assert r.returncode == 0, r.stderr[-2000:]  # started again, nothing in the way
 
 
+@pytest.mark.slow
 def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -> None:
     _mount(mnt, "400k")  # 128 kB session reserve + the three 1.3 s traces (~800 kB): fills during condition 2 (or 1)
     data = mnt / "data"
@@ -150,6 +152,7 @@ def test_disk_full_mid_run_stops_safely_and_resumes(tmp_path: Path, mnt: Path) -
     assert_no_corrupt_file(mnt)
 
 
+@pytest.mark.slow
 def test_read_only_data_folder_refuses_with_one_line(tmp_path: Path, mnt: Path) -> None:
     _mount(mnt, "4m")
     data = mnt / "data"

@@ -35,11 +35,13 @@ def matrix() -> dict[str, faults.Result]:
 
 
 @pytest.mark.parametrize("key", ROW_KEYS)
+@pytest.mark.slow
 def test_row_passes(matrix, key):
     r = matrix[key]
     assert r.ok, format_matrix([r])
 
 
+@pytest.mark.slow
 def test_zero_force_within_one_tick_of_detection(matrix):
     fault_rows = [r for r in matrix.values() if r.expect is not None]
     assert len(fault_rows) >= 15
@@ -53,6 +55,7 @@ def test_zero_force_within_one_tick_of_detection(matrix):
     assert lockstep and all(r.applied_ms_detect == 0.0 for r in lockstep)  # the very period of the detecting tick
 
 
+@pytest.mark.slow
 def test_detection_latencies_are_the_configured_policies(matrix):
     # deterministic in lockstep: the 20th lost frame, the 200th identical reading, the 50th failed solve (10 ms MPC)
     # (+1: the frames of the period already on the bus when the fault is injected)
@@ -69,6 +72,7 @@ def test_detection_latencies_are_the_configured_policies(matrix):
     assert matrix["stall"].detect_ticks == 0  # the first tick after the stall
 
 
+@pytest.mark.slow
 def test_host_cannot_reach_device_watchdog_zeroes_force(matrix):
     for k in ("send-error", "bus-off", "stall", "host-gone"):
         r = matrix[k]
@@ -77,12 +81,14 @@ def test_host_cannot_reach_device_watchdog_zeroes_force(matrix):
     assert "= 50 periods" in matrix["host-gone"].cause
 
 
+@pytest.mark.slow
 def test_tolerated_faults_keep_the_session_running(matrix):
     for k in ("lost-1", "lost-10", "corrupt-1", "solver-fail-1", "display-death"):
         r = matrix[k]
         assert r.got is None and r.after == "runs on" and r.after_ok, r
 
 
+@pytest.mark.slow
 def test_sessions_continue_after_reset_or_end_cleanly(matrix):
     for r in matrix.values():
         assert r.after in ("continue", "runs on", "end") and r.after_ok, r
@@ -90,6 +96,7 @@ def test_sessions_continue_after_reset_or_end_cleanly(matrix):
     assert any("exit 'signal SIGTERM', exit code 0" in n for n in matrix["rt-sigterm"].notes)
 
 
+@pytest.mark.slow
 def test_printed_matrix(matrix):
     text = format_matrix(list(matrix.values()))
     lines = text.splitlines()

@@ -16,6 +16,8 @@ from experiment.storage.bids import read_motion
 from experiment.storage.timeseries import read_timeseries
 from harness.crash import HarnessConfig, PhriProcess, child_env, phri_run_argv, write_inputs
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 def run_until(inp, pid: str, condition: float, resume: bool = False) -> PhriProcess:
     proc = PhriProcess(phri_run_argv(inp, pid, resume), child_env(), inp.logs / f"{pid}.log", 120)

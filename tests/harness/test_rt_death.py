@@ -10,6 +10,8 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
+
 from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
 from experiment.rt.shared_state import SHM_DIR, SharedState, creator_pid, release_stale
 from experiment.storage.session import EVENT_COLUMNS, read_tsv
@@ -65,6 +67,7 @@ def test_release_stale_removes_only_blocks_of_dead_creators() -> None:
         stale.unlink(missing_ok=True)
 
 
+@pytest.mark.slow
 def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Path) -> None:
     inp = write_inputs(tmp_path, HarnessConfig())
     sdir = inp.data / "sourcedata" / "sub-P01" / "ses-exp1"

@@ -92,6 +92,7 @@ def test_unsorted_rows_and_missing_row(tmp_path: Path) -> None:
     assert om.loc["anxious_relaxed", "n"] == 15 and om.loc["comfort", "n"] == 13
 
 
+@pytest.mark.slow
 def test_session_tree_gives_the_csv_results(tmp_path: Path) -> None:
     tree = exp2_tree_from_csv(tmp_path / "data")
     st = load_sessions(tree)
@@ -161,6 +162,7 @@ def test_aborted_session_listed_and_used_where_complete(tmp_path: Path) -> None:
     assert st.incomplete.set_index("participant").loc["P16", "status"] == "aborted"
 
 
+@pytest.mark.slow
 def test_cli_analyze(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "out"
     assert main(["analyze", "--ratings", str(FIXTURE_CSV), "--out", str(out)]) == 0
@@ -188,6 +190,7 @@ def test_cli_analyze(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert err.count("\n") == 0 and err.startswith(f"phri analyze: error: {bad}:66: condition:")
 
 
+@pytest.mark.slow
 def test_bench_analysis_times_a_16_participant_tree_against_its_io_baseline(tmp_path: Path, capsys) -> None:
     # the figure (issue 5: < 5 s) comes from the benchmark, not from a timed test: here only that it runs the
     # whole analysis of the tree and prints the median beside its same-run baseline

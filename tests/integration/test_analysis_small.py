@@ -51,6 +51,7 @@ def _tree(root: Path, n: int, pilot: bool, skip_first: tuple[str, str] | None = 
     return root
 
 
+@pytest.mark.slow
 def test_three_participant_pilot_writes_descriptives_and_fig9_and_names_what_needs_more(tmp_path, capsys) -> None:
     tree = _tree(tmp_path / "pilot", 3, pilot=True)
     out = tmp_path / "out"
@@ -66,6 +67,7 @@ def test_three_participant_pilot_writes_descriptives_and_fig9_and_names_what_nee
     assert "aged M = 22.0 years (range 20-24)" in text
 
 
+@pytest.mark.slow
 def test_four_participants_one_skipped_item_tests_comfort_and_names_godspeed(tmp_path, capsys) -> None:
     tree = _tree(tmp_path / "pilot", 4, pilot=True, skip_first=("b", "agitated_calm"))
     out = tmp_path / "out"
@@ -102,6 +104,7 @@ def test_methods_paragraph_counts_what_was_given(tmp_path) -> None:
     )
 
 
+@pytest.mark.slow
 def test_figures_round_ticks_state_n_and_embed_type42_fonts(tmp_path) -> None:
     assert cond_ticks([{"id": "a", "force_N": 2.60116}, {"id": "d", "force_N": 250}]) == ["(a)\n2.6 N", "(d)\n250 N"]
     tree = _tree(tmp_path / "pilot", 4, pilot=True)

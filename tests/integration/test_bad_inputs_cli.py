@@ -278,6 +278,7 @@ SAMPLE = [
 
 
 @pytest.mark.parametrize("argv", SAMPLE, ids=[a[0] for a in SAMPLE])
+@pytest.mark.slow
 def test_subprocess_sample(argv: list[str], tmp_path: Path) -> None:
     r = subprocess.run(
         [sys.executable, "-m", "experiment.cli", *argv],

@@ -23,6 +23,8 @@ from experiment.storage.timeseries import read_timeseries
 from tests.paths import ROOT
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 VALIDATOR = shutil.which("bids-validator-deno") or (
     str(Path(sys.executable).with_name("bids-validator-deno"))
     if Path(sys.executable).with_name("bids-validator-deno").exists()

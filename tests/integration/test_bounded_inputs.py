@@ -33,6 +33,7 @@ def phri(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     ],
     ids=["protocol", "answers", "ratings"],
 )
+@pytest.mark.slow
 def test_an_endless_file_is_refused_at_its_size_limit(argv: list[str], tmp_path: Path) -> None:
     r = phri(*argv, cwd=tmp_path)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr[-500:]

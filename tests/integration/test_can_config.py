@@ -92,6 +92,7 @@ def _env(tmp_path: Path, **kw: str) -> dict[str, str]:
     return env | kw
 
 
+@pytest.mark.slow
 def test_can_interface_from_the_environment_is_used_and_recorded(tmp_path: Path) -> None:
     """`CAN_INTERFACE=virtual phri run ... --device can` runs on python-can's virtual bus (the emulated device in
     the RT process), and session.json records the configuration python-can resolved."""
@@ -107,6 +108,7 @@ def test_can_interface_from_the_environment_is_used_and_recorded(tmp_path: Path)
     assert meta["status"] in ("completed", "faulted") and att["timing"]["rows"] == att["timing"]["ticks"] > 0
 
 
+@pytest.mark.slow
 def test_adapter_that_cannot_be_opened_is_one_line_exit_2_and_writes_nothing(tmp_path: Path) -> None:
     r = _run(tmp_path, _env(tmp_path), "--can-interface", "socketcan", "--can-channel", "nosuchcan7")
     assert r.returncode == 2, r.stderr

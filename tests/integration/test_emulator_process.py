@@ -66,6 +66,7 @@ class RestingHuman:
         out[0] = out[1] = 0.0
 
 
+@pytest.mark.slow
 def test_rt_process_runs_the_emulated_device_in_its_own_process() -> None:
     from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
 

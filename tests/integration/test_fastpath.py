@@ -16,6 +16,8 @@ from experiment.errors import UserError
 from experiment.protocol import fastpath as fp
 from tests.phri_cli import short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 @pytest.fixture(scope="module")
 def pilot_and_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, fp.SummaryCache, Path]:

@@ -15,6 +15,8 @@ from experiment.errors import UserError
 from experiment.protocol.constraints import DEFAULT_RULE, load_constraints, write_constraints
 from tests.study_trees import exp1_trace, exp1_tree
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 @pytest.fixture(scope="module")
 def tree(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:

@@ -263,6 +263,7 @@ def test_loading_and_checking_protocols_opens_no_socket(no_network: list[str], c
     assert no_network == []
 
 
+@pytest.mark.slow
 def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, no_network: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:

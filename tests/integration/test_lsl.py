@@ -28,7 +28,7 @@ def _unshare_ok() -> str | None:
 
 pylsl = pytest.importorskip("pylsl", reason="pylsl not installed (extra [lsl])")
 UNSHARE = _unshare_ok()
-pytestmark = pytest.mark.skipif(UNSHARE is not None, reason=str(UNSHARE))
+pytestmark = [pytest.mark.skipif(UNSHARE is not None, reason=str(UNSHARE)), pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

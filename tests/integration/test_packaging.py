@@ -22,6 +22,8 @@ import pytest
 
 from tests.paths import ROOT
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 SKIP = {".git", ".venv", "build", "data", "out", "tests", "__pycache__", ".pytest_cache", ".ruff_cache"}
 
 

@@ -16,6 +16,8 @@ from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATIN
 from experiment.storage.timeseries import read_timeseries
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 def small_exp2(tmp: Path, pilot: bool) -> Path:
     """protocols/exp2.yaml with 3 targets and 1.5 s timeouts (about 3-6 s of simulated time per condition)."""

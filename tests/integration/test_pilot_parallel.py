@@ -17,6 +17,8 @@ from experiment.storage.timeseries import read_timeseries
 from tests.paths import ROOT
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 PIDS = ("P01", "P02")
 TIMING_TRACE_COLUMNS = ("late", "solve_us")  # wall-clock measurements of the loop, not results
 TIMING_ATTEMPT_KEYS = ("started", "ended", "timing")

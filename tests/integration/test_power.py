@@ -17,6 +17,8 @@ from analysis.rm_anova import planned_comparisons, rm_anova
 from experiment.errors import UserError
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 CIDS = ["a", "b", "c", "d"]
 
 

@@ -26,6 +26,8 @@ from experiment.protocol import fastpath as fp
 from experiment.protocol.cmd_pilot import participant_ids
 from tests.phri_cli import short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 M = 8
 NS = (4, 5, 6)
 ALPHA = 0.05

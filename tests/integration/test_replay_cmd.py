@@ -12,6 +12,8 @@ from experiment.rt.recorder import COLUMN_NAMES
 from experiment.storage.timeseries import read_timeseries
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -10,6 +10,8 @@ import pytest
 
 from tests.phri_cli import phri, short_protocol
 
+pytestmark = pytest.mark.slow  # every test here takes > ~5 s (or shares a fixture that does)
+
 
 @pytest.fixture(scope="module")
 def trace(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -22,10 +22,13 @@ import pytest
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, read_tsv
 from tests.paths import ROOT
 
-pytestmark = pytest.mark.skipif(
-    any(shutil.which(t) is None for t in ("Xvfb", "xwd", "xdotool")),
-    reason="needs Xvfb, xwd and xdotool (.ci/run installs them with apt)",
-)
+pytestmark = [
+    pytest.mark.skipif(
+        any(shutil.which(t) is None for t in ("Xvfb", "xwd", "xdotool")),
+        reason="needs Xvfb, xwd and xdotool (.ci/run installs them with apt)",
+    ),
+    pytest.mark.slow,  # the shipped Exp 2 protocol under Xvfb: > 5 s
+]
 
 
 @pytest.fixture

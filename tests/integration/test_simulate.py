@@ -18,6 +18,7 @@ def metrics_of(name: str) -> dict:
     return simulate(load_scenario(SIMS / f"{name}.yaml"))[1]
 
 
+@pytest.mark.slow
 def test_every_scenario_runs_and_writes_csv_json_png(tmp_path):
     files = sorted(SIMS.glob("*.yaml"))
     assert len(files) >= 8

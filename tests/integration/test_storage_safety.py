@@ -87,6 +87,7 @@ except UserError as exc:
 """
 
 
+@pytest.mark.slow
 def test_eight_concurrent_first_starts_never_race(tmp_path: Path) -> None:
     root = tmp_path / "data"
     pids = ["P01", "P01", "P01", "P02", "P02", "P03", "P04", "P05"]

@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -112,6 +113,7 @@ def mutated_protocol(draw: st.DrawFn) -> str:
 
 @FUZZ
 @given(mutated_protocol())
+@pytest.mark.slow
 def test_mutated_protocols_into_protocol_loader(text: str) -> None:
     _protocol_ok(text)
 
