@@ -69,7 +69,6 @@ def test_other_participants_resample_whole_cached_participants(pilot_and_cache) 
     assert np.isfinite(a["anxious_relaxed"]).mean() > 0.9
 
 
-@pytest.mark.slow  # two more closed-loop participants (the command's cache seed)
 def test_population_command_prints_and_writes_every_cell(pilot_and_cache, tmp_path: Path) -> None:
     proto, _data, _cache, folder = pilot_and_cache
     out = tmp_path / "pop.json"
