@@ -21,7 +21,10 @@ from typing import Any
 from experiment.errors import UserError
 
 OUTPUTS = ("power.csv", "power.json", "needed_n.csv", "power.png", "power.pdf")
-CHUNK = 50  # studies per Dask task
+#: What the units import (the closed-loop participants and the study chunks): loaded before a local cluster forks
+#: its workers (experiment.parallel.dask_client).
+UNIT_MODULES = ("analysis.power_sim", "analysis.power_fast", "experiment.humans.fastpath", "experiment.protocol.runner")
+CHUNK = 250  # studies per Dask task (the results do not depend on it: every study has its own streams)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,30 +89,28 @@ def compute(args: argparse.Namespace, ns: list[int], client: Any = None) -> dict
     from analysis.power_sim import load_population, merge_chunks, simulate_chunk
     from experiment import parallel
     from experiment.humans import fastpath as fp
-    from experiment.protocol.cmd_pilot import participant_ids
 
     proto = fp.load_with_overrides(args.protocol, args.set)
     if proto.task != "targets":
         raise UserError(f"{args.protocol}: task: phri power needs an Experiment 2 (targets) protocol")
+    if proto.stop_on:
+        raise UserError(f"{args.protocol}: stop_on: phri power's fast path does not model stop rules (Exp 2 has none)")
     population = load_population(args.population)
     cids = [c.id for c in proto.conditions]
     cache_dir = args.cache if args.cache is not None else args.out / "fastpath"
     t0 = time.perf_counter()
 
-    def closed_loop_map(fn: Any, *columns: list) -> list:
-        return parallel.run_units(
-            fn, list(zip(*columns, strict=True)), client=client, desc="closed loop", unit="participant",
-            line=lambda i, r, d: f"power: closed-loop {r['participant']} {r['status']} ({d}/{len(columns[0])})",
-        )  # fmt: skip
-
+    closed_loop_map = parallel.mapper(
+        client=client, desc="closed loop", unit="participant",
+        line=lambda i, r, d: f"power: closed-loop {r['participant']} {r['status']} ({d} done)",
+    )  # fmt: skip
     cache = fp.build_cache(
         args.protocol, args.set, n=args.cache_participants, folder=cache_dir, map_fn=closed_loop_map,
         progress=lambda msg: print(msg, file=sys.stderr),
     )  # fmt: skip
     t_cache = time.perf_counter() - t0
-    ids = participant_ids(max(ns))
     chunks = [list(range(a, min(a + CHUNK, args.sims))) for a in range(0, args.sims, CHUNK)]
-    units = [(str(args.protocol), list(args.set), cache, population, args.seed, c, ids, ns) for c in chunks]
+    units = [(str(args.protocol), list(args.set), cache, population, args.seed, c, max(ns), ns) for c in chunks]
     parts = parallel.run_units(
         simulate_chunk, units, client=client, desc="power", unit="chunk",
         line=lambda i, r, d: f"power: chunk {d}/{len(units)} ({CHUNK} studies)",
@@ -184,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
 
     ns = check_args(args)
     t0 = time.perf_counter()
-    with parallel.dask_client(args.jobs, args.scheduler) as client:
+    with parallel.dask_client(args.jobs, args.scheduler, UNIT_MODULES) as client:
         res = compute(args, ns, client)
     wall = time.perf_counter() - t0
     out: Path = args.out

@@ -107,24 +107,6 @@ def study_stats(Y: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def wide_arrays(
-    scored: pd.DataFrame, measures: list[str], conditions: list[str], studies: list, participants: list[str]
-) -> dict[str, np.ndarray]:
-    """Scored long-by-row ratings (columns ``study, participant, condition`` + measures) -> per measure an array
-    studies x participants x conditions in the given orders (NaN where a rating is missing)."""
-    s_idx = pd.Index(studies).get_indexer(scored["study"])
-    p_idx = pd.Index(participants).get_indexer(scored["participant"].astype(str))
-    c_idx = pd.Index(conditions).get_indexer(scored["condition"].astype(str))
-    if (s_idx < 0).any() or (p_idx < 0).any() or (c_idx < 0).any():
-        raise ValueError("ratings name a study, participant or condition outside the simulated design")
-    out = {}
-    for mname in measures:
-        a = np.full((len(studies), len(participants), len(conditions)), np.nan)
-        a[s_idx, p_idx, c_idx] = scored[mname].to_numpy(dtype=float)
-        out[mname] = a
-    return out
-
-
 def grid_stats(arrays: dict[str, np.ndarray], ns: list[int]) -> dict[str, dict[str, np.ndarray]]:
     """:func:`study_stats` of the first ``n`` participants of every study for each ``n`` of ``ns``: per measure
     and key an array (len(ns), S, ...)."""

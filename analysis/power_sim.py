@@ -1,13 +1,13 @@
 """The simulated studies of ``phri power``: populations, study seeds and the per-chunk Dask unit.
 
-A *study* ``s`` (0-based) of the simulation draws its participants ``P01..P<n_max>`` under the study seed
-:func:`study_seed` ``(seed, s)``; its ratings come from the fast path (:func:`experiment.humans.fastpath.
-simulate_ratings`: each participant's four condition experiences from one cached closed-loop participant, their
-own response-model parameters and response noise, missing answers as the population models them). The study of
-size n is its first n participants (P01..Pn: the Latin-square rows a real study of n would use), so the sample
-sizes share participants (common random numbers: the power curve is smooth in n and each point is an unbiased
-estimate). Each study's statistics depend on (seed, s) only, never on how the studies are chunked or where the
-chunk runs, so ``--jobs 1``, ``--jobs N`` and ``--scheduler`` give identical tables.
+A *study* ``s`` (0-based) of the simulation has the study seed :func:`study_seed` ``(seed, s)`` and participants
+``P01..P<n_max>``; its ratings come from the vectorised fast path (:mod:`analysis.power_fast`): each participant
+takes all condition experiences of one cached closed-loop participant, their own response-model parameters drawn
+from the population, their own response noise and missing answers as the population models them. The study of
+size n is its first n participants (the Latin-square rows a real study of n would use), so the sample sizes share
+participants (common random numbers: the power curve is smooth in n and each point is an unbiased estimate).
+Each study's numbers come from generators seeded by its study seed only, never by how the studies are chunked or
+where the chunk runs, so ``--jobs 1``, ``--jobs N`` and ``--scheduler`` give identical tables.
 
 Population file (YAML, ``format: phri-population/1``), every key but ``format`` optional::
 
@@ -32,10 +32,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
-from analysis.power import grid_stats, wide_arrays
-from analysis.scoring import add_scores, measure_names
+from analysis.power import grid_stats
 from experiment.errors import UserError
 
 POPULATION_FORMAT = "phri-population/1"
@@ -112,28 +110,45 @@ def simulate_chunk(
     population: Population,
     seed: int,
     studies: list[int],
-    participant_ids: list[str],
+    n_max: int,
     ns: list[int],
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Simulate ``studies`` (each with ``participant_ids``) and analyse the first n participants of each for
-    every n of ``ns`` (a Dask unit). Returns :func:`analysis.power.grid_stats` per measure."""
-    from experiment.humans.fastpath import load_with_overrides, simulate_ratings
+    """Simulate ``studies`` (each of ``n_max`` participants) and analyse the first n participants of each for every
+    n of ``ns`` (a Dask unit). Returns :func:`analysis.power.grid_stats` per measure."""
+    arrays = study_measures(protocol_path, overrides, cache, population, seed, studies, n_max)
+    return grid_stats(arrays, ns)
+
+
+def study_measures(
+    protocol_path: str,
+    overrides: list[str],
+    cache: Any,
+    population: Population,
+    seed: int,
+    studies: list[int],
+    n_max: int,
+) -> dict[str, np.ndarray]:
+    """The scored ratings of ``studies`` (:mod:`analysis.power_fast`): measure -> array studies x ``n_max``
+    participants x conditions (protocol order; NaN = missing), measures as :func:`analysis.scoring.measure_names`."""
+    from analysis import power_fast as pf
+    from experiment.humans.fastpath import load_with_overrides
+    from experiment.humans.responses import simulated_participant
     from experiment.protocol.instruments import load_instrument
 
     proto = load_with_overrides(protocol_path, overrides)
-    proto.simulated_participant = {**proto.simulated_participant, **population.settings}
+    settings = {**proto.simulated_participant, **population.settings}
+    # validates the block and gives the missing-answer probabilities; the other keys are fixed parameters
+    _part, config = simulated_participant(settings, seed, "P01", where=proto.path, population=population.base)
+    fixed = {k: float(v) for k, v in settings.items() if k not in MISSING_KEYS and k != "population"}
     cids = [c.id for c in proto.conditions]
-    frames = []
-    for s in studies:
-        df = simulate_ratings(cache, population.base, study_seed(seed, s), participant_ids, proto)
-        df.insert(0, "study", s)
-        frames.append(df)
-    ratings = pd.concat(frames, ignore_index=True)
     instruments = {qid: load_instrument(qid) for qid in proto.questionnaires(cids[0])}
-    scored = add_scores(ratings, instruments)
-    measures = measure_names(instruments)
-    arrays = wide_arrays(scored, measures, cids, list(studies), list(participant_ids))
-    return grid_stats(arrays, ns)
+    pf.check_items(instruments, protocol_path)
+    usable = cache.usable
+    table = pf.experience_table(usable, cids, f"fast-path cache {cache.key[:12]}")
+    seeds = [study_seed(seed, s) for s in studies]
+    draws = pf.study_draws(seeds, n_max, len(usable), len(cids), len(pf.distributions(population.base)))
+    params = pf.parameters(draws.z_params, population.base, fixed)
+    return pf.scores(pf.ratings(table, draws, params, config), instruments)
 
 
 def merge_chunks(chunks: list[dict[str, dict[str, np.ndarray]]]) -> dict[str, dict[str, np.ndarray]]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -54,10 +55,15 @@ def check_jobs(jobs: int, scheduler: str | None) -> None:
 
 
 @contextlib.contextmanager
-def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
+def dask_client(jobs: int, scheduler: str | None, preload: Sequence[str] = ()) -> Iterator[Any]:
     """A :class:`distributed.Client` for ``--scheduler`` or a LocalCluster of ``jobs`` processes; None for serial.
 
-    The local cluster listens on 127.0.0.1 only (random ports), has no dashboard, and is shut down on exit.
+    The local cluster listens on 127.0.0.1 only (random ports), has no dashboard, and is shut down on exit. On
+    Linux its workers are *forked* from this process (Dask's ``distributed.worker.multiprocessing-method: fork``)
+    after importing the ``preload`` modules here, so a worker starts with this process's imports instead of a
+    fresh interpreter importing numpy, scipy, the control chain ... again (measured on the 2-core machine under
+    load: cluster start + first units 5.2 s instead of 14-24 s with ``spawn``). Elsewhere (macOS, Windows, where
+    forking a process with threads is unsafe) they are spawned.
     """
     check_jobs(jobs, scheduler)
     if scheduler is None and jobs == 1:
@@ -75,16 +81,23 @@ def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=jobs,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        # no dashboard; the scheduler's small HTTP server (health routes) on a random loopback port, not 8787
-        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    if method == "fork":
+        for name in preload:
+            importlib.import_module(name)
+    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        cluster = LocalCluster(
+            n_workers=jobs,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            # no dashboard; the scheduler's small HTTP server (health routes) on a random loopback port, not 8787
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+        )
     try:
         with Client(cluster) as client:
             yield client
@@ -103,6 +116,7 @@ def run_units(
     on_done: Callable[[int, Any], None] | None = None,
     line: Callable[[int, Any, int], str | None] | None = None,
     client: Any = None,
+    preload: Sequence[str] = (),
 ) -> list[Any]:
     """``[fn(*u) for u in units]``, serially (``jobs == 1``, no scheduler) or as Dask tasks; input order.
 
@@ -110,7 +124,8 @@ def run_units(
     ``on_done(index, result)`` runs in this process as each unit finishes (completion order): the one place to
     write shared files. ``line(index, result, done_count)`` gives the plain progress line printed on stderr when it
     is not a terminal. A unit's exception cancels the rest and is re-raised here. ``client`` (from
-    :func:`dask_client`) reuses an open client for several calls; ``jobs`` and ``scheduler`` are then ignored.
+    :func:`dask_client`) reuses an open client for several calls; ``jobs``, ``scheduler`` and ``preload`` (the
+    modules the units import, see :func:`dask_client`) are then ignored.
     """
     from tqdm import tqdm
 
@@ -129,7 +144,7 @@ def run_units(
                 print(text, file=sys.stderr, flush=True)
 
     try:
-        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler) as client:
+        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler, preload) as client:
             if client is None:
                 for i, u in enumerate(units):
                     finished(i, fn(*u), i + 1)
@@ -147,3 +162,22 @@ def run_units(
             return results
     finally:
         bar.close()
+
+
+def mapper(
+    *,
+    client: Any = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    desc: str = "units",
+    unit: str = "unit",
+    line: Callable[[int, Any, int], str | None] | None = None,
+) -> Callable[..., list[Any]]:
+    """A ``map(fn, *columns)`` on :func:`run_units` (one unit per row of the columns, input order), for APIs that
+    take a map function (:func:`experiment.humans.fastpath.build_cache`'s ``map_fn``)."""
+
+    def map_fn(fn: Callable[..., Any], *columns: Sequence[Any]) -> list[Any]:
+        units = list(zip(*columns, strict=True))
+        return run_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line, client=client)
+
+    return map_fn

@@ -1,11 +1,12 @@
 """Fast-path power against full closed-loop pilots on a small grid.
 
-Eight participants run the whole closed loop (`phri pilot`, seed 7). The fast path gives the same eight (same
-response parameters, same response noise: the streams derive from (seed, participant, condition)) experiences
-resampled from a cache of eight *other* closed-loop participants, which is what `phri power` does for every
-simulated participant. Every subset of n of them (n = 4, 5, 6) is a study; the power of each measure and contrast
-from the pilots' ratings and from the fast path's must agree on average within a bound: the only difference is
-whose closed loop each participant's experience came from. (Single cells are not bounded: with 8 participants the
+Eight participants run the whole closed loop (`phri pilot`, seed 7). phri power's fast path
+(`analysis.power_fast`, fed the pilot participants' own streams by `participant_draws`: same response parameters,
+same response noise) gives the same eight experiences resampled from a cache of eight *other* closed-loop
+participants, which is what `phri power` does for every simulated participant. Every subset of n of them
+(n = 4, 5, 6) is a study; the power of each measure and contrast from the pilots' ratings and from the fast
+path's must agree on average within a bound: the only difference is whose closed loop each participant's
+experience came from. (Single cells are not bounded: with 8 participants the
 subsets of a size overlap so much that one participant's experience can flip a weak contrast in all of them; a
 run at n = 5, 6, 7 gave a mean |difference| of 0.034 with one such cell, comfort (c)-(d) at n = 7, 1.0 vs 0.0.)
 """
@@ -19,6 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from analysis import power_fast as pf
 from analysis.load import load_sessions
 from analysis.power import pair_labels, study_stats
 from analysis.scoring import add_scores, measure_names
@@ -41,13 +43,35 @@ def tiny_exp2(tmp: Path) -> Path:
     return p
 
 
-def powers(ratings: pd.DataFrame, study) -> dict[tuple[str, str, int], float]:
+def pilot_measures(ratings: pd.DataFrame, study) -> dict[str, np.ndarray]:
+    """Scored pilot ratings: measure -> participants x conditions."""
     scored = add_scores(ratings, study.instruments)
+    ids = participant_ids(M)
+    return {
+        m: scored.pivot(index="participant", columns="condition", values=m)
+        .reindex(index=ids, columns=study.condition_ids)
+        .to_numpy(dtype=float)
+        for m in measure_names(study.instruments)
+    }
+
+
+def fast_measures(cache: fp.SummaryCache, proto_path: Path, study) -> dict[str, np.ndarray]:
+    """phri power's vectorised fast path for the pilot's participants (their own streams, seed 7)."""
+    from experiment.humans.responses import simulated_participant
+    from experiment.protocol.loader import load_protocol
+
+    proto = load_protocol(proto_path)
     cids = study.condition_ids
+    draws = pf.participant_draws(7, participant_ids(M), cids, "paper", len(cache.usable))
+    _p, cfg = simulated_participant(proto.simulated_participant, 7, "P01", population="paper")
+    table = pf.experience_table(cache.usable, cids, "cache")
+    items = pf.ratings(table, draws, pf.parameters(draws.z_params, "paper", {}), cfg)
+    return {m: a[0] for m, a in pf.scores(items, study.instruments).items()}
+
+
+def powers(measures: dict[str, np.ndarray], cids: list[str]) -> dict[tuple[str, str, int], float]:
     out = {}
-    for m in measure_names(study.instruments):
-        wide = scored.pivot(index="participant", columns="condition", values=m).reindex(columns=cids)
-        Y = wide.to_numpy(dtype=float)
+    for m, Y in measures.items():
         for n in NS:
             subsets = np.array(list(combinations(range(len(Y)), n)))
             r = study_stats(Y[subsets])
@@ -67,9 +91,9 @@ def both(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
     ids = participant_ids(M)
     cache = fp.build_cache(proto, n=M, folder=tmp / "cache")  # other participants (the cache's own seed)
     assert cache.seed != 7 and len(cache.usable) >= M - 1
-    fast = fp.simulate_ratings(cache, "paper", 7, ids)
-    assert list(fast["participant"].unique()) == ids
-    return powers(study.ratings, study), powers(fast, study)
+    assert list(study.ratings["participant"].unique()) == ids
+    cids = study.condition_ids
+    return powers(pilot_measures(study.ratings, study), cids), powers(fast_measures(cache, proto, study), cids)
 
 
 def test_fast_path_power_is_close_to_closed_loop_power(both: tuple[dict, dict]) -> None:

@@ -64,19 +64,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"timeit sum(range(1000)): {timeit_us():.1f} usec per loop (this run's baseline)")
     with tempfile.TemporaryDirectory(prefix="phri-bench-power-") as tmp:
         if not args.skip_power:
+            from analysis.cmd_power import UNIT_MODULES
             from analysis.power_sim import parse_n_grid
             from experiment import parallel
             from experiment.humans import fastpath as fp
 
             t0 = time.perf_counter()
-            with parallel.dask_client(args.jobs, None) as client:
-
-                def closed_loop_map(fn, *columns):  # noqa: ANN001, ANN202 - fastpath.build_cache's map_fn
-                    units = list(zip(*columns, strict=True))
-                    return parallel.run_units(fn, units, client=client, desc="closed loop", unit="participant")
-
+            with parallel.dask_client(args.jobs, None, UNIT_MODULES) as client:
+                closed_loop = parallel.mapper(client=client, desc="closed loop", unit="participant")
                 cache = fp.build_cache(
-                    args.protocol, n=args.cache_participants, folder=args.cache, map_fn=closed_loop_map, progress=print
+                    args.protocol, n=args.cache_participants, folder=args.cache, map_fn=closed_loop, progress=print
                 )
             print(f"closed-loop cache: {len(cache.usable)} participants ready in {time.perf_counter() - t0:.1f} s")
             cmd = phri(

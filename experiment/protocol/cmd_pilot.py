@@ -29,6 +29,13 @@ from typing import Any
 from experiment.errors import UserError
 
 SIGNALS: Any = None  # the serial pilot's installed Signals (this process only; Dask workers never get signals)
+#: What :func:`pilot_participant` imports: loaded before a local cluster forks its workers (experiment.parallel).
+UNIT_MODULES = (
+    "experiment.humans.participant",
+    "experiment.protocol.executors",
+    "experiment.protocol.runner",
+    "experiment.storage.session",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -166,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
             unit="participant",
             on_done=done,
             line=line,
+            preload=UNIT_MODULES,
         )
     finally:
         signals, SIGNALS = SIGNALS, None
