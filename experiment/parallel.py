@@ -1,13 +1,14 @@
 """Independent units of work (pilot participants, simulated studies, replay grid points) on Dask.
 
-One way to run N independent, deterministic units: :func:`run_units`. ``--jobs 1`` (the default) calls them one
+One way to run N independent, deterministic units: :func:`iter_units` (results as they finish), collected in input
+order by :func:`run_units`, wrapped as a map function by :func:`mapper`. ``--jobs 1`` (the default) calls them one
 after the other in this process; ``--jobs N`` starts an embedded :class:`distributed.LocalCluster` on this machine
 (N worker *processes*, one thread each, every port on 127.0.0.1 and random, no dashboard) for the duration of the call;
 ``--scheduler ADDRESS`` submits to an existing Dask scheduler instead (a lab cluster, dask-jobqueue on SLURM), so
 scaling out needs no code change. Every unit's random streams derive from its own (seed, participant, condition)
-tags, never from where or when it runs, so the results are the same in all three modes; they come back in input
-order. A tqdm bar over ``as_completed`` shows progress on a terminal; in a pipe or a log one plain line per unit
-(if the caller gives ``line``).
+tags, never from where or when it runs, so the results are the same in all three modes. A tqdm bar over
+``as_completed`` shows progress on a terminal; in a pipe or a log one plain line per unit (if the caller gives
+``line``).
 
 Writers never race: a unit either returns its result for the caller (one writer, in this process) or writes only
 files that no other unit writes (a pilot participant's own session folder); shared files (dataset.json,
@@ -105,6 +106,62 @@ def dask_client(jobs: int, scheduler: str | None, preload: Sequence[str] = ()) -
         cluster.close()
 
 
+def iter_units(
+    fn: Callable[..., Any],
+    units: Sequence[tuple[Any, ...]],
+    *,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    desc: str = "units",
+    unit: str = "unit",
+    line: Callable[[int, Any, int], str | None] | None = None,
+    client: Any = None,
+    preload: Sequence[str] = (),
+) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(*units[index]))`` as each unit finishes (completion order), serially (``jobs == 1``, no
+    scheduler) or as Dask tasks: the one submit / progress loop of the package (:func:`run_units` collects it).
+
+    ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments. A tqdm
+    bar on a terminal; else ``line(index, result, done_count)`` gives the plain progress line printed on stderr.
+    A unit's exception (or the caller leaving the loop early) cancels the rest; the exception is re-raised here.
+    ``client`` (from :func:`dask_client`) reuses an open client; ``jobs``, ``scheduler`` and ``preload`` (the
+    modules the units import, see :func:`dask_client`) are then ignored.
+    """
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    bar = tqdm(total=len(units), unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, disable=not tty)
+
+    def report(i: int, res: Any, done: int) -> None:
+        bar.update(1)
+        if not tty and line is not None:
+            text = line(i, res, done)
+            if text:
+                print(text, file=sys.stderr, flush=True)
+
+    try:
+        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler, preload) as client:
+            if client is None:
+                for i, u in enumerate(units):
+                    res = fn(*u)
+                    report(i, res, i + 1)
+                    yield i, res
+                return
+            from distributed import as_completed
+
+            futures = [client.submit(fn, *u, pure=False) for u in units]
+            index = {f.key: i for i, f in enumerate(futures)}
+            try:
+                for done, fut in enumerate(as_completed(futures), start=1):
+                    i, res = index[fut.key], fut.result()
+                    report(i, res, done)
+                    yield i, res
+            finally:
+                client.cancel([f for f in futures if not f.done()])
+    finally:
+        bar.close()
+
+
 def run_units(
     fn: Callable[..., Any],
     units: Sequence[tuple[Any, ...]],
@@ -118,50 +175,19 @@ def run_units(
     client: Any = None,
     preload: Sequence[str] = (),
 ) -> list[Any]:
-    """``[fn(*u) for u in units]``, serially (``jobs == 1``, no scheduler) or as Dask tasks; input order.
+    """``[fn(*u) for u in units]`` through :func:`iter_units` (same arguments), in input order.
 
-    ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments.
     ``on_done(index, result)`` runs in this process as each unit finishes (completion order): the one place to
-    write shared files. ``line(index, result, done_count)`` gives the plain progress line printed on stderr when it
-    is not a terminal. A unit's exception cancels the rest and is re-raised here. ``client`` (from
-    :func:`dask_client`) reuses an open client for several calls; ``jobs``, ``scheduler`` and ``preload`` (the
-    modules the units import, see :func:`dask_client`) are then ignored.
+    write shared files.
     """
-    from tqdm import tqdm
-
-    tty = sys.stderr.isatty()
-    bar = tqdm(total=len(units), unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, disable=not tty)
     results: list[Any] = [None] * len(units)
-
-    def finished(i: int, res: Any, done: int) -> None:
+    it = iter_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line, client=client,
+                    preload=preload)  # fmt: skip
+    for i, res in it:
         results[i] = res
         if on_done is not None:
             on_done(i, res)
-        bar.update(1)
-        if not tty and line is not None:
-            text = line(i, res, done)
-            if text:
-                print(text, file=sys.stderr, flush=True)
-
-    try:
-        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler, preload) as client:
-            if client is None:
-                for i, u in enumerate(units):
-                    finished(i, fn(*u), i + 1)
-                return results
-            from distributed import as_completed
-
-            futures = [client.submit(fn, *u, pure=False) for u in units]
-            index = {f.key: i for i, f in enumerate(futures)}
-            try:
-                for done, fut in enumerate(as_completed(futures), start=1):
-                    finished(index[fut.key], fut.result(), done)
-            except BaseException:
-                client.cancel(futures)
-                raise
-            return results
-    finally:
-        bar.close()
+    return results
 
 
 def mapper(
@@ -172,12 +198,16 @@ def mapper(
     desc: str = "units",
     unit: str = "unit",
     line: Callable[[int, Any, int], str | None] | None = None,
-) -> Callable[..., list[Any]]:
-    """A ``map(fn, *columns)`` on :func:`run_units` (one unit per row of the columns, input order), for APIs that
-    take a map function (:func:`experiment.humans.fastpath.build_cache`'s ``map_fn``)."""
+) -> Callable[..., Iterator[Any]]:
+    """A lazy ``map(fn, *columns)`` on :func:`iter_units` (one unit per row of the columns) for APIs that take a map
+    function (:func:`experiment.humans.fastpath.build_cache`'s ``map_fn``): it yields each result as its unit
+    finishes (completion order, not input order), so the caller can save them one by one (an interrupted
+    closed-loop cache keeps what it ran)."""
 
-    def map_fn(fn: Callable[..., Any], *columns: Sequence[Any]) -> list[Any]:
+    def map_fn(fn: Callable[..., Any], *columns: Sequence[Any]) -> Iterator[Any]:
         units = list(zip(*columns, strict=True))
-        return run_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line, client=client)
+        for _i, res in iter_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line,
+                                  client=client):  # fmt: skip
+            yield res
 
     return map_fn

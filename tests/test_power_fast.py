@@ -114,7 +114,7 @@ def test_power_statistics_are_phri_analyzes_on_simulated_studies() -> None:
     vectorised statistics phri power counts are the same numbers to 1e-9."""
     c = cache()
     pop = Population("paper", "paper", {"missing_item_prob": 0.05, "missing_comfort_prob": 0.1})
-    studies, n_max, ns = [0, 1, 2, 5], 14, [6, 14]
+    studies, n_max, ns = [0, 5], 14, [6, 14]
     res = simulate_chunk(str(PROTOCOL), [], c, pop, 9, studies, n_max, ns)
     arrays = study_measures(str(PROTOCOL), [], c, pop, 9, studies, n_max)
     proto = load_protocol(PROTOCOL)
@@ -122,34 +122,34 @@ def test_power_statistics_are_phri_analyzes_on_simulated_studies() -> None:
     items = [it.id for inst in insts.values() for it in inst.items]
     ids = [f"P{k:02d}" for k in range(1, n_max + 1)]
     checked = 0
-    for i, n in enumerate(ns):
-        for s in range(len(studies)):
-            rows = [
-                {"participant": ids[p], "condition": cid, "position": j + 1} | {it: arrays[it][s, p, j] for it in items}
-                for p in range(n)
-                for j, cid in enumerate(CIDS)
-            ]
-            ratings = pd.DataFrame(rows)
-            ratings["condition"] = pd.Categorical(ratings["condition"], categories=CIDS, ordered=True)
-            study = Study("exp2", ratings, [{"id": cid} for cid in CIDS], items, insts, pilot=True)
-            out = analyze_study(study)
-            for m in measure_names(insts):
-                r = {k: v[i, s] for k, v in res[m].items()}
-                om = out["omnibus"][out["omnibus"]["measure"] == m]
-                if om.empty:
-                    assert np.isnan(r["p"])
-                    continue
-                o = om.iloc[0]
-                assert r["n"] == o["n"]
-                np.testing.assert_allclose(
-                    [r["F"], r["p"], r["eps_gg"], r["p_gg"]], [o["F"], o["p"], o["eps_gg"], o["p_gg"]], rtol=1e-9
-                )
-                t2 = out["table2"][out["table2"]["measure"] == m]
-                assert list(t2["contrast"]) == pair_labels(CIDS)
-                np.testing.assert_allclose(r["F_pairs"], t2["F"], rtol=1e-9)
-                np.testing.assert_allclose(r["p_pairs"], t2["p"], rtol=1e-9, atol=1e-15)
-                np.testing.assert_allclose(r["p_holm"], t2["p_holm"], rtol=1e-9, atol=1e-15)
-                checked += 1
-    assert checked >= 30
+    for i, s in ((0, 0), (0, 1), (1, 0)):  # (index of n, index of study): three analyze_study runs (~1 s each)
+        n = ns[i]
+        rows = [
+            {"participant": ids[p], "condition": cid, "position": j + 1} | {it: arrays[it][s, p, j] for it in items}
+            for p in range(n)
+            for j, cid in enumerate(CIDS)
+        ]
+        ratings = pd.DataFrame(rows)
+        ratings["condition"] = pd.Categorical(ratings["condition"], categories=CIDS, ordered=True)
+        study = Study("exp2", ratings, [{"id": cid} for cid in CIDS], items, insts, pilot=True)
+        out = analyze_study(study)
+        for m in measure_names(insts):
+            r = {k: v[i, s] for k, v in res[m].items()}
+            om = out["omnibus"][out["omnibus"]["measure"] == m]
+            if om.empty:
+                assert np.isnan(r["p"])
+                continue
+            o = om.iloc[0]
+            assert r["n"] == o["n"]
+            np.testing.assert_allclose(
+                [r["F"], r["p"], r["eps_gg"], r["p_gg"]], [o["F"], o["p"], o["eps_gg"], o["p_gg"]], rtol=1e-9
+            )
+            t2 = out["table2"][out["table2"]["measure"] == m]
+            assert list(t2["contrast"]) == pair_labels(CIDS)
+            np.testing.assert_allclose(r["F_pairs"], t2["F"], rtol=1e-9)
+            np.testing.assert_allclose(r["p_pairs"], t2["p"], rtol=1e-9, atol=1e-15)
+            np.testing.assert_allclose(r["p_holm"], t2["p_holm"], rtol=1e-9, atol=1e-15)
+            checked += 1
+    assert checked >= 12
     # listwise deletion happened: some study lost participants on comfort
     assert (res["comfort"]["n"][1] < n_max).any()

@@ -3,18 +3,23 @@ of ``phri pilot --jobs 2`` over ``--jobs 1`` on the same participants, in the sa
 
 1. The closed-loop cache of ``--protocol`` is completed first in ``--cache`` (on ``--jobs`` Dask workers; reported,
    not timed: it is built once per protocol + controller + code and reused); then
-   ``phri power PROTOCOL --n 8:44:4 --sims 1000 --jobs J`` runs as a subprocess, timed from start to exit
-   (imports, the Dask cluster, simulation, analysis, files). Target < 60 s.
-2. ``phri pilot PILOT_PROTOCOL --participants 4`` with ``--jobs 1`` and with ``--jobs 2`` (fresh trees, same seed),
-   each timed as a subprocess; the ratings of the two trees are checked equal. Target speed-up >= 1.7.
+   ``phri power PROTOCOL --n 8:44:4 --sims 1000`` runs as a subprocess with ``--jobs 1`` and with ``--jobs J``,
+   each timed from start to exit (interpreter start, imports, the Dask cluster, simulation, analysis, files);
+   the two ``power.csv`` are checked equal. Target < 60 s (each run).
+2. ``phri pilot PILOT_PROTOCOL --participants 4 --no-traces`` with ``--jobs 1`` and with ``--jobs 2`` (fresh
+   trees, same seed), each timed as a subprocess, ``--repeat`` times in alternation (best of each kept, as
+   ``timeit`` does: on a shared machine the best run is the one least disturbed); the ratings of the trees are
+   checked equal. Target speed-up (best ``--jobs 1`` / best ``--jobs 2``) >= 1.7.
 
-Beside the figures: ``sum(range(1000))`` timed by :mod:`timeit` in the same run (best of 5), so a figure from a
-loaded machine can be read against a quiet one.
+Beside the figures: ``sum(range(1000))`` timed by :mod:`timeit` in the same run (best of 5) and the 1-minute
+load average, before and after, so a figure from a loaded machine can be read against a quiet one. The last two
+lines give each target as ``PASS`` or ``NOT met``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -25,6 +30,8 @@ from pathlib import Path
 from experiment.resources import data_dir
 
 REPO = Path(__file__).resolve().parents[2]
+POWER_TARGET_S = 60.0
+SPEEDUP_TARGET = 1.7
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,9 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache-participants", type=int, default=40, help="closed-loop participants in the cache")
     p.add_argument("--n", default="8:44:4", help="sample sizes (default 8:44:4: 10 sizes)")
     p.add_argument("--sims", type=int, default=1000, help="studies per sample size (default 1000)")
-    p.add_argument("--jobs", type=int, default=2, help="Dask workers of phri power (default 2)")
+    p.add_argument("--jobs", type=int, default=2, help="Dask workers of the parallel phri power run (default 2)")
     p.add_argument("--pilot-protocol", type=Path, default=data_dir("protocols") / "exp2_pilot.yaml")
     p.add_argument("--pilot-participants", type=int, default=4)
+    p.add_argument("--repeat", type=int, default=1, help="pilot runs per --jobs setting, best kept (default 1)")
     p.add_argument("--skip-pilot", action="store_true", help="only the power part")
     p.add_argument("--skip-power", action="store_true", help="only the pilot part")
 
@@ -45,6 +53,12 @@ def timeit_us() -> float:
     t = timeit.Timer("sum(range(1000))")
     number, _ = t.autorange()
     return min(t.repeat(5, number)) / number * 1e6
+
+
+def baseline(when: str) -> str:
+    line = f"timeit sum(range(1000)): {timeit_us():.1f} usec per loop, load average {os.getloadavg()[0]:.2f} ({when})"
+    print(line, flush=True)
+    return line
 
 
 def timed(cmd: list[str]) -> float:
@@ -60,50 +74,78 @@ def phri(*args: str) -> list[str]:
     return [sys.executable, "-m", "experiment", *args]
 
 
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "NOT met"
+
+
+def power_part(args: argparse.Namespace, tmp: Path) -> str:
+    from analysis.cmd_power import UNIT_MODULES
+    from analysis.power_sim import parse_n_grid
+    from experiment import parallel
+    from experiment.humans import fastpath as fp
+
+    t0 = time.perf_counter()
+    cache = fp.load_cache(args.protocol, folder=args.cache)
+    if cache is None or len(cache.rows) < args.cache_participants:
+        with parallel.dask_client(args.jobs, None, UNIT_MODULES) as client:
+            closed_loop = parallel.mapper(client=client, desc="closed loop", unit="participant")
+            cache = fp.build_cache(
+                args.protocol, n=args.cache_participants, folder=args.cache, map_fn=closed_loop, progress=print
+            )
+    print(f"closed-loop cache: {len(cache.usable)} usable participants ready in {time.perf_counter() - t0:.1f} s")
+    k = len(parse_n_grid(args.n))
+    walls = {}
+    for jobs in dict.fromkeys((1, args.jobs)):
+        cmd = phri(
+            "power", str(args.protocol), "--n", args.n, "--sims", str(args.sims), "--jobs", str(jobs),
+            "--cache", str(args.cache), "--cache-participants", str(args.cache_participants),
+            "--out", str(tmp / f"power-j{jobs}"),
+        )  # fmt: skip
+        walls[jobs] = timed(cmd)
+        print(f"phri power, {k} sizes x {args.sims} studies, --jobs {jobs}: {walls[jobs]:.1f} s wall", flush=True)
+    tables = {j: (tmp / f"power-j{j}" / "power.csv").read_text() for j in walls}
+    same = "identical" if len(set(tables.values())) == 1 else "DIFFERENT"
+    best = min(walls.values())
+    runs = ", ".join(f"--jobs {j} {w:.1f} s" for j, w in walls.items())
+    return (
+        f"TARGET phri power grid ({k} sizes x {args.sims} studies) < {POWER_TARGET_S:.0f} s: "
+        f"{verdict(max(walls.values()) < POWER_TARGET_S)} ({runs}; best {best:.1f} s; power.csv {same})"
+    )
+
+
+def pilot_part(args: argparse.Namespace, tmp: Path) -> str:
+    walls: dict[int, list[float]] = {1: [], 2: []}
+    for rep in range(args.repeat):
+        for jobs in (1, 2):
+            data = tmp / f"pilot-j{jobs}-r{rep}"
+            cmd = phri(
+                "pilot", str(args.pilot_protocol), "--participants", str(args.pilot_participants),
+                "--seed", "1", "--jobs", str(jobs), "--data", str(data), "--no-traces",
+            )  # fmt: skip
+            walls[jobs].append(timed(cmd))
+            n = args.pilot_participants
+            print(f"phri pilot, {n} participants, --jobs {jobs}: {walls[jobs][-1]:.1f} s wall", flush=True)
+    ratings = [sorted(p.read_text() for p in (tmp / f"pilot-j{j}-r0").rglob("ratings.tsv")) for j in (1, 2)]
+    same = "identical" if ratings[0] == ratings[1] and ratings[0] else "DIFFERENT"
+    b1, b2 = min(walls[1]), min(walls[2])
+    ratio = b1 / b2
+    return (
+        f"TARGET phri pilot --jobs 2 speed-up over --jobs 1 ({args.pilot_participants} participants) >= "
+        f"{SPEEDUP_TARGET}x: {verdict(ratio >= SPEEDUP_TARGET)} ({ratio:.2f}x: {b1:.1f} s vs {b2:.1f} s, best of "
+        f"{args.repeat}; ratings {same})"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
-    print(f"timeit sum(range(1000)): {timeit_us():.1f} usec per loop (this run's baseline)")
+    before = baseline("before")
+    results = []
     with tempfile.TemporaryDirectory(prefix="phri-bench-power-") as tmp:
         if not args.skip_power:
-            from analysis.cmd_power import UNIT_MODULES
-            from analysis.power_sim import parse_n_grid
-            from experiment import parallel
-            from experiment.humans import fastpath as fp
-
-            t0 = time.perf_counter()
-            with parallel.dask_client(args.jobs, None, UNIT_MODULES) as client:
-                closed_loop = parallel.mapper(client=client, desc="closed loop", unit="participant")
-                cache = fp.build_cache(
-                    args.protocol, n=args.cache_participants, folder=args.cache, map_fn=closed_loop, progress=print
-                )
-            print(f"closed-loop cache: {len(cache.usable)} participants ready in {time.perf_counter() - t0:.1f} s")
-            cmd = phri(
-                "power", str(args.protocol), "--n", args.n, "--sims", str(args.sims), "--jobs", str(args.jobs),
-                "--cache", str(args.cache), "--cache-participants", str(args.cache_participants),
-                "--out", str(Path(tmp) / "power"),
-            )  # fmt: skip
-            wall = timed(cmd)
-            k = len(parse_n_grid(args.n))
-            verdict = "meets" if wall < 60.0 else "misses"
-            print(
-                f"phri power: {k} sample sizes x {args.sims} studies (--jobs {args.jobs}) in {wall:.1f} s wall "
-                f"(target < 60 s: {verdict})"
-            )
+            results.append(power_part(args, Path(tmp)))
         if not args.skip_pilot:
-            walls = {}
-            for jobs in (1, 2):
-                data = Path(tmp) / f"pilot-j{jobs}"
-                cmd = phri(
-                    "pilot", str(args.pilot_protocol), "--participants", str(args.pilot_participants),
-                    "--seed", "1", "--jobs", str(jobs), "--data", str(data), "--no-traces",
-                )  # fmt: skip
-                walls[jobs] = timed(cmd)
-            a, b = (sorted(p.read_text() for p in (Path(tmp) / f"pilot-j{j}").rglob("ratings.tsv")) for j in (1, 2))
-            same = "identical" if a == b else "DIFFERENT"
-            ratio = walls[1] / walls[2]
-            print(
-                f"phri pilot, {args.pilot_participants} participants: --jobs 1 {walls[1]:.1f} s, --jobs 2 "
-                f"{walls[2]:.1f} s: speed-up {ratio:.2f}x (target >= 1.7: {'meets' if ratio >= 1.7 else 'misses'}); "
-                f"ratings {same}"
-            )
-    print(f"timeit sum(range(1000)): {timeit_us():.1f} usec per loop (again, after the runs)")
+            results.append(pilot_part(args, Path(tmp)))
+    after = baseline("after")
+    print(f"same-run baseline: {before.split(': ', 1)[1]}; {after.split(': ', 1)[1]}")
+    for line in results:
+        print(line)
     return 0
