@@ -23,13 +23,18 @@ from experiment.errors import UserError
 OUTPUTS = ("power.csv", "power.json", "needed_n.csv", "power.png", "power.pdf")
 #: What the units import (the closed-loop participants and the study chunks): loaded before a local cluster forks
 #: its workers (experiment.parallel.dask_client).
-UNIT_MODULES = ("analysis.power_sim", "analysis.power_fast", "experiment.humans.fastpath", "experiment.protocol.runner")
+UNIT_MODULES = (
+    "analysis.power_sim",
+    "analysis.power_fast",
+    "experiment.protocol.fastpath",
+    "experiment.protocol.runner",
+)
 CHUNK = 250  # studies per Dask task (the results do not depend on it: every study has its own streams)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from experiment import parallel
-    from experiment.humans.fastpath import CACHE_PARTICIPANTS
+    from experiment.protocol.fastpath import CACHE_PARTICIPANTS
 
     parser.add_argument("protocol", help="Experiment 2 protocol YAML (e.g. protocols/exp2.yaml)")
     parser.add_argument("--population", default="paper", help="named population or a population file (default: paper)")
@@ -88,7 +93,7 @@ def compute(args: argparse.Namespace, ns: list[int], client: Any = None) -> dict
     from analysis.power import needed_n, power_table, undefined_counts
     from analysis.power_sim import load_population, merge_chunks, simulate_chunk
     from experiment import parallel
-    from experiment.humans import fastpath as fp
+    from experiment.protocol import fastpath as fp
 
     proto = fp.load_with_overrides(args.protocol, args.set)
     if proto.task != "targets":

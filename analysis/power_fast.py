@@ -1,6 +1,6 @@
 """The Exp 2 ratings of many simulated studies at once, as arrays (the fast path of ``phri power``).
 
-:func:`experiment.humans.fastpath.simulate_ratings` answers one participant and condition at a time (about
+:func:`experiment.protocol.fastpath.simulate_ratings` answers one participant and condition at a time (about
 2.5 ms per participant in Python); ``phri power`` needs 10^5..10^6 of them. This module computes the *same*
 response model over arrays studies S x participants n x conditions k:
 

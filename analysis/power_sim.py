@@ -19,7 +19,7 @@ Population file (YAML, ``format: phri-population/1``), every key but ``format`` 
     parameters:                  # response-model parameters fixed for every participant (units in the names)
       comfort_noise: 12.0
 
-Motor parameters (what a closed loop depends on, :data:`experiment.humans.fastpath.MOTOR_PARAMETERS`) cannot be
+Motor parameters (what a closed loop depends on, :data:`experiment.protocol.fastpath.MOTOR_PARAMETERS`) cannot be
 set there: the cached closed-loop experiences were run with the population's own motor draws.
 """
 
@@ -52,8 +52,8 @@ class Population:
 def load_population(name_or_file: str) -> Population:
     """``--population``: a name of :data:`experiment.humans.population.POPULATIONS` or a population file (see the
     module docstring); UserError naming the file and field otherwise."""
-    from experiment.humans.fastpath import MOTOR_PARAMETERS
     from experiment.humans.population import PARAMETER_NAMES, POPULATIONS
+    from experiment.protocol.fastpath import MOTOR_PARAMETERS
 
     if name_or_file in POPULATIONS:
         return Population(name_or_file, name_or_file)
@@ -131,8 +131,8 @@ def study_measures(
     """The scored ratings of ``studies`` (:mod:`analysis.power_fast`): measure -> array studies x ``n_max``
     participants x conditions (protocol order; NaN = missing), measures as :func:`analysis.scoring.measure_names`."""
     from analysis import power_fast as pf
-    from experiment.humans.fastpath import load_with_overrides
     from experiment.humans.responses import simulated_participant
+    from experiment.protocol.fastpath import load_with_overrides
     from experiment.protocol.instruments import load_instrument
 
     proto = load_with_overrides(protocol_path, overrides)
@@ -175,10 +175,10 @@ def parse_n_grid(text: str) -> list[int]:
 
 
 def simulate_study(cache: Any, population: str, seed: int, participant_ids: Sequence[str], protocol: Any = None) -> Any:
-    """:func:`experiment.humans.fastpath.simulate_ratings` as an :class:`analysis.load.Study` (pilot, source
+    """:func:`experiment.protocol.fastpath.simulate_ratings` as an :class:`analysis.load.Study` (pilot, source
     ``fastpath:<key>``)."""
     from analysis.load import Study
-    from experiment.humans.fastpath import load_with_overrides, simulate_ratings
+    from experiment.protocol.fastpath import load_with_overrides, simulate_ratings
     from experiment.protocol.instruments import load_instrument
 
     proto = protocol if protocol is not None else load_with_overrides(cache.protocol_path, cache.overrides)

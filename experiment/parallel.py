@@ -200,7 +200,7 @@ def mapper(
     line: Callable[[int, Any, int], str | None] | None = None,
 ) -> Callable[..., Iterator[Any]]:
     """A lazy ``map(fn, *columns)`` on :func:`iter_units` (one unit per row of the columns) for APIs that take a map
-    function (:func:`experiment.humans.fastpath.build_cache`'s ``map_fn``): it yields each result as its unit
+    function (:func:`experiment.protocol.fastpath.build_cache`'s ``map_fn``): it yields each result as its unit
     finishes (completion order, not input order), so the caller can save them one by one (an interrupted
     closed-loop cache keeps what it ran)."""
 

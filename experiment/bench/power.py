@@ -82,7 +82,7 @@ def power_part(args: argparse.Namespace, tmp: Path) -> str:
     from analysis.cmd_power import UNIT_MODULES
     from analysis.power_sim import parse_n_grid
     from experiment import parallel
-    from experiment.humans import fastpath as fp
+    from experiment.protocol import fastpath as fp
 
     t0 = time.perf_counter()
     cache = fp.load_cache(args.protocol, folder=args.cache)
