@@ -122,7 +122,8 @@ def iter_units(
     scheduler) or as Dask tasks: the one submit / progress loop of the package (:func:`run_units` collects it).
 
     ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments. A tqdm
-    bar on a terminal; else ``line(index, result, done_count)`` gives the plain progress line printed on stderr.
+    bar on a terminal; else ``line(index, result, done_count)`` gives the plain progress line printed on stderr
+    (once the caller has handled the result).
     A unit's exception (or the caller leaving the loop early) cancels the rest; the exception is re-raised here.
     ``client`` (from :func:`dask_client`) reuses an open client; ``jobs``, ``scheduler`` and ``preload`` (the
     modules the units import, see :func:`dask_client`) are then ignored.
@@ -144,8 +145,8 @@ def iter_units(
             if client is None:
                 for i, u in enumerate(units):
                     res = fn(*u)
-                    report(i, res, i + 1)
                     yield i, res
+                    report(i, res, i + 1)  # after the caller's handling (its on_done), which the line may show
                 return
             from distributed import as_completed
 
@@ -154,8 +155,8 @@ def iter_units(
             try:
                 for done, fut in enumerate(as_completed(futures), start=1):
                     i, res = index[fut.key], fut.result()
-                    report(i, res, done)
                     yield i, res
+                    report(i, res, done)
             finally:
                 client.cancel([f for f in futures if not f.done()])
     finally:
