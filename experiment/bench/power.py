@@ -37,7 +37,9 @@ SPEEDUP_TARGET = 1.7
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--protocol", type=Path, default=data_dir("protocols") / "exp2.yaml", help="phri power's protocol")
     p.add_argument("--cache", type=Path, default=REPO / "out" / "fastpath", help="closed-loop cache folder")
-    p.add_argument("--cache-participants", type=int, default=40, help="closed-loop participants in the cache")
+    p.add_argument(
+        "--cache-participants", type=int, default=16, help="closed-loop participants in the cache (default 16)"
+    )
     p.add_argument("--n", default="8:44:4", help="sample sizes (default 8:44:4: 10 sizes)")
     p.add_argument("--sims", type=int, default=1000, help="studies per sample size (default 1000)")
     p.add_argument("--jobs", type=int, default=2, help="Dask workers of the parallel phri power run (default 2)")
