@@ -1,13 +1,14 @@
 """Independent units of work (pilot participants, simulated studies, replay grid points) on Dask.
 
-One way to run N independent, deterministic units: :func:`run_units`. ``--jobs 1`` (the default) calls them one
+One way to run N independent, deterministic units: :func:`iter_units` (results as they finish), collected in input
+order by :func:`run_units`, wrapped as a map function by :func:`mapper`. ``--jobs 1`` (the default) calls them one
 after the other in this process; ``--jobs N`` starts an embedded :class:`distributed.LocalCluster` on this machine
 (N worker *processes*, one thread each, every port on 127.0.0.1 and random, no dashboard) for the duration of the call;
 ``--scheduler ADDRESS`` submits to an existing Dask scheduler instead (a lab cluster, dask-jobqueue on SLURM), so
 scaling out needs no code change. Every unit's random streams derive from its own (seed, participant, condition)
-tags, never from where or when it runs, so the results are the same in all three modes; they come back in input
-order. A tqdm bar over ``as_completed`` shows progress on a terminal; in a pipe or a log one plain line per unit
-(if the caller gives ``line``).
+tags, never from where or when it runs, so the results are the same in all three modes. A tqdm bar over
+``as_completed`` shows progress on a terminal; in a pipe or a log one plain line per unit (if the caller gives
+``line``).
 
 Writers never race: a unit either returns its result for the caller (one writer, in this process) or writes only
 files that no other unit writes (a pilot participant's own session folder); shared files (dataset.json,
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -54,10 +56,15 @@ def check_jobs(jobs: int, scheduler: str | None) -> None:
 
 
 @contextlib.contextmanager
-def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
+def dask_client(jobs: int, scheduler: str | None, preload: Sequence[str] = ()) -> Iterator[Any]:
     """A :class:`distributed.Client` for ``--scheduler`` or a LocalCluster of ``jobs`` processes; None for serial.
 
-    The local cluster listens on 127.0.0.1 only (random ports), has no dashboard, and is shut down on exit.
+    The local cluster listens on 127.0.0.1 only (random ports), has no dashboard, and is shut down on exit. On
+    Linux its workers are *forked* from this process (Dask's ``distributed.worker.multiprocessing-method: fork``)
+    after importing the ``preload`` modules here, so a worker starts with this process's imports instead of a
+    fresh interpreter importing numpy, scipy, the control chain ... again (measured on the 2-core machine under
+    load: cluster start + first units 5.2 s instead of 14-24 s with ``spawn``). Elsewhere (macOS, Windows, where
+    forking a process with threads is unsafe) they are spawned.
     """
     check_jobs(jobs, scheduler)
     if scheduler is None and jobs == 1:
@@ -75,21 +82,85 @@ def dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=jobs,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        # no dashboard; the scheduler's small HTTP server (health routes) on a random loopback port, not 8787
-        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    if method == "fork":
+        for name in preload:
+            importlib.import_module(name)
+    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        cluster = LocalCluster(
+            n_workers=jobs,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            # no dashboard; the scheduler's small HTTP server (health routes) on a random loopback port, not 8787
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+        )
     try:
         with Client(cluster) as client:
             yield client
     finally:
         cluster.close()
+
+
+def iter_units(
+    fn: Callable[..., Any],
+    units: Sequence[tuple[Any, ...]],
+    *,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    desc: str = "units",
+    unit: str = "unit",
+    line: Callable[[int, Any, int], str | None] | None = None,
+    client: Any = None,
+    preload: Sequence[str] = (),
+) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(*units[index]))`` as each unit finishes (completion order), serially (``jobs == 1``, no
+    scheduler) or as Dask tasks: the one submit / progress loop of the package (:func:`run_units` collects it).
+
+    ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments. A tqdm
+    bar on a terminal; else ``line(index, result, done_count)`` gives the plain progress line printed on stderr
+    (once the caller has handled the result).
+    A unit's exception (or the caller leaving the loop early) cancels the rest; the exception is re-raised here.
+    ``client`` (from :func:`dask_client`) reuses an open client; ``jobs``, ``scheduler`` and ``preload`` (the
+    modules the units import, see :func:`dask_client`) are then ignored.
+    """
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    bar = tqdm(total=len(units), unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, disable=not tty)
+
+    def report(i: int, res: Any, done: int) -> None:
+        bar.update(1)
+        if not tty and line is not None:
+            text = line(i, res, done)
+            if text:
+                print(text, file=sys.stderr, flush=True)
+
+    try:
+        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler, preload) as client:
+            if client is None:
+                for i, u in enumerate(units):
+                    res = fn(*u)
+                    yield i, res
+                    report(i, res, i + 1)  # after the caller's handling (its on_done), which the line may show
+                return
+            from distributed import as_completed
+
+            futures = [client.submit(fn, *u, pure=False) for u in units]
+            index = {f.key: i for i, f in enumerate(futures)}
+            try:
+                for done, fut in enumerate(as_completed(futures), start=1):
+                    i, res = index[fut.key], fut.result()
+                    yield i, res
+                    report(i, res, done)
+            finally:
+                client.cancel([f for f in futures if not f.done()])
+    finally:
+        bar.close()
 
 
 def run_units(
@@ -103,47 +174,41 @@ def run_units(
     on_done: Callable[[int, Any], None] | None = None,
     line: Callable[[int, Any, int], str | None] | None = None,
     client: Any = None,
+    preload: Sequence[str] = (),
 ) -> list[Any]:
-    """``[fn(*u) for u in units]``, serially (``jobs == 1``, no scheduler) or as Dask tasks; input order.
+    """``[fn(*u) for u in units]`` through :func:`iter_units` (same arguments), in input order.
 
-    ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments.
     ``on_done(index, result)`` runs in this process as each unit finishes (completion order): the one place to
-    write shared files. ``line(index, result, done_count)`` gives the plain progress line printed on stderr when it
-    is not a terminal. A unit's exception cancels the rest and is re-raised here. ``client`` (from
-    :func:`dask_client`) reuses an open client for several calls; ``jobs`` and ``scheduler`` are then ignored.
+    write shared files.
     """
-    from tqdm import tqdm
-
-    tty = sys.stderr.isatty()
-    bar = tqdm(total=len(units), unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, disable=not tty)
     results: list[Any] = [None] * len(units)
-
-    def finished(i: int, res: Any, done: int) -> None:
+    it = iter_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line, client=client,
+                    preload=preload)  # fmt: skip
+    for i, res in it:
         results[i] = res
         if on_done is not None:
             on_done(i, res)
-        bar.update(1)
-        if not tty and line is not None:
-            text = line(i, res, done)
-            if text:
-                print(text, file=sys.stderr, flush=True)
+    return results
 
-    try:
-        with contextlib.nullcontext(client) if client is not None else dask_client(jobs, scheduler) as client:
-            if client is None:
-                for i, u in enumerate(units):
-                    finished(i, fn(*u), i + 1)
-                return results
-            from distributed import as_completed
 
-            futures = [client.submit(fn, *u, pure=False) for u in units]
-            index = {f.key: i for i, f in enumerate(futures)}
-            try:
-                for done, fut in enumerate(as_completed(futures), start=1):
-                    finished(index[fut.key], fut.result(), done)
-            except BaseException:
-                client.cancel(futures)
-                raise
-            return results
-    finally:
-        bar.close()
+def mapper(
+    *,
+    client: Any = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    desc: str = "units",
+    unit: str = "unit",
+    line: Callable[[int, Any, int], str | None] | None = None,
+) -> Callable[..., Iterator[Any]]:
+    """A lazy ``map(fn, *columns)`` on :func:`iter_units` (one unit per row of the columns) for APIs that take a map
+    function (:func:`experiment.protocol.fastpath.build_cache`'s ``map_fn``): it yields each result as its unit
+    finishes (completion order, not input order), so the caller can save them one by one (an interrupted
+    closed-loop cache keeps what it ran)."""
+
+    def map_fn(fn: Callable[..., Any], *columns: Sequence[Any]) -> Iterator[Any]:
+        units = list(zip(*columns, strict=True))
+        for _i, res in iter_units(fn, units, jobs=jobs, scheduler=scheduler, desc=desc, unit=unit, line=line,
+                                  client=client):  # fmt: skip
+            yield res
+
+    return map_fn
