@@ -91,9 +91,13 @@ order: {{policy: fixed}}
 pulses: {{shape: half_sine, pulse_s: 0.2, interval_s: {interval_s}, jitter_s: 0.05, first_onset_s: 0.3,
           n_pulses: {n_pulses}, settle_s: 0.3}}
 procedure: {{break_s: 0, questionnaires: [exp1_force_rating], wait_for_experimenter: false}}
-conditions: [{{id: "1", peak_N: 4}}, {{id: "2", peak_N: 8}}, {{id: "3", peak_N: 12}}]
+conditions: [{{id: "1", peak_N: 2}}, {{id: "2", peak_N: 4}}, {{id: "3", peak_N: 6}}]
 display: {{enabled: false}}
 """
+# The pulses are half the study's (4, 8, 12 N): the harness's subject is what storage keeps under kills, and a
+# participant of the calibrated population drawn with a high corrective gain answers a 12 N pulse with a push that
+# takes the handle past the 1.5 m/s velocity limit (seen: 1.507 m/s, a VELOCITY fault, as designed), which would
+# end a session the harness must resume to completion.
 #: scripted force ratings per condition (1 weak .. 3 high; never 4, which would end the experiment)
 ANSWER_VALUES = {"1": 1.0, "2": 2.0, "3": 3.0}
 

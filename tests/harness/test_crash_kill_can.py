@@ -1,11 +1,11 @@
 """Crash and kill with the emulated device in its own process (issue 13): ``phri bench crash --device can``.
 
-The same harness as ``test_crash_kill.py`` on ``phri run --device can --can-interface udp_multicast``: the RT
-process enters a private loopback-only network namespace and the emulated firmware runs in its own process, as it
-would on the device. Besides the data checks, after every kill no process of the run may outlive it (the
-emulator only until its watchdog switched the forces off) and no shared-memory block of a dead creator may be
-left (the emulator's status and fault blocks are named ``phri_<pid>_*`` like the loop's, so the next start
-releases them).
+The same harness as ``test_crash_kill.py`` (4 seeded kills of any kind, 2 of the RT process alone) on
+``phri run --device can --can-interface udp_multicast``: the RT process enters a private loopback-only network
+namespace and the emulated firmware runs in its own process, as it would on the device. Besides the data checks,
+after every kill no process of the run may outlive it (the emulator only until its watchdog switched the forces
+off) and no shared-memory block of a dead creator may be left (the emulator's status and fault blocks are named
+``phri_<pid>_*`` like the loop's, so the next start releases them).
 """
 
 from __future__ import annotations
@@ -25,17 +25,20 @@ REASON = netns.available()
 
 @pytest.mark.slow
 @pytest.mark.skipif(REASON is not None, reason=f"no private network namespace: {REASON}")
-def test_sigkills_with_the_emulated_device_in_its_own_process(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("mode", "kills"), [("mixed", 4), ("rt", 2)])
+def test_sigkills_with_the_emulated_device_in_its_own_process(tmp_path: Path, mode: str, kills: int) -> None:
+    """Seeded kills of any kind, and of the RT process alone (then the emulator outlives its host)."""
     lines: list[str] = []
-    cfg = HarnessConfig(kills=6, seed=4, workdir=tmp_path / "crash", keep=True, device="can")
+    cfg = HarnessConfig(kills=kills, seed=4, mode=mode, workdir=tmp_path / "crash", keep=True, device="can")
     report = run_harness(cfg, log=lines.append)
     detail = "\n".join(lines)
-    assert report.tried == 6, detail
+    assert report.tried == kills, detail
     assert report.survived == report.tried, detail
     assert not report.final_problems, detail
     assert report.sessions_completed == report.sessions, detail
     assert report.leaked == [], detail
-    assert {k.target for k in report.kills} >= {"group", "rt"}, detail
+    if mode == "rt":
+        assert {k.target for k in report.kills} == {"rt"}, detail
     assert report.max_lost <= MAX_LOST_SAMPLES, detail
     assert not [p for p in SHM_DIR.glob("phri_*") if creator_pid(p.name) in report.pids], detail
 

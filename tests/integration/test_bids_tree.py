@@ -112,9 +112,9 @@ def test_pilot_tree_files_hold_the_recording(pilot_tree: Path) -> None:
 @needs_validator
 def test_realtime_run_tree_is_valid_bids(tmp_path: Path) -> None:
     """A real-time `phri run` (RT process, 1 kHz, scripted answers) writes a tree the validator accepts."""
-    from test_runner import ENV, EXP1
+    from tests.integration.test_runner import ENV, exp1
 
-    (tmp_path / "exp1.yaml").write_text(EXP1.format(pilot="false", n=2))
+    (tmp_path / "exp1.yaml").write_text(exp1(False, 2))
     (tmp_path / "answers.yaml").write_text("format: phri-answers/1\ndefault: {exp1_force_rating: {force: 2}}\n")
     data = tmp_path / "data"
     args = ["run", str(tmp_path / "exp1.yaml"), "--participant", "P01", "--data", str(data), "--no-display"]

@@ -74,8 +74,9 @@ def test_no_code_from_data(path: Path) -> None:
     banned = {"eval", "exec", "compile", "pickle.load", "pickle.loads", "marshal.load", "marshal.loads", "os.system"}
     banned |= {"os.popen", "shelve.open", "dill.load", "dill.loads", "__import__", "importlib.import_module"}
     # fixed tables of module names (CLI commands, bench names, device backends), never text from an input file
-    # (exports.py: the lazy export tables written in the package __init__ files)
-    fixed = ("cli.py", "bench/cmd_bench.py", "devices/__init__.py", "exports.py")
+    # (exports.py: the lazy export tables written in the package __init__ files; parallel.py: the units' modules a
+    # local cluster preloads before forking its workers, a constant tuple of the caller, e.g. cmd_pilot.UNIT_MODULES)
+    fixed = ("cli.py", "bench/cmd_bench.py", "devices/__init__.py", "exports.py", "parallel.py")
     allowed_import = {REPO / "experiment" / f for f in fixed}
     for call, name in _calls(path):
         if name in ("importlib.import_module", "__import__"):

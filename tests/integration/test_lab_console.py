@@ -221,10 +221,9 @@ def load_protocol_text(text: str):  # noqa: ANN201
 def test_ctrl_c_with_the_display_prints_no_traceback_and_writes_each_event_once(tmp_path: Path) -> None:
     """Ctrl-C reaches the whole process group (protocol, RT and display processes)."""
     proto = tmp_path / "exp1.yaml"
-    proto.write_text(
-        (ROOT / "tests" / "test_runner.py").read_text().split('EXP1 = """\\\n')[1].split('"""')[0]
-        .format(pilot="false", n=12).replace("display: {enabled: false}", "display: {enabled: true}")
-    )  # fmt: skip
+    from tests.integration.test_runner import exp1
+
+    proto.write_text(exp1(False, 12).replace("display: {enabled: false}", "display: {enabled: true}"))
     answers = tmp_path / "answers.yaml"
     answers.write_text("format: phri-answers/1\ndefault: {exp1_force_rating: {force: 2}}\n")
     env = {
