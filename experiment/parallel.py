@@ -65,6 +65,12 @@ def dask_client(jobs: int, scheduler: str | None, preload: Sequence[str] = ()) -
     fresh interpreter importing numpy, scipy, the control chain ... again (measured on the 2-core machine under
     load: cluster start + first units 5.2 s instead of 14-24 s with ``spawn``). Elsewhere (macOS, Windows, where
     forking a process with threads is unsafe) they are spawned.
+
+    Each local worker's BLAS runs single-threaded (:func:`single_threaded_blas`, run on every worker once the
+    cluster is up). Dask's nanny sets ``OPENBLAS_NUM_THREADS=1`` for a spawned worker, but a forked one inherits
+    this process's OpenBLAS pool (numpy is already loaded), whose idle threads spin on the other core after every
+    call: two pilot workers on two cores then each ran at 0.65x the speed of one (measured: two concurrent
+    2-participant pilots 40 s each, 26 s alone; 33-35 s each with one BLAS thread).
     """
     check_jobs(jobs, scheduler)
     if scheduler is None and jobs == 1:
@@ -101,9 +107,20 @@ def dask_client(jobs: int, scheduler: str | None, preload: Sequence[str] = ()) -
         )
     try:
         with Client(cluster) as client:
+            client.run(single_threaded_blas)
             yield client
     finally:
         cluster.close()
+
+
+_blas_limits: list[Any] = []  # keeps a worker's threadpoolctl limiter alive for the life of the worker
+
+
+def single_threaded_blas() -> None:
+    """Limit this process's BLAS/OpenMP thread pools to one thread each (threadpoolctl), for the process's life."""
+    from threadpoolctl import threadpool_limits
+
+    _blas_limits.append(threadpool_limits(limits=1))
 
 
 def iter_units(

@@ -144,3 +144,19 @@ def test_bad_jobs_is_one_line_exit_2(tmp_path: Path) -> None:
     )
     assert r.returncode == 2 and "--jobs" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "d").exists()
+
+
+def test_local_cluster_workers_run_single_threaded_blas() -> None:
+    """Forked workers inherit this process's OpenBLAS pool; its idle threads spinning on the other core made two
+    workers on two cores each run at ~0.65x the speed of one. Every local worker is limited to one BLAS thread."""
+    from threadpoolctl import threadpool_info
+
+    from experiment import parallel
+
+    def blas_threads() -> list[int]:
+        return [int(p["num_threads"]) for p in threadpool_info() if p["user_api"] == "blas"]
+
+    with parallel.dask_client(2, None) as client:
+        per_worker = client.run(blas_threads)
+    assert len(per_worker) == 2
+    assert all(threads == [1] for threads in per_worker.values()), per_worker
