@@ -138,6 +138,12 @@ def iter_units(
     """``(index, fn(*units[index]))`` as each unit finishes (completion order), serially (``jobs == 1``, no
     scheduler) or as Dask tasks: the one submit / progress loop of the package (:func:`run_units` collects it).
 
+    Units are submitted one per worker thread of the cluster, and the next one as each finishes, so whichever worker
+    frees first takes it (greedy list scheduling, Dask's ``as_completed.add`` pattern). Submitting all at once let
+    the scheduler place them round-robin before any ran (fewer units than twice the threads are not queued on the
+    scheduler): four pilot participants of 16.3 / 12.3 / 17.0 / 13.8 s went 1+3 and 2+4 (33.3 s against 26.1 s);
+    one at a time they go 1+4 and 2+3 (30.1 s against 29.3 s).
+
     ``fn`` must be a module-level function (workers import it by name) and deterministic in its arguments. A tqdm
     bar on a terminal; else ``line(index, result, done_count)`` gives the plain progress line printed on stderr
     (once the caller has handled the result).
@@ -167,15 +173,29 @@ def iter_units(
                 return
             from distributed import as_completed
 
-            futures = [client.submit(fn, *u, pure=False) for u in units]
-            index = {f.key: i for i, f in enumerate(futures)}
+            # one unit in flight per worker thread; the next goes to the first that frees (greedy list scheduling)
+            slots = max(1, sum(client.nthreads().values()))
+            queue = iter(enumerate(units))
+            futures: dict[Any, tuple[int, Any]] = {}
+            running = as_completed()
+
+            def submit_next() -> None:
+                nxt = next(queue, None)
+                if nxt is not None:
+                    fut = client.submit(fn, *nxt[1], pure=False)
+                    futures[fut.key] = (nxt[0], fut)
+                    running.add(fut)
+
+            for _ in range(slots):
+                submit_next()
             try:
-                for done, fut in enumerate(as_completed(futures), start=1):
-                    i, res = index[fut.key], fut.result()
+                for done, fut in enumerate(running, start=1):
+                    i, res = futures[fut.key][0], fut.result()
+                    submit_next()  # before the caller handles this result, so the worker does not wait for it
                     yield i, res
                     report(i, res, done)
             finally:
-                client.cancel([f for f in futures if not f.done()])
+                client.cancel([f for _i, f in futures.values() if not f.done()])
     finally:
         bar.close()
 

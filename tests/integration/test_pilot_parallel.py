@@ -159,4 +159,4 @@ def test_local_cluster_workers_run_single_threaded_blas() -> None:
     with parallel.dask_client(2, None) as client:
         per_worker = client.run(blas_threads)
     assert len(per_worker) == 2
-    assert all(threads == [1] for threads in per_worker.values()), per_worker
+    assert all(threads and set(threads) == {1} for threads in per_worker.values()), per_worker  # every BLAS pool
