@@ -161,7 +161,8 @@ class ControlChain:
         self.out = ChainOut()
         self.tick = 0
         self._r = [np.zeros(g.params.N) for g in self.gpc]
-        self._f = np.zeros(2)
+        self._p = [0.0, 0.0]  # this tick's handle position (m) and velocity (m/s) as plain floats
+        self._v = [0.0, 0.0]
         self.solves = 0
         self.fallbacks = 0
 
@@ -180,7 +181,7 @@ class ControlChain:
         self.admittance.reset(p, v)
         o = self.out
         o.fh[:] = o.u_safe[:] = o.u_c[:] = 0.0
-        o.p_d[:] = self.admittance.p_d
+        o.p_d[0], o.p_d[1] = self.admittance.p_d
         o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
         self.tick = 0
 
@@ -230,12 +231,15 @@ class ControlChain:
         return o
 
     def _step(self, p, v, f_meas, r, u_override, r_preview) -> None:
+        # the per-tick arithmetic is on plain floats (numpy item arithmetic on 2-element arrays costs ~20x more;
+        # the same IEEE operations in the same order, so the values are identical); the outputs go to ``out``
         o, cfg = self.out, self.cfg
         o.event = ""
         o.solver = NOT_SOLVED
         o.solve_us = 0.0
         fh = self.estimator.update(f_meas, o.u_safe)
-        o.fh[:] = fh
+        ofh = o.fh
+        ofh[0], ofh[1] = fh
         if u_override is not None:
             o.u_safe[:] = u_override
             self.estimator.take_mean()
@@ -280,10 +284,12 @@ class ControlChain:
             self.fallbacks += worst == FALLBACK
         if cfg.admittance_enabled:
             adm = self.admittance
-            np.add(o.u_safe, fh, out=self._f)
-            adm.step(self._f)
-            o.p_d[:] = adm.p_d
-            o.u_c[:] = self.position.step(adm.p_d, adm.v_d, adm.a_d, p, v, fh)
+            u_safe = o.u_safe
+            adm.step(float(u_safe[0]) + fh[0], float(u_safe[1]) + fh[1])
+            pd, pp, vv, uc = o.p_d, self._p, self._v, o.u_c
+            pd[0], pd[1] = adm.p_d
+            pp[0], pp[1], vv[0], vv[1] = float(p[0]), float(p[1]), float(v[0]), float(v[1])
+            uc[0], uc[1] = self.position.step(adm.p_d, adm.v_d, adm.a_d, pp, vv, fh)
         else:
             o.p_d[:] = p
             o.u_c[:] = o.u_safe

@@ -20,36 +20,46 @@ EstimatorMode = Literal["direct", "mutual"]
 
 
 class HumanForceEstimator:
-    """Per-tick estimate ``fh`` (N, shape (2,)) and its mean since the last ``take_mean()``."""
+    """Per-tick estimate ``fh`` (N, two plain floats in a list) and its mean since the last ``take_mean()``
+    (``mean``, an array (2,))."""
 
     def __init__(self, mode: EstimatorMode = "direct") -> None:
         if mode not in ("direct", "mutual"):
             raise ValueError(f"unknown estimator mode {mode!r} (use 'direct' or 'mutual')")
         self.mode = mode
-        self.fh = np.zeros(2)
-        self._sum = np.zeros(2)
+        self._direct = mode == "direct"
+        self.fh = [0.0, 0.0]  # plain floats: item arithmetic on them costs a fraction of numpy's
+        self._sum = [0.0, 0.0]
         self._n = 0
         self.mean = np.zeros(2)
 
     def reset(self) -> None:
-        self.fh[:] = 0.0
-        self._sum[:] = 0.0
+        self.fh[0] = self.fh[1] = 0.0
+        self._sum[0] = self._sum[1] = 0.0
         self._n = 0
         self.mean[:] = 0.0
 
-    def update(self, f_meas: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+    def update(self, f_meas: np.ndarray, u_prev: np.ndarray) -> list[float]:
         """Estimate from this tick's measured force (N) and the u_safe applied over the last period (N)."""
-        fh, acc, direct = self.fh, self._sum, self.mode == "direct"
-        for i in range(2):
-            fh[i] = f_meas[i] if direct else f_meas[i] - u_prev[i]
-            acc[i] += fh[i]
+        fh, acc = self.fh, self._sum
+        if self._direct:
+            h0, h1 = float(f_meas[0]), float(f_meas[1])
+        else:
+            h0, h1 = float(f_meas[0] - u_prev[0]), float(f_meas[1] - u_prev[1])
+        fh[0] = h0
+        fh[1] = h1
+        acc[0] += h0
+        acc[1] += h1
         self._n += 1
         return fh
 
     def take_mean(self) -> np.ndarray:
         """Mean estimate since the last call (what the MPC holds constant over its horizon)."""
-        if self._n:
-            np.divide(self._sum, self._n, out=self.mean)
-        self._sum[:] = 0.0
+        acc, n = self._sum, self._n
+        if n:
+            m = self.mean
+            m[0] = acc[0] / n
+            m[1] = acc[1] / n
+        acc[0] = acc[1] = 0.0
         self._n = 0
         return self.mean

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class PositionGains:
@@ -28,14 +26,16 @@ class PositionGains:
 class PositionLoop:
     def __init__(self, gains: PositionGains) -> None:
         self.g = gains
-        self.u_c = np.zeros(2)
+        self.u_c = [0.0, 0.0]
 
     def step(
-        self, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, p: np.ndarray, v: np.ndarray, fh: np.ndarray
-    ) -> np.ndarray:
+        self, p_d: list[float], v_d: list[float], a_d: list[float], p: list[float], v: list[float], fh: list[float]
+    ) -> list[float]:
+        """``u_c`` (N, two plain floats) from the admittance state, the handle's position ``p`` (m) and velocity
+        ``v`` (m/s) and the human-force estimate ``fh`` (N), all plain floats (~20x cheaper than numpy items)."""
         g, u = self.g, self.u_c
         kp, kd, m, d = g.kp, g.kd, g.handle_mass, g.handle_damping
-        for i in range(2):  # plain floats: ~20x cheaper than numpy calls on 2-element arrays
+        for i in range(2):
             ui = kp * (p_d[i] - p[i]) + kd * (v_d[i] - v[i])
             if g.feedforward:
                 ui += m * a_d[i] + d * v_d[i] - fh[i]

@@ -51,38 +51,48 @@ class HandleSim:
         self.u = np.zeros(2)  # motor force applied over the last period (N)
         self._p = np.zeros(2)
         self._v = np.zeros(2)
+        self._f = [0.0, 0.0]  # f_h as plain floats, for advance()
         self._noise_block = np.zeros((1024, 6))  # drawn 1024 samples at a time (same stream as per-sample draws)
-        self._noise_i = 1024
+        self._noise: list[float] = []  # the block as one flat list of floats (item access without numpy)
+        self._noise_i = 6 * 1024
 
     def sample(self, out: Sample) -> None:
         """Fill ``out`` with the noisy measurement at the current time (the human force is evaluated here)."""
         a0, a1 = self.axes
         p0, p1, v0, v1 = a0.p, a1.p, a0.v, a1.v  # plain floats (numpy item arithmetic costs several times more)
-        tp, tv = self._p, self._v
+        tp, tv, fh = self._p, self._v, self.f_h
         tp[0], tp[1], tv[0], tv[1] = p0, p1, v0, v1
         if self.human is not None:
-            self.human.force(self.t, tp, tv, self.f_h)
-        if self._noise_i == 1024:
+            self.human.force(self.t, tp, tv, fh)
+        i = self._noise_i
+        if i == 6 * 1024:
             self.rng.standard_normal(out=self._noise_block)
-            self._noise_i = 0
-        n0, n1, n2, n3, n4, n5 = self._noise_block[self._noise_i].tolist()
-        self._noise_i += 1
+            self._noise = self._noise_block.ravel().tolist()
+            i = 0
+        nz = self._noise
+        self._noise_i = i + 6
         sp, sv, sf = self.noise
-        f0, f1 = self.f_h.tolist()
+        f = self._f
+        f[0] = f0 = float(fh[0])
+        f[1] = f1 = float(fh[1])
         op, ov, of = out.p, out.v, out.f
-        op[0], op[1] = p0 + sp * n0, p1 + sp * n1
-        ov[0], ov[1] = v0 + sv * n2, v1 + sv * n3
-        of[0], of[1] = f0 + sf * n4, f1 + sf * n5
+        op[0], op[1] = p0 + sp * nz[i], p1 + sp * nz[i + 1]
+        ov[0], ov[1] = v0 + sv * nz[i + 2], v1 + sv * nz[i + 3]
+        of[0], of[1] = f0 + sf * nz[i + 4], f1 + sf * nz[i + 5]
         out.t = self.t
         out.seq = self.seq
 
     def advance(self, fx: float, fy: float) -> None:
         """Apply motor force (saturated at the hardware maximum) plus the human force for one period."""
         m = self.max_force_N
-        self.u[0] = min(max(fx, -m), m)
-        self.u[1] = min(max(fy, -m), m)
-        for i, ax in enumerate(self.axes):
-            ax.step(self.u[i], self.f_h[i])
+        u0 = min(max(float(fx), -m), m)
+        u1 = min(max(float(fy), -m), m)
+        u, f = self.u, self._f
+        u[0] = u0
+        u[1] = u1
+        a0, a1 = self.axes
+        a0.step(u0, f[0])
+        a1.step(u1, f[1])
         self.t += self.dt
         self.seq += 1
 

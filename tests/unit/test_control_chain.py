@@ -72,7 +72,7 @@ def test_override_replaces_mpc_and_reset_clears_state():
         chain.step(z, z, z, z, u_override=np.array([4.0, -4.0]))
     assert abs(chain.admittance.p_d[0]) > 0
     chain.reset()
-    assert not chain.out.u_safe.any() and not chain.admittance.p_d.any() and not chain.admittance.v_d.any()
+    assert not chain.out.u_safe.any() and not any(chain.admittance.p_d) and not any(chain.admittance.v_d)
     assert chain.tick == 0
 
 
