@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from experiment.devices.base import Device, Sample
-from experiment.rt.recorder import COL, N_COLS, Recorder
+from experiment.rt.recorder import COL, Recorder
 from experiment.rt.shared_state import INDEX, SharedState
 from experiment.rt.supervisor import Fault, Supervisor
 from experiment.tasks.base import Task
@@ -77,10 +77,10 @@ class TimingStats:
 
     def __init__(self, period_s: float = 0.001) -> None:
         self.period_s = period_s
-        self.solve_h = np.zeros(self.N_US, dtype=np.int64)
-        self.busy_h = np.zeros(self.N_US, dtype=np.int64)
-        self.late_h = np.zeros(self.N_LATE, dtype=np.int64)
         # plain lists: an item increment on a list costs a fraction of one on a numpy array
+        self.solve_h: list[int] = [0] * self.N_US
+        self.busy_h: list[int] = [0] * self.N_US
+        self.late_h: list[int] = [0] * self.N_LATE
         self.stage_h: list[int] = [0] * (len(STAGES) * self.N_STAGE)
         self.stage_ns: list[int] = [0] * len(STAGES)
         self.reset()
@@ -115,9 +115,9 @@ class TimingStats:
     def reset(self) -> None:
         self.stage_h[:] = [0] * len(self.stage_h)
         self.stage_ns[:] = [0] * len(STAGES)
-        self.solve_h[:] = 0
-        self.busy_h[:] = 0
-        self.late_h[:] = 0
+        self.solve_h[:] = [0] * self.N_US
+        self.busy_h[:] = [0] * self.N_US
+        self.late_h[:] = [0] * self.N_LATE
         self.ticks = 0
         self.solves = 0
         self.late_0p5 = 0
@@ -154,7 +154,8 @@ class TimingStats:
             self.busy_max = busy_us
 
     @staticmethod
-    def _pct(h: np.ndarray, q: float, scale: float) -> float:
+    def _pct(h: np.ndarray | list[int], q: float, scale: float) -> float:
+        h = np.asarray(h, dtype=np.int64)
         n = int(h.sum())
         if n == 0:
             return 0.0
@@ -221,9 +222,9 @@ class LoopCore:
         self.running = False
         self.r = np.zeros(2)  # reference (m)
         self.u_ovr = np.zeros(2)  # task's override force (N)
-        self.cmd = np.zeros(2)  # command sent (N)
-        self._zero_row = np.zeros(N_COLS)
-        self._row = np.zeros(N_COLS)
+        self.cmd = [0.0, 0.0]  # command sent (N; plain floats, written by the supervisor's limiter)
+        self._row_of: Recorder | None = None  # the recorder whose row _row_mv views
+        self._row_mv: memoryview | None = None
         self.events: list[tuple[float, int, str]] = []  # (t, fault code, cause), drained by the owner
         self.on_fault: Callable[[int, str, float], None] | None = None
         self._fault_seen = False
@@ -277,6 +278,7 @@ class LoopCore:
             summary["rows"] = self.recorder.rows
             summary["overflow_blocks"] = self.recorder.overflow_blocks
             rec, self.recorder = self.recorder, None
+            self._row_of = self._row_mv = None
             try:
                 rec.close()
             except Exception as exc:  # noqa: BLE001 - e.g. disk full: reported, never blocks the end of the condition
@@ -347,6 +349,7 @@ class LoopCore:
         Returns the latched fault code (0 = none). Never raises for device, task or controller failures.
         """
         pc = time.perf_counter_ns
+        timed = self.time_stages  # stage boundaries only when they are kept (not in virtual time)
         ts = self._ts  # stage boundaries (preallocated: nothing is allocated per tick)
         ts[0] = t_start = pc()
         sup = self.sup
@@ -359,76 +362,81 @@ class LoopCore:
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device read failed: {exc!r}", t)
             s = self._sample
-        ts[1] = pc()
+        if timed:
+            ts[1] = pc()
         sup.check_timing(late, t)
         if s is not None:
             sup.check_sample(s, t)
-        ts[2] = pc()
+        if timed:
+            ts[2] = pc()
         task = self.task
         use_ovr = False
+        r = self.r
         if task is not None and s is not None:
             try:
-                use_ovr = bool(task.step(t, s.p, s.v, self.r, self.u_ovr))
+                use_ovr = bool(task.step(t, s.p, s.v, r, self.u_ovr))
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.TASK_EXCEPTION, f"task raised {exc!r}", t)
-        ts[3] = pc()
+        if timed:
+            ts[3] = pc()
         chain = self.chain
         out = chain.out
         if s is not None:
             try:
-                chain.step(s.p, s.v, s.f, self.r, self.u_ovr if use_ovr else None)
-                ts[4] = ts[5] = pc()
+                chain.step(s.p, s.v, s.f, r, self.u_ovr if use_ovr else None)
+                if timed:
+                    ts[4] = ts[5] = pc()
                 sup.check_controller(out.solver, out.event, t)
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.CONTROLLER_EXCEPTION, f"controller raised {exc!r}", t)
-                ts[4] = ts[5] = pc()
-        else:
+                if timed:
+                    ts[4] = ts[5] = pc()
+        elif timed:
             ts[4] = ts[5] = pc()
         cmd = self.cmd
         clip = sup.limit(out.u_c, cmd, t)
-        ts[6] = pc()
+        if timed:
+            ts[6] = pc()
+        cmdx, cmdy = cmd
         try:
-            dev.command(cmd[0], cmd[1])
+            dev.command(cmdx, cmdy)
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device command failed: {exc!r}", t)
         if sup.fault and not self._fault_seen:
             self._handle_fault()
-        ts[7] = pc()
-        # record
+        if timed:
+            ts[7] = pc()
+        # record: through a memoryview of the recorder's row (an item write costs half of numpy's); the 2-element
+        # arrays are read with tolist() (two plain floats for less than one numpy item read each)
         rec = self.recorder
         if rec is not None:
-            row = rec.row
+            if rec is not self._row_of:
+                self._row_of, self._row_mv = rec, memoryview(rec.row)
+            row = self._row_mv
             row[R_T] = t
             row[R_TICK] = tick
             row[R_LATE] = late
             if s is not None:
-                row[R_PX] = s.p[0]
-                row[R_PY] = s.p[1]
-                row[R_VX] = s.v[0]
-                row[R_VY] = s.v[1]
-                row[R_FX] = s.f[0]
-                row[R_FY] = s.f[1]
+                row[R_PX], row[R_PY] = s.p.tolist()
+                row[R_VX], row[R_VY] = s.v.tolist()
+                row[R_FX], row[R_FY] = s.f.tolist()
                 row[R_STATUS] = s.status
                 row[R_DEV_T] = s.t
-            row[R_FHX] = out.fh[0]
-            row[R_FHY] = out.fh[1]
-            row[R_RX] = self.r[0]
-            row[R_RY] = self.r[1]
-            row[R_USX] = out.u_safe[0]
-            row[R_USY] = out.u_safe[1]
-            row[R_PDX] = out.p_d[0]
-            row[R_PDY] = out.p_d[1]
-            row[R_UCX] = out.u_c[0]
-            row[R_UCY] = out.u_c[1]
-            row[R_CMDX] = cmd[0]
-            row[R_CMDY] = cmd[1]
+            row[R_FHX], row[R_FHY] = out.fh.tolist()
+            row[R_RX], row[R_RY] = r.tolist()
+            row[R_USX], row[R_USY] = out.u_safe.tolist()
+            row[R_PDX], row[R_PDY] = out.p_d.tolist()
+            row[R_UCX], row[R_UCY] = out.u_c.tolist()
+            row[R_CMDX] = cmdx
+            row[R_CMDY] = cmdy
             row[R_SOLVER] = out.solver
             row[R_SLACK] = out.slack
             row[R_SOLVE_US] = out.solve_us
             row[R_CLIP] = 1.0 if clip else 0.0
             row[R_FAULT] = sup.fault
             rec.commit()
-        ts[8] = pc()
+        if timed:
+            ts[8] = pc()
         # publish
         st = self.state
         if st is not None:
@@ -443,8 +451,8 @@ class LoopCore:
                 a[S_FX] = s.f[0]
                 a[S_FY] = s.f[1]
                 a[S_STATUS] = s.status
-            a[S_UX] = cmd[0]
-            a[S_UY] = cmd[1]
+            a[S_UX] = cmdx
+            a[S_UY] = cmdy
             a[S_FAULT] = sup.fault
             a[S_ESTOP] = 1.0 if sup.fault == Fault.ESTOP else 0.0
             a[S_RUNNING] = 1.0 if self.running else 0.0
@@ -458,7 +466,7 @@ class LoopCore:
         stats = self.stats
         solve_us = out.solve_us if out.solver else 0.0
         stats.add(late, solve_us, (t_end - t_start) * 1e-3)
-        if self.time_stages:
+        if timed:
             stats.add_stages(ts, int(solve_us * 1e3))
         return sup.fault
 
