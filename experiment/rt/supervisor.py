@@ -27,6 +27,7 @@ Fault codes are :class:`Fault` (stored in the trace column ``fault`` and the sha
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence
 from dataclasses import dataclass, fields
 from enum import IntEnum
 
@@ -68,6 +69,9 @@ def fault_name(code: int) -> str:
 
 
 _DEVICE_FAULT_FLAGS = int(Status.FAULT | Status.WATCHDOG)
+_WATCHDOG, _HEARTBEAT, _BUS_ERROR, _STALE = (
+    int(f) for f in (Status.WATCHDOG, Status.HEARTBEAT, Status.BUS_ERROR, Status.STALE)
+)
 
 
 @dataclass
@@ -137,7 +141,7 @@ class Supervisor:
         self._last_seq = None
         self._lost = 0
         self._stuck = 0
-        self._last_vals = np.full(4, np.nan)
+        self._last_vals = [math.nan] * 4  # force x, y and position x, y of the last fresh frame
         self._fallbacks = 0
         self._bucket = 0.0
         self._bucket_t = None
@@ -177,8 +181,9 @@ class Supervisor:
         return ev
 
     # -- limiter ---------------------------------------------------------------------------------------------
-    def limit(self, u: np.ndarray, out: np.ndarray, t: float = 0.0) -> bool:
-        """Write the command to send into ``out`` (N): ``u`` clipped to the envelope, or zero while latched.
+    def limit(self, u: np.ndarray, out: MutableSequence[float], t: float = 0.0) -> bool:
+        """Write the command to send into ``out`` (N; two items, e.g. the loop's list of two floats): ``u`` clipped
+        to the envelope, or zero while latched.
 
         Returns True when the command was changed (counted in ``clips``).
         """
@@ -221,7 +226,7 @@ class Supervisor:
             return self._zero(out, Fault.CHATTER, f"command on axis {axis} flips sign at >= {mn:g} N (chatter)", t)
         return clipped
 
-    def _zero(self, out: np.ndarray, code: Fault, cause: str, t: float) -> bool:
+    def _zero(self, out: MutableSequence[float], code: Fault, cause: str, t: float) -> bool:
         """Latch ``code`` and send zero force in this very tick."""
         self.trip(code, cause, t)
         out[0] = 0.0
@@ -233,45 +238,48 @@ class Supervisor:
         """Check one device sample; returns the latched fault code (0 if none)."""
         st = int(s.status)
         if st & _DEVICE_FAULT_FLAGS:
-            if st & int(Status.WATCHDOG):
+            if st & _WATCHDOG:
                 what = "watchdog"
-            elif st & int(Status.HEARTBEAT):
+            elif st & _HEARTBEAT:
                 what = "heartbeat lost"
             else:
                 what = "fault"
             self.trip(Fault.DEVICE_FAULT, f"device reports {what} (status={st})", t)
-        elif st & int(Status.BUS_ERROR):
+        elif st & _BUS_ERROR:
             self.trip(Fault.BUS_ERROR, f"device reports a bus error (status={st})", t)
+        cfg = self.cfg
         # lost / stale frames: consecutive count, reset by any fresh frame
-        if st & int(Status.STALE) or (self._last_seq is not None and s.seq == self._last_seq):
+        seq = s.seq
+        if st & _STALE or (self._last_seq is not None and seq == self._last_seq):
             self._lost += 1
-            if self._lost >= self.cfg.max_lost_frames:
+            if self._lost >= cfg.max_lost_frames:
                 self.trip(Fault.STALE_SENSOR, f"{self._lost} consecutive lost status frames", t)
         else:
             self._lost = 0
-        self._last_seq = s.seq
-        p, v, f = s.p, s.v, s.f
-        p0, p1, v0, v1, f0, f1 = float(p[0]), float(p[1]), float(v[0]), float(v[1]), float(f[0]), float(f[1])
+        self._last_seq = seq
+        # the 2-element arrays as plain floats (tolist: cheaper than one numpy item read per value)
+        p0, p1 = s.p.tolist()
+        v0, v1 = s.v.tolist()
+        f0, f1 = s.f.tolist()
         if not (math.isfinite(p0 + p1 + v0 + v1 + f0 + f1)):
             self.trip(Fault.NONFINITE, "non-finite sample", t)
             return self.fault
         # stuck sensor: both force channels bit-identical to the previous fresh frame (a frozen F/T sensor with a
         # live encoder is as dangerous as a frozen device: the controller would act on a phantom human force)
-        if self._lost == 0 and self.cfg.stuck_ticks is not None:
+        if self._lost == 0 and cfg.stuck_ticks is not None:
             lv = self._last_vals
             if lv[0] == f0 and lv[1] == f1:
                 self._stuck += 1
-                if self._stuck >= self.cfg.stuck_ticks:
+                if self._stuck >= cfg.stuck_ticks:
                     self.trip(Fault.STUCK_SENSOR, f"sensor values unchanged for {self._stuck} ticks", t)
             else:
                 self._stuck = 0
             lv[0], lv[1], lv[2], lv[3] = f0, f1, p0, p1
-        vl = self.cfg.velocity_limit_mps
+        vl = cfg.velocity_limit_mps
         if abs(v0) > vl or abs(v1) > vl:
             self.trip(Fault.VELOCITY, f"velocity ({v0:.3f}, {v1:.3f}) m/s beyond {vl} m/s", t)
-        wx = self.spec.workspace_m[0] + self.cfg.workspace_margin_m
-        wy = self.spec.workspace_m[1] + self.cfg.workspace_margin_m
-        if abs(p0) > wx or abs(p1) > wy:
+        ws, margin = self.spec.workspace_m, cfg.workspace_margin_m
+        if abs(p0) > ws[0] + margin or abs(p1) > ws[1] + margin:
             self.trip(Fault.WORKSPACE, f"position ({p0:.4f}, {p1:.4f}) m outside the workspace", t)
         return self.fault
 
