@@ -223,8 +223,6 @@ class LoopCore:
         self.r = np.zeros(2)  # reference (m)
         self.u_ovr = np.zeros(2)  # task's override force (N)
         self.cmd = [0.0, 0.0]  # command sent (N; plain floats, written by the supervisor's limiter)
-        self._row_of: Recorder | None = None  # the recorder whose row _row_mv views
-        self._row_mv: memoryview | None = None
         self.events: list[tuple[float, int, str]] = []  # (t, fault code, cause), drained by the owner
         self.on_fault: Callable[[int, str, float], None] | None = None
         self._fault_seen = False
@@ -278,7 +276,6 @@ class LoopCore:
             summary["rows"] = self.recorder.rows
             summary["overflow_blocks"] = self.recorder.overflow_blocks
             rec, self.recorder = self.recorder, None
-            self._row_of = self._row_mv = None
             try:
                 rec.close()
             except Exception as exc:  # noqa: BLE001 - e.g. disk full: reported, never blocks the end of the condition
@@ -406,13 +403,11 @@ class LoopCore:
             self._handle_fault()
         if timed:
             ts[7] = pc()
-        # record: through a memoryview of the recorder's row (an item write costs half of numpy's); the 2-element
+        # record: through the memoryview of the recorder's row (an item write costs half of numpy's); the 2-element
         # arrays are read with tolist() (two plain floats for less than one numpy item read each)
         rec = self.recorder
         if rec is not None:
-            if rec is not self._row_of:
-                self._row_of, self._row_mv = rec, memoryview(rec.row)
-            row = self._row_mv
+            row = rec.row_view
             row[R_T] = t
             row[R_TICK] = tick
             row[R_LATE] = late

@@ -2,7 +2,8 @@
 
 The trace columns and their order are the contract of ``docs/data-layout.md`` (the analysis relies on them) and are
 defined once here, in :data:`TRACE_COLUMNS`. The loop writes the values of a tick into :attr:`Recorder.row` (a
-preallocated ``(n_cols,)`` float64 array; use :data:`COL` for the indices) and calls :meth:`Recorder.commit`,
+preallocated ``(n_cols,)`` float64 array; use :data:`COL` for the indices), through :attr:`Recorder.row_view` (a
+memoryview of the same memory, whose item writes cost half of numpy's), and calls :meth:`Recorder.commit`,
 which copies the row into the current block of a preallocated ring of blocks (``block_rows`` rows each, 0.5 s at
 1 kHz; a block is also handed off once it spans ``block_rows`` ticks of time). A SIGKILL just after a hand-off
 loses the handed block, not yet written, *and* the current one: half-second blocks keep that sum within the
@@ -99,6 +100,8 @@ class Recorder:
         self._block = self._ring[0]
         self._i = 0
         self.row = np.zeros(N_COLS)
+        self.row_view = memoryview(self.row)  # the same memory: an item write from Python costs half of numpy's
+        self._tick0 = 0.0  # column ``tick`` of the current block's first row
         self.rows = 0  # rows committed so far
         self.overflow_blocks = 0
         self.error: BaseException | None = None  # a writer-thread failure: raised by the next commit(), or close()
@@ -131,11 +134,14 @@ class Recorder:
         if self.error is not None and not self._reported:
             self._reported = True  # raised once, into the loop, which fails closed (zero force) and reports it
             raise RecorderError(f"{self.path}: recording failed ({self.error!r})") from self.error
-        block = self._block
-        block[self._i] = self.row
-        self._i += 1
+        i = self._i
+        self._block[i] = self.row
+        tick = self.row_view[1]  # column "tick"
+        if i == 0:
+            self._tick0 = tick
+        self._i = i = i + 1
         self.rows += 1
-        if self._i == self.block_rows or self.row[1] - block[0, 1] >= self.block_rows - 1:
+        if i == self.block_rows or tick - self._tick0 >= self.block_rows - 1:
             self._hand_off()
 
     def _hand_off(self) -> None:
