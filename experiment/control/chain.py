@@ -284,11 +284,12 @@ class ControlChain:
             self.fallbacks += worst == FALLBACK
         if cfg.admittance_enabled:
             adm = self.admittance
-            u_safe = o.u_safe
-            adm.step(float(u_safe[0]) + fh[0], float(u_safe[1]) + fh[1])
+            us0, us1 = o.u_safe.tolist()
+            adm.step(us0 + fh[0], us1 + fh[1])
             pd, pp, vv, uc = o.p_d, self._p, self._v, o.u_c
             pd[0], pd[1] = adm.p_d
-            pp[0], pp[1], vv[0], vv[1] = float(p[0]), float(p[1]), float(v[0]), float(v[1])
+            pp[0], pp[1] = p.tolist()
+            vv[0], vv[1] = v.tolist()
             uc[0], uc[1] = self.position.step(adm.p_d, adm.v_d, adm.a_d, pp, vv, fh)
         else:
             o.p_d[:] = p

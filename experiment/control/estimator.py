@@ -43,7 +43,7 @@ class HumanForceEstimator:
         """Estimate from this tick's measured force (N) and the u_safe applied over the last period (N)."""
         fh, acc = self.fh, self._sum
         if self._direct:
-            h0, h1 = float(f_meas[0]), float(f_meas[1])
+            h0, h1 = f_meas.tolist()
         else:
             h0, h1 = float(f_meas[0] - u_prev[0]), float(f_meas[1] - u_prev[1])
         fh[0] = h0

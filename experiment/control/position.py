@@ -34,10 +34,13 @@ class PositionLoop:
         """``u_c`` (N, two plain floats) from the admittance state, the handle's position ``p`` (m) and velocity
         ``v`` (m/s) and the human-force estimate ``fh`` (N), all plain floats (~20x cheaper than numpy items)."""
         g, u = self.g, self.u_c
-        kp, kd, m, d = g.kp, g.kd, g.handle_mass, g.handle_damping
-        for i in range(2):
-            ui = kp * (p_d[i] - p[i]) + kd * (v_d[i] - v[i])
-            if g.feedforward:
-                ui += m * a_d[i] + d * v_d[i] - fh[i]
-            u[i] = ui
+        kp, kd = g.kp, g.kd
+        u0 = kp * (p_d[0] - p[0]) + kd * (v_d[0] - v[0])
+        u1 = kp * (p_d[1] - p[1]) + kd * (v_d[1] - v[1])
+        if g.feedforward:
+            m, d = g.handle_mass, g.handle_damping
+            u0 += m * a_d[0] + d * v_d[0] - fh[0]
+            u1 += m * a_d[1] + d * v_d[1] - fh[1]
+        u[0] = u0
+        u[1] = u1
         return u

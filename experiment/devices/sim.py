@@ -22,6 +22,7 @@ from experiment.control.plant import AxisParams, AxisPlant
 from experiment.devices.base import Device, DeviceSpec, DeviceState, Human, Sample, Status
 
 HANDLE = AxisParams(M=2.0, D=5.0, K=0.0)
+_ENABLED = int(Status.ENABLED)
 
 
 class HandleSim:
@@ -73,8 +74,7 @@ class HandleSim:
         self._noise_i = i + 6
         sp, sv, sf = self.noise
         f = self._f
-        f[0] = f0 = float(fh[0])
-        f[1] = f1 = float(fh[1])
+        f[0], f[1] = f0, f1 = fh.tolist()
         op, ov, of = out.p, out.v, out.f
         op[0], op[1] = p0 + sp * nz[i], p1 + sp * nz[i + 1]
         ov[0], ov[1] = v0 + sv * nz[i + 2], v1 + sv * nz[i + 3]
@@ -85,8 +85,15 @@ class HandleSim:
     def advance(self, fx: float, fy: float) -> None:
         """Apply motor force (saturated at the hardware maximum) plus the human force for one period."""
         m = self.max_force_N
-        u0 = min(max(float(fx), -m), m)
-        u1 = min(max(float(fy), -m), m)
+        lo = -m
+        # min(max(f, -m), m) spelled out (the builtins cost ~10x more on two floats; the same choice for every
+        # input, NaN included: max/min keep their first argument unless the other one compares greater/less)
+        u0 = float(fx)
+        u0 = lo if lo > u0 else u0
+        u0 = m if m < u0 else u0
+        u1 = float(fy)
+        u1 = lo if lo > u1 else u1
+        u1 = m if m < u1 else u1
         u, f = self.u, self._f
         u[0] = u0
         u[1] = u1
@@ -147,9 +154,10 @@ class SimDevice(Device):
         self.opened = False
 
     def read(self) -> Sample:
-        self.sim.sample(self._sample)
-        self._sample.status = int(Status.ENABLED) if self.enabled else 0
-        return self._sample
+        s = self._sample
+        self.sim.sample(s)
+        s.status = _ENABLED if self.enabled else 0
+        return s
 
     def command(self, fx: float, fy: float) -> None:
         if self.enabled:
