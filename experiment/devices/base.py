@@ -12,6 +12,7 @@ from the caller followed by ``enable()``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, field
 from enum import IntFlag, StrEnum
 from typing import Protocol
@@ -64,9 +65,11 @@ class Sample:
 
 
 class Human(Protocol):
-    """A simulated human holding the handle: fills ``out`` with the force (N) it exerts at time ``t``."""
+    """A simulated human holding the handle: fills ``out`` with the force (N) it exerts at time ``t`` on the
+    handle at position ``p`` (m) and velocity ``v`` (m/s). ``p``, ``v`` and ``out`` hold two items (x, y): the sim
+    device passes lists of plain floats (its per-tick arithmetic stays off numpy), tests may pass arrays (2,)."""
 
-    def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None: ...
+    def force(self, t: float, p: Sequence[float], v: Sequence[float], out: MutableSequence[float]) -> None: ...
 
 
 class Device(ABC):

@@ -48,13 +48,12 @@ class HandleSim:
         self.noise = (pos_noise_m, vel_noise_mps, force_noise_N)
         self.t = 0.0
         self.seq = 0
-        self.f_h = np.zeros(2)  # true human force at the current sample (N)
+        self.f_h = [0.0, 0.0]  # true human force at the current sample (N; plain floats)
         self.u = np.zeros(2)  # motor force applied over the last period (N)
-        self._p = np.zeros(2)
-        self._v = np.zeros(2)
-        self._f = [0.0, 0.0]  # f_h as plain floats, for advance()
+        self._p = [0.0, 0.0]  # the true state handed to the human (m, m/s; plain floats)
+        self._v = [0.0, 0.0]
         self._noise_block = np.zeros((1024, 6))  # drawn 1024 samples at a time (same stream as per-sample draws)
-        self._noise: list[float] = []  # the block as one flat list of floats (item access without numpy)
+        self._noise = [0.0] * (6 * 1024)  # the block as one flat list of floats (refilled in place)
         self._noise_i = 6 * 1024
 
     def sample(self, out: Sample) -> None:
@@ -65,16 +64,16 @@ class HandleSim:
         tp[0], tp[1], tv[0], tv[1] = p0, p1, v0, v1
         if self.human is not None:
             self.human.force(self.t, tp, tv, fh)
+            fh[0], fh[1] = float(fh[0]), float(fh[1])  # a human may write numpy scalars
         i = self._noise_i
         if i == 6 * 1024:
             self.rng.standard_normal(out=self._noise_block)
-            self._noise = self._noise_block.ravel().tolist()
+            self._noise[:] = self._noise_block.ravel().tolist()
             i = 0
         nz = self._noise
         self._noise_i = i + 6
         sp, sv, sf = self.noise
-        f = self._f
-        f[0], f[1] = f0, f1 = fh.tolist()
+        f0, f1 = fh
         op, ov, of = out.p, out.v, out.f
         op[0], op[1] = p0 + sp * nz[i], p1 + sp * nz[i + 1]
         ov[0], ov[1] = v0 + sv * nz[i + 2], v1 + sv * nz[i + 3]
@@ -94,7 +93,7 @@ class HandleSim:
         u1 = float(fy)
         u1 = lo if lo > u1 else u1
         u1 = m if m < u1 else u1
-        u, f = self.u, self._f
+        u, f = self.u, self.f_h
         u[0] = u0
         u[1] = u1
         a0, a1 = self.axes

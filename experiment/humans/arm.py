@@ -17,13 +17,15 @@ Model of a hand on the handle (per axis, SI units):
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence, Sequence
 
 import numpy as np
 
 
 class DelayLine:
     """Ring buffer of (t, p, v) samples; ``delayed(t, delay_s)`` gives the most recent sample at or before
-    ``t - delay_s`` (the oldest one while the buffer is still filling)."""
+    ``t - delay_s`` (the oldest one while the buffer is still filling). Plain floats in preallocated lists
+    (``t[i]``, ``p[i][axis]``, ``v[i][axis]``): per-tick item access on them costs a fraction of numpy's."""
 
     def __init__(self, max_delay_s: float, dt: float = 0.001, margin: int = 8) -> None:
         if not dt > 0:
@@ -32,29 +34,30 @@ class DelayLine:
             raise ValueError(f"max_delay_s must be >= 0 s, got {max_delay_s}")
         self.dt = float(dt)
         self.size = int(math.ceil(max_delay_s / dt)) + margin
-        self.t = np.full(self.size, -math.inf)
-        self.p = np.zeros((self.size, 2))
-        self.v = np.zeros((self.size, 2))
+        self.t = [-math.inf] * self.size
+        self.p = [[0.0, 0.0] for _ in range(self.size)]
+        self.v = [[0.0, 0.0] for _ in range(self.size)]
         self.head = -1  # index of the newest sample
         self.count = 0
 
     def clear(self) -> None:
-        self.t[:] = -math.inf
+        self.t[:] = [-math.inf] * self.size
         self.head = -1
         self.count = 0
 
-    def push(self, t: float, p: np.ndarray, v: np.ndarray) -> None:
+    def push(self, t: float, p: Sequence[float], v: Sequence[float]) -> None:
         """Store a sample; a repeated or earlier ``t`` overwrites the newest sample instead of adding one."""
-        if self.count == 0 or t > self.t[self.head]:
-            self.head = (self.head + 1) % self.size
+        h = self.head
+        if self.count == 0 or t > self.t[h]:
+            h = self.head = (h + 1) % self.size
             if self.count < self.size:
                 self.count += 1
-        h = self.head
         self.t[h] = t
-        self.p[h, 0] = p[0]
-        self.p[h, 1] = p[1]
-        self.v[h, 0] = v[0]
-        self.v[h, 1] = v[1]
+        ph, vh = self.p[h], self.v[h]
+        ph[0] = float(p[0])
+        ph[1] = float(p[1])
+        vh[0] = float(v[0])
+        vh[1] = float(v[1])
 
     def delayed(self, t: float, delay_s: float) -> int:
         """Row index (into ``p``/``v``) of the newest sample with time <= ``t - delay_s``; -1 if empty.
@@ -65,16 +68,18 @@ class DelayLine:
         if n == 0:
             return -1
         target = t - delay_s + 1e-9
-        size, ts = self.size, self.t
-        back = min(int(round(delay_s / self.dt)), n - 1)
-        i = (self.head - back) % size
+        size, ts, head = self.size, self.t, self.head
+        back = int(round(delay_s / self.dt))
+        if back > n - 1:  # min(back, n - 1)
+            back = n - 1
+        i = (head - back) % size
         if ts[i] > target:  # too new: walk back towards the oldest sample
             while back < n - 1 and ts[i] > target:
                 back += 1
-                i = (self.head - back) % size
+                i = (head - back) % size
             return i
         while back > 0:  # maybe a newer sample still qualifies
-            j = (self.head - back + 1) % size
+            j = (head - back + 1) % size
             if ts[j] > target:
                 break
             back -= 1
@@ -94,27 +99,29 @@ class MotorNoise:
         self._gain = self.std_N * math.sqrt(1.0 - self.alpha**2)
         self.rng = rng
         self._buf = np.zeros((block, 2))
-        self._i = block
-        self.state = np.zeros(2)
+        self._white = memoryview(self._buf.reshape(-1))  # its items are plain floats, at a third of numpy's cost
+        self._i = 2 * block
+        self.state = [0.0, 0.0]  # the filter's output (N; plain floats)
 
-    def next(self, out: np.ndarray) -> None:
+    def next(self, out: MutableSequence[float]) -> None:
         if self.std_N == 0.0:
             out[0] = 0.0
             out[1] = 0.0
             return
-        if self._i >= self._buf.shape[0]:
-            self.rng.standard_normal(out=self._buf)
-            self._i = 0
         i = self._i
-        self._i += 1
+        if i >= 2 * self._buf.shape[0]:
+            self.rng.standard_normal(out=self._buf)
+            i = 0
+        self._i = i + 2
         a, g, s = self.alpha, self._gain, self.state
-        s[0] = a * s[0] + g * self._buf[i, 0]
-        s[1] = a * s[1] + g * self._buf[i, 1]
-        out[0] = s[0]
-        out[1] = s[1]
+        w = self._white
+        s[0] = s0 = a * s[0] + g * w[i]
+        s[1] = s1 = a * s[1] + g * w[i + 1]
+        out[0] = s0
+        out[1] = s1
 
 
-def saturate(out: np.ndarray, limit_N: float) -> None:
+def saturate(out: MutableSequence[float], limit_N: float) -> None:
     """Scale the 2-vector ``out`` (N) in place so its magnitude is at most ``limit_N``."""
     m = math.hypot(out[0], out[1])
     if m > limit_N > 0.0:

@@ -117,7 +117,7 @@ class Exp1Human:
         """Forget the history (start of a condition)."""
         self.line.clear()
         self.active[:] = 0.0
-        self.noise.state[:] = 0.0
+        self.noise.state[0] = self.noise.state[1] = 0.0
         self._t_last = -math.inf
         self._detect[:] = math.inf
         self._felt[:] = 0.0
@@ -135,7 +135,7 @@ class Exp1Human:
             h = self.dt if self._t_last == -math.inf else t - self._t_last
             g = 1.0 - math.exp(-h / self.tau_act)
             for ax in range(2):
-                cmd = -self.kp * pd[i, ax] - self.kd * vd[i, ax]
+                cmd = -self.kp * pd[i][ax] - self.kd * vd[i][ax]
                 a[ax] += g * (cmd - a[ax])
             if self.catch_gain > 0.0:
                 self._catch(t, i)
@@ -158,12 +158,12 @@ class Exp1Human:
             if t - launch[ax] < CATCH_REFRACTORY_S:
                 continue
             if det[ax] == math.inf:
-                if abs(vd[i, ax]) > CATCH_TRIGGER_MPS:
+                if abs(vd[i][ax]) > CATCH_TRIGGER_MPS:
                     det[ax] = t
                     felt[ax] = 0.0
                 else:
                     continue
-            f = -self.k_arm * pd[i, ax] - self.d_arm * vd[i, ax]
+            f = -self.k_arm * pd[i][ax] - self.d_arm * vd[i][ax]
             if abs(f) > abs(felt[ax]):
                 felt[ax] = f
             if abs(f) < 0.9 * abs(felt[ax]) or t - det[ax] >= CATCH_WINDOW_S:

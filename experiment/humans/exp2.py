@@ -27,6 +27,7 @@ holds the handle at the centre.
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence, Sequence
 
 import numpy as np
 
@@ -90,10 +91,10 @@ class Exp2Human:
         rng = rng if rng is not None else np.random.default_rng(0)
         self.line = DelayLine(self.delay_s, dt)
         self.noise = MotorNoise(force_noise_N, 0.05, dt, rng)
-        self._n = np.zeros(2)
-        self.x_eq = np.zeros(2)  # current equilibrium point (m)
-        self._from = np.zeros(2)  # start of the current reach (m)
-        self._goal = np.zeros(2)  # goal of the current reach (m)
+        self._n = [0.0, 0.0]  # this tick's motor noise (N)
+        self.x_eq = [0.0, 0.0]  # current equilibrium point (m)
+        self._from = [0.0, 0.0]  # start of the current reach (m)
+        self._goal = [0.0, 0.0]  # goal of the current reach (m)
         self.reset()
 
     def bind(self, task: TargetTask | None) -> None:
@@ -126,10 +127,8 @@ class Exp2Human:
     def reset(self) -> None:
         """Hand at rest in the centre, nothing perceived yet (start of a condition)."""
         self.line.clear()
-        self.noise.state[:] = 0.0
-        self.x_eq[:] = 0.0
-        self._from[:] = 0.0
-        self._goal[:] = 0.0
+        for a in (self.noise.state, self.x_eq, self._from, self._goal):
+            a[0] = a[1] = 0.0
         self._seen = -1  # target index last shown by the task
         self._seen_t = -math.inf  # when it changed
         self._acting = -1  # target index the current reach goes to (-1 = centre)
@@ -143,18 +142,24 @@ class Exp2Human:
         self._from[0] = self.x_eq[0]
         self._from[1] = self.x_eq[1]
         if k >= 0 and self.task is not None:
-            self._goal[0] = self.task.target_xy[k, 0]
-            self._goal[1] = self.task.target_xy[k, 1]
+            self._goal[0] = float(self.task.target_xy[k, 0])
+            self._goal[1] = float(self.task.target_xy[k, 1])
         else:
             self._goal[0] = 0.0
             self._goal[1] = 0.0
         self.effort_N = 0.0
 
-    def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    def force(self, t: float, p: Sequence[float], v: Sequence[float], out: MutableSequence[float]) -> None:
         # plain floats throughout (numpy item arithmetic on 2-element arrays costs several times more; same IEEE
-        # operations in the same order, so the results are identical)
-        new_tick = t > self._t_last
-        h = self.dt if self._t_last == -math.inf else max(t - self._t_last, 0.0)
+        # operations in the same order, so the results are identical); min/max of two floats are spelled out as
+        # conditionals that pick the same argument the builtins would (they cost ~10x more)
+        t_last = self._t_last
+        new_tick = t > t_last
+        if t_last == -math.inf:
+            h = self.dt
+        else:
+            h = t - t_last
+            h = 0.0 if 0.0 > h else h  # max(h, 0.0)
         line = self.line
         line.push(t, p, v)
         task = self.task
@@ -166,7 +171,7 @@ class Exp2Human:
             self._start_reach(t, self._seen)
         s = min_jerk((t - self._t_move) / self.mt)
         g, f0, xe = self._goal, self._from, self.x_eq
-        g0, g1, f00, f01 = float(g[0]), float(g[1]), float(f0[0]), float(f0[1])
+        g0, g1, f00, f01 = g[0], g[1], f0[0], f0[1]
         xe0 = f00 + s * (g0 - f00)
         xe1 = f01 + s * (g1 - f01)
         xe[0] = xe0
@@ -175,8 +180,8 @@ class Exp2Human:
         if self._acting >= 0 and t - self._t_move >= self.mt:
             i = line.delayed(t, self.delay_s)
             lp = line.p[i]
-            dx = g0 - float(lp[0])
-            dy = g1 - float(lp[1])
+            dx = g0 - lp[0]
+            dy = g1 - lp[1]
             d = math.hypot(dx, dy)
             if task is not None and d > task.target_radius_m and d > 0.0:
                 ux, uy = dx / d, dy / d
@@ -185,18 +190,26 @@ class Exp2Human:
                     # wanted speed falls to zero as the handle nears the target (APPROACH_M), and easing off is
                     # EASE_FACTOR times faster than pushing harder, so the push does not fling the handle past it
                     lv = line.v[i]
-                    toward = ux * float(lv[0]) + uy * float(lv[1])
-                    want = self.push_speed_mps * min(1.0, d / APPROACH_M)
-                    deficit = min(1.0, max(-1.0, 1.0 - toward / want)) if want > 0.0 else -1.0
+                    toward = ux * lv[0] + uy * lv[1]
+                    near = d / APPROACH_M
+                    want = self.push_speed_mps * (near if near < 1.0 else 1.0)  # min(1.0, near)
+                    if want > 0.0:
+                        deficit = 1.0 - toward / want
+                        deficit = deficit if deficit > -1.0 else -1.0  # max(-1.0, .)
+                        deficit = deficit if deficit < 1.0 else 1.0  # min(1.0, .)
+                    else:
+                        deficit = -1.0
                     rate = self.effort_rate * self.strength_N * (EASE_FACTOR if deficit < 0.0 else 1.0)
                     e = self.effort_N + deficit * rate * h
-                    self.effort_N = min(max(e, 0.0), self.strength_N)
+                    e = 0.0 if 0.0 > e else e  # max(e, 0.0)
+                    smax = self.strength_N
+                    self.effort_N = smax if smax < e else e  # min(., strength_N)
         n = self._n
         if new_tick:
             self.noise.next(n)
             self._t_last = t
         e = self.effort_N
         kp, kd = self.kp, self.kd
-        out[0] = kp * (xe0 - float(p[0])) - kd * float(v[0]) + e * ux + float(n[0])
-        out[1] = kp * (xe1 - float(p[1])) - kd * float(v[1]) + e * uy + float(n[1])
+        out[0] = kp * (xe0 - float(p[0])) - kd * float(v[0]) + e * ux + n[0]
+        out[1] = kp * (xe1 - float(p[1])) - kd * float(v[1]) + e * uy + n[1]
         saturate(out, self.strength_N)

@@ -39,18 +39,18 @@ def test_delay_line_returns_the_sample_delay_ago_and_wraps() -> None:
     for k in range(500):  # wraps the ring several times
         line.push(k * DT, np.array([k * 1.0, -k * 1.0]), v)
     i = line.delayed(499 * DT, 0.1)
-    assert line.p[i, 0] == 399.0 and line.p[i, 1] == -399.0
+    assert line.p[i][0] == 399.0 and line.p[i][1] == -399.0
     i0 = line.delayed(499 * DT, 0.0)
-    assert line.p[i0, 0] == 499.0
+    assert line.p[i0][0] == 499.0
     # a repeated time overwrites instead of adding
     line.push(499 * DT, np.array([7.0, 7.0]), v)
-    assert line.p[line.delayed(499 * DT, 0.0), 0] == 7.0
-    assert line.p[line.delayed(499 * DT, 0.1), 0] == 399.0
+    assert line.p[line.delayed(499 * DT, 0.0)][0] == 7.0
+    assert line.p[line.delayed(499 * DT, 0.1)][0] == 399.0
     # while filling, the oldest sample is returned
     fresh = DelayLine(0.2, DT)
     fresh.push(0.0, np.array([1.0, 2.0]), v)
     fresh.push(DT, np.array([3.0, 4.0]), v)
-    assert fresh.p[fresh.delayed(DT, 0.2), 0] == 1.0
+    assert fresh.p[fresh.delayed(DT, 0.2)][0] == 1.0
     assert DelayLine(0.1).delayed(0.0, 0.1) == -1
 
 
