@@ -220,8 +220,8 @@ class LoopCore:
         self.recorder: Recorder | None = None
         self.condition = -1
         self.running = False
-        self.r = np.zeros(2)  # reference (m)
-        self.u_ovr = np.zeros(2)  # task's override force (N)
+        self.r = [0.0, 0.0]  # reference (m), filled by the task (plain floats)
+        self.u_ovr = [0.0, 0.0]  # task's override force (N)
         self.cmd = [0.0, 0.0]  # command sent (N; plain floats, written by the supervisor's limiter)
         self.events: list[tuple[float, int, str]] = []  # (t, fault code, cause), drained by the owner
         self.on_fault: Callable[[int, str, float], None] | None = None
@@ -252,8 +252,8 @@ class LoopCore:
         s = self._sample
         self.chain.reset(None if s is None else s.p, None if s is None else s.v)
         self.sup.reset()
-        self.r[:] = 0.0
-        self.u_ovr[:] = 0.0
+        self.r[0] = self.r[1] = 0.0
+        self.u_ovr[0] = self.u_ovr[1] = 0.0
         if task is not None:
             task.reset(0.0)
         self.stats.reset()
@@ -418,7 +418,8 @@ class LoopCore:
                 row[R_STATUS] = s.status
                 row[R_DEV_T] = s.t
             row[R_FHX], row[R_FHY] = out.fh.tolist()
-            row[R_RX], row[R_RY] = r.tolist()
+            row[R_RX] = r[0]
+            row[R_RY] = r[1]
             row[R_USX], row[R_USY] = out.u_safe.tolist()
             row[R_PDX], row[R_PDY] = out.p_d.tolist()
             row[R_UCX], row[R_UCY] = out.u_c.tolist()

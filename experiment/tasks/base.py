@@ -2,8 +2,9 @@
 
 A task runs inside the 1 kHz tick. Per tick the loop calls ``task.step(t, p, v, r_out, u_override_out)`` with
 the loop time ``t`` (s since the condition started), the measured handle position ``p`` (m) and velocity ``v``
-(m/s); the task fills the MPC reference ``r_out`` (m) and, if it wants to drive the motor itself (Exp 1), the
-force ``u_override_out`` (N), and returns True when ``u_override_out`` replaces the MPC's output this tick.
+(m/s), arrays (2,); the task fills the MPC reference ``r_out`` (m) and, if it wants to drive the motor itself
+(Exp 1), the force ``u_override_out`` (N), two items each (the loop passes lists of two floats), and returns True
+when ``u_override_out`` replaces the MPC's output this tick.
 ``step`` allocates nothing except when an event happens (an event tuple is appended).
 
 Events are ``(onset_s, duration_s, type, details)``, with ``onset_s`` in the same time base as the ``t`` given
@@ -13,7 +14,7 @@ to ``step`` (the runner shifts it to session time for ``events.tsv``); ``details
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, MutableSequence
 from typing import Any
 
 import numpy as np
@@ -39,7 +40,14 @@ class Task(ABC):
         """Start (or restart) the task at loop time ``t0`` (s); clears pending events."""
 
     @abstractmethod
-    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool:
+    def step(
+        self,
+        t: float,
+        p: np.ndarray,
+        v: np.ndarray,
+        r_out: MutableSequence[float],
+        u_override_out: MutableSequence[float],
+    ) -> bool:
         """One tick; see the module docstring. Returns True when ``u_override_out`` (N) is to be used."""
 
     def drain_events(self) -> list[Event]:

@@ -18,7 +18,7 @@ ramps of ``ramp_s`` (default pulse_s / 4) up and down around a flat top; ``raise
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import MutableSequence, Sequence
 from typing import Any
 
 import numpy as np
@@ -171,7 +171,14 @@ class PulseTask(Task):
             return 1.0
         return 0.5 * (1.0 - math.cos(2.0 * math.pi * s))
 
-    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool:
+    def step(
+        self,
+        t: float,
+        p: np.ndarray,
+        v: np.ndarray,
+        r_out: MutableSequence[float],
+        u_override_out: MutableSequence[float],
+    ) -> bool:
         tr = t - self.t0
         r_out[0] = 0.0
         r_out[1] = 0.0

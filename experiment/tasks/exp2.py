@@ -26,6 +26,7 @@ robot's own task is to hold the handle in the middle); ``step`` never overrides 
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence
 
 import numpy as np
 
@@ -170,13 +171,19 @@ class TargetTask(Task):
         else:
             self._show_next(t)
 
-    def step(self, t: float, p: np.ndarray, v: np.ndarray, r_out: np.ndarray, u_override_out: np.ndarray) -> bool:
+    def step(
+        self,
+        t: float,
+        p: np.ndarray,
+        v: np.ndarray,
+        r_out: MutableSequence[float],
+        u_override_out: MutableSequence[float],
+    ) -> bool:
         r_out[0] = 0.0
         r_out[1] = 0.0
         u_override_out[0] = 0.0
         u_override_out[1] = 0.0
-        px = float(p[0])
-        py = float(p[1])
+        px, py = p.tolist()
         if self._phase == _WAIT:
             if math.hypot(px, py) <= self.centre_radius_m:
                 self._show_next(t)
