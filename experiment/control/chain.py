@@ -161,8 +161,6 @@ class ControlChain:
         self.out = ChainOut()
         self.tick = 0
         self._r = [np.zeros(g.params.N) for g in self.gpc]
-        self._p = [0.0, 0.0]  # this tick's handle position (m) and velocity (m/s) as plain floats
-        self._v = [0.0, 0.0]
         self.solves = 0
         self.fallbacks = 0
 
@@ -286,11 +284,9 @@ class ControlChain:
             adm = self.admittance
             us0, us1 = o.u_safe.tolist()
             adm.step(us0 + fh[0], us1 + fh[1])
-            pd, pp, vv, uc = o.p_d, self._p, self._v, o.u_c
+            pd, uc = o.p_d, o.u_c
             pd[0], pd[1] = adm.p_d
-            pp[0], pp[1] = p.tolist()
-            vv[0], vv[1] = v.tolist()
-            uc[0], uc[1] = self.position.step(adm.p_d, adm.v_d, adm.a_d, pp, vv, fh)
+            uc[0], uc[1] = self.position.step(adm.p_d, adm.v_d, adm.a_d, p.tolist(), v.tolist(), fh)
         else:
             o.p_d[:] = p
             o.u_c[:] = o.u_safe

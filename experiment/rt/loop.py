@@ -141,15 +141,17 @@ class TimingStats:
         if late_s > self.late_max:
             self.late_max = late_s
         i = int(late_s * 1e5)
-        self.late_h[i if i < self.N_LATE else self.N_LATE - 1] += 1
+        n = self.N_LATE
+        self.late_h[i if i < n else n - 1] += 1
+        n = self.N_US
         if solve_us > 0.0:
             self.solves += 1
             i = int(solve_us)
-            self.solve_h[i if i < self.N_US else self.N_US - 1] += 1
+            self.solve_h[i if i < n else n - 1] += 1
             if solve_us > self.solve_max:
                 self.solve_max = solve_us
         i = int(busy_us)
-        self.busy_h[i if i < self.N_US else self.N_US - 1] += 1
+        self.busy_h[i if i < n else n - 1] += 1
         if busy_us > self.busy_max:
             self.busy_max = busy_us
 
@@ -371,7 +373,7 @@ class LoopCore:
         r = self.r
         if task is not None and s is not None:
             try:
-                use_ovr = bool(task.step(t, s.p, s.v, r, self.u_ovr))
+                use_ovr = True if task.step(t, s.p, s.v, r, self.u_ovr) else False
             except Exception as exc:  # noqa: BLE001
                 sup.trip(Fault.TASK_EXCEPTION, f"task raised {exc!r}", t)
         if timed:

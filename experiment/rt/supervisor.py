@@ -187,7 +187,7 @@ class Supervisor:
 
         Returns True when the command was changed (counted in ``clips``).
         """
-        if self.fault != Fault.NONE:
+        if self.fault:  # latched (Fault.NONE is 0)
             out[0] = 0.0
             out[1] = 0.0
             return False
@@ -216,13 +216,19 @@ class Supervisor:
         elif self._sat:
             self._sat = 0
         # sign-flip chatter: leaky count per axis of flips between commands of at least chatter_min_N
-        mn, prev, flips, cfg = self.cfg.chatter_min_N, self._prev_u, self._flips, self.cfg
+        cfg, prev, flips, decay = self.cfg, self._prev_u, self._flips, self._decay
+        mn = cfg.chatter_min_N
+        nmn = -mn
         p0, p1 = prev[0], prev[1]
-        c0 = flips[0] * self._decay + (1.0 if (x0 >= mn and p0 <= -mn) or (x0 <= -mn and p0 >= mn) else 0.0)
-        c1 = flips[1] * self._decay + (1.0 if (x1 >= mn and p1 <= -mn) or (x1 <= -mn and p1 >= mn) else 0.0)
-        flips[0], flips[1], prev[0], prev[1] = c0, c1, x0, x1
-        if c0 > cfg.chatter_max or c1 > cfg.chatter_max:
-            axis = "x" if c0 > cfg.chatter_max else "y"
+        c0 = flips[0] * decay + (1.0 if (x0 >= mn and p0 <= nmn) or (x0 <= nmn and p0 >= mn) else 0.0)
+        c1 = flips[1] * decay + (1.0 if (x1 >= mn and p1 <= nmn) or (x1 <= nmn and p1 >= mn) else 0.0)
+        flips[0] = c0
+        flips[1] = c1
+        prev[0] = x0
+        prev[1] = x1
+        cmax = cfg.chatter_max
+        if c0 > cmax or c1 > cmax:
+            axis = "x" if c0 > cmax else "y"
             return self._zero(out, Fault.CHATTER, f"command on axis {axis} flips sign at >= {mn:g} N (chatter)", t)
         return clipped
 
@@ -274,7 +280,10 @@ class Supervisor:
                     self.trip(Fault.STUCK_SENSOR, f"sensor values unchanged for {self._stuck} ticks", t)
             else:
                 self._stuck = 0
-            lv[0], lv[1], lv[2], lv[3] = f0, f1, p0, p1
+            lv[0] = f0
+            lv[1] = f1
+            lv[2] = p0
+            lv[3] = p1
         vl = cfg.velocity_limit_mps
         if abs(v0) > vl or abs(v1) > vl:
             self.trip(Fault.VELOCITY, f"velocity ({v0:.3f}, {v1:.3f}) m/s beyond {vl} m/s", t)
