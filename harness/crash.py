@@ -64,6 +64,7 @@ from experiment.rt.clock import PERIOD_S
 from experiment.rt.recorder import MAX_LOST_S
 from experiment.rt.shared_state import FIELDS, INDEX
 from experiment.rt.supervisor import Fault
+from experiment.shm import pid_alive
 from experiment.storage.layout import Layout
 
 #: the folder the ``experiment`` package under test was imported from: the children import the same code
@@ -268,9 +269,9 @@ class PhriProcess:
         self._thread.join(5)
         if self.rt_pid is not None:
             end = time.monotonic() + timeout_s
-            while _alive(self.rt_pid) and time.monotonic() < end:
+            while pid_alive(self.rt_pid) and time.monotonic() < end:
                 time.sleep(0.02)
-            if _alive(self.rt_pid):
+            if pid_alive(self.rt_pid):
                 problems.append(f"orphaned RT process {self.rt_pid} still alive {timeout_s} s after the kill")
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(self.rt_pid, signal.SIGKILL)
@@ -314,15 +315,6 @@ def group_members(pgid: int) -> dict[int, str]:
         except (OSError, IndexError, ValueError):
             continue
     return out
-
-
-def _alive(pid: int) -> bool:
-    """True while ``pid`` runs (a zombie counts as gone)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except (FileNotFoundError, ProcessLookupError):
-        return False
-    return stat.rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
 
 
 # ------------------------------------------------------------------------------------------------ checks
