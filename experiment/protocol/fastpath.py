@@ -52,7 +52,7 @@ import json
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -317,7 +317,11 @@ def build_cache(
     progress: Callable[[str], None] | None = None,
 ) -> SummaryCache:
     """Load the cache and complete it to the participants ``P01..`` (``n`` of them) with closed-loop runs through
-    ``map_fn(closed_loop_participant, paths, overrides, seeds, ids)``; write it back atomically."""
+    ``map_fn(closed_loop_participant, paths, overrides, seeds, ids)``; write it back atomically.
+
+    Returns the cache of exactly those ``n`` participants: a cache file that holds more (built earlier with a larger
+    ``n``) keeps them on disk, but the studies draw only from ``P01..``, so the same command gives the same result
+    whatever the cache's history."""
     from experiment.protocol.cmd_pilot import participant_ids
 
     if n < 1:
@@ -339,9 +343,10 @@ def build_cache(
             tmp = path.with_suffix(f".tmp{os.getpid()}")  # written after every participant: an interrupted build
             tmp.write_text(json.dumps(cache.to_json(), indent=1), encoding="utf-8")  # keeps what it ran
             os.replace(tmp, path)
-    if not cache.usable:
+    wanted = replace(cache, rows={pid: cache.rows[pid] for pid in participant_ids(n)})
+    if not wanted.usable:
         raise UserError(f"fast path: no completed closed-loop participant in cache {key[:12]}")
-    return cache
+    return wanted
 
 
 def _respond(experiment: str) -> Callable[..., dict[str, dict[str, Any]]]:

@@ -206,3 +206,18 @@ def test_power_refuses_bad_arguments_and_existing_outputs(power_runs) -> None:
     r = phri("power", str(proto), "--out", str(out))
     assert r.returncode == 2 and "already exists" in r.stderr
     assert (out / "power.csv").read_bytes() == before
+
+
+def test_a_larger_cache_file_gives_exactly_the_participants_asked_for(power_runs) -> None:
+    """The cache file of ``power_runs`` holds 3 closed-loop participants; asking for 2 uses P01, P02 only (and runs
+    nothing), so a command's result does not depend on how large the cache grew before."""
+    from experiment.protocol.fastpath import build_cache
+
+    proto, out, _par, _r = power_runs
+
+    def must_not_run(*_columns):
+        raise AssertionError("the cache already holds P01, P02")
+
+    cache = build_cache(proto, n=2, folder=out.parent / "cache", map_fn=must_not_run)
+    assert list(cache.rows) == ["P01", "P02"]
+    assert len(build_cache(proto, n=3, folder=out.parent / "cache", map_fn=must_not_run).rows) == 3
