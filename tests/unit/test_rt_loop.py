@@ -233,15 +233,25 @@ def test_timing_stats_percentiles_and_fractions():
     assert s["late_max_ms"] == pytest.approx(2.0)
 
 
-def test_virtual_time_speed_with_sim_and_real_chain():
+def test_virtual_time_never_waits_for_the_wall_clock(monkeypatch: pytest.MonkeyPatch):
+    """Virtual time runs the real chain on the sim device as fast as the CPU goes: no tick sleeps, none is late,
+    and the nominal time advances one period per tick (`phri bench loop` measures how fast; this is no timing)."""
+
+    def no_sleep(_seconds: float) -> None:
+        raise AssertionError("a virtual-time tick slept")
+
+    monkeypatch.setattr(time, "sleep", no_sleep)
     dev = open_device("sim", human=PushHuman(), seed=2)
     core = Rig(device=dev, chain=chain()).core
-    core.start_condition(recorder=Recorder(None), limits={"force_N": 12.5})
-    t = time.perf_counter()
-    run(core, VirtualClock(), max_ticks=3000)
-    wall = time.perf_counter() - t
+    rec = Recorder(None)
+    core.start_condition(recorder=rec, limits={"force_N": 12.5})
+    clock = VirtualClock()
+    run(core, clock, max_ticks=3000)
     core.end_condition()
-    assert 3.0 / wall > 5.0  # loose here (shared CI cores); `phri bench loop` reports the real factor
+    trace = rec.array()
+    assert trace.shape[0] == 3000
+    np.testing.assert_allclose(trace[:, COL["t"]], np.arange(3000) * 0.001, atol=1e-9)
+    assert core.stats.summary()["frac_late_0p5ms"] == 0.0
 
 
 def test_open_device_factory():
