@@ -1,9 +1,9 @@
 """``phri bench <name>``: the benchmarks whose figures the README and the issues quote.
 
-``controller``, ``loop``, ``rate`` and ``analysis`` measure the product and ship with it (``experiment.bench``);
-``faults`` and ``crash`` are harnesses that attack it, kept in the checkout's top-level ``harness/`` package, which
-``pip install .`` does not ship: from a checkout they are found beside the ``experiment`` package; in an installed
-copy they say so.
+``controller``, ``loop``, ``codec``, ``rate``, ``analysis`` and ``power`` measure the product and ship with it
+(``experiment.bench``); ``faults`` and ``crash`` are harnesses that attack it, kept in the checkout's top-level
+``harness/`` package, which ``pip install .`` does not ship: from a checkout they are found beside the
+``experiment`` package; in an installed copy they say so.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import experiment
 BENCHES = {
     "controller": ("experiment.bench.controller", "per-tick GPC latency against cvxpy and the closed form"),
     "loop": ("experiment.bench.loop", "the 1 kHz real-time loop against an empty loop, and virtual time"),
+    "codec": ("experiment.bench.codec", "one CAN frame on the host: codec against cantools, udp_multicast send/recv"),
     "rate": ("experiment.bench.mpc_rate", "closed-loop study behind the experiments' MPC period"),
     "faults": ("harness.faults", "fault matrix on the device path: time to zero force per fault"),
     "crash": ("harness.crash", "seeded SIGKILLs of headless sessions: data survived / samples lost"),
