@@ -101,9 +101,10 @@ class Rig:
         cfg = config or RigConfig()
         self.config = cfg
         self.period_s = float(cfg.period_s)
-        dev = device if device is not None else open_device(cfg.device, **cfg.device_kw)
-        if chain is None:
+        if chain is None:  # before the device opens: a slow build (11-232 ms measured under load) must not eat into
+            # the device's command watchdog (the emulated firmware's is 50 ms), nor leave a device open if it raises
             chain = ControlChain(ChainConfig.from_dict(cfg.chain), dt=self.period_s)
+        dev = device if device is not None else open_device(cfg.device, **cfg.device_kw)
         if supervisor is None:
             supervisor = Supervisor(dev.spec, SupervisorConfig.from_dict(cfg.supervisor))
         self.core = LoopCore(dev, chain, supervisor, state, self.period_s)
