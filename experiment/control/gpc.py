@@ -23,9 +23,10 @@ leaves infeasibility open.
 The QP is condensed over the Nc future du's plus the slacks (Nc + 3 variables), built once: each solve only
 updates the linear cost and the bounds. Constraint rows are normalised to unit norm (at dt = 1 ms their scales
 differ by ~1e8). Solutions are clipped to the hard input bounds afterwards (OSQP returns solutions that break
-bounds by about its tolerance) and the clip is counted. Backends: ``daqp`` (dense dual active set, warm started,
-the default: fastest in ``phri bench controller``), ``osqp`` (sparse ADMM, warm started) and ``closed_form``
-(unconstrained gain, the speed floor; clips u only).
+bounds by about its tolerance) and the clip is counted. Backends: ``daqp`` (dense dual active set, warm started
+from the previous working set, the default: fastest in ``phri bench controller``; driven through its C API by
+:class:`experiment.control.daqp_workspace.DaqpWorkspace`, which reads f and the bounds in place), ``osqp`` (sparse
+ADMM, warm started) and ``closed_form`` (unconstrained gain, the speed floor; clips u only).
 
 Fallback: a solver error, non-convergence or an over-budget solve yields the safe command ``du`` that decays u
 toward zero within the du limits, and the reason in ``AxisGPC.event``; ``solve`` never raises. After any failed
@@ -41,6 +42,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.sparse as sp
 
+from experiment.control.daqp_workspace import EXIT_OPTIMAL, DaqpWorkspace
 from experiment.control.plant import AxisParams, Discretisation, discretise
 
 Backend = Literal["daqp", "osqp", "closed_form"]
@@ -271,11 +273,8 @@ class AxisGPC:
     def _setup_backend(self) -> None:
         P = self.params
         if P.backend == "daqp":
-            import daqp
-
-            self._daqp = daqp.Model()
-            self._sense = np.zeros(self.n + self.n_rows, dtype=np.int32)
-            self._daqp.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
+            self._sense = np.zeros(self.n + self.n_rows, dtype=np.intc)
+            self._daqp = DaqpWorkspace(self.H, self.f, self.A, self.ub, self.lb, self._sense)
         elif P.backend == "osqp":
             import osqp
 
@@ -298,8 +297,8 @@ class AxisGPC:
         """Forget warm-start state (after a failed solve, an e-stop reset or a condition change)."""
         self.z = np.zeros(self.n)
         if self.params.backend == "daqp":  # a fresh workspace, set up now so the next solve pays no setup
-            self._daqp = __import__("daqp").Model()
-            self._daqp.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
+            self._daqp.close()
+            self._daqp = DaqpWorkspace(self.H, self.f, self.A, self.ub, self.lb, self._sense)
         elif self.params.backend == "osqp":
             self._osqp.warm_start(x=np.zeros(self.n), y=np.zeros(self.n + self.n_rows))
 
@@ -431,11 +430,10 @@ class AxisGPC:
         """One QP solve on the configured backend from the vectors :meth:`update_vectors` set; returns (ok, z,
         iterations). :meth:`solve` calls it inside its own try/except."""
         P = self.params
-        if P.backend == "daqp":
+        if P.backend == "daqp":  # reads f, ub, lb in place; z is the workspace's buffer (the next solve's too)
             d = self._daqp
-            d.update(f=self.f, bupper=self.ub, blower=self.lb)
-            x, _fval, exitflag, info = d.solve()
-            return exitflag == 1, x, int(info["iterations"])
+            exitflag, iters = d.solve()
+            return exitflag == EXIT_OPTIMAL, d.x, iters
         if P.backend == "osqp":
             s = self._osqp
             s.update(q=self.f, l=self.lb, u=self.ub)
@@ -502,16 +500,13 @@ class PlanarGPC:
         self._fill(np.zeros(2))
         self._model = self._setup()
 
-    def _setup(self) -> Any:
-        import daqp
-
-        d = daqp.Model()
-        d.setup(self.H, self.f, self.A, self.ub, self.lb, self._sense)
-        return d
+    def _setup(self) -> DaqpWorkspace:
+        return DaqpWorkspace(self.H, self.f, self.A, self.ub, self.lb, self._sense)
 
     def reset(self) -> None:
         for g in self.ax:
             g.reset()
+        self._model.close()
         self._model = self._setup()
 
     @property
@@ -549,10 +544,8 @@ class PlanarGPC:
             for i, g in enumerate(self.ax):
                 g.update_vectors(float(p[i]), float(v[i]), float(u_prev[i]), float(f_h[i]), r[i])
             self._fill(u_prev)
-            d = self._model
-            d.update(f=self.f, bupper=self.ub, blower=self.lb)
-            z, _fval, exitflag, _info = d.solve()
-            ok = exitflag == 1
+            exitflag, _iters = self._model.solve()
+            z, ok = self._model.x, exitflag == EXIT_OPTIMAL
         except Exception as exc:  # noqa: BLE001 - a solver that raises must never take the tick down
             self.event = f"solver exception: {type(exc).__name__}: {exc}"
         self.solve_us = (time.perf_counter_ns() - t0) / 1e3
