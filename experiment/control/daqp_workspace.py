@@ -82,8 +82,10 @@ def _library() -> Any:
         assert ctypes.sizeof(_Problem) == 80 and ctypes.sizeof(_Result) == 64
         lib = ctypes.PyDLL(daqp.__file__)
         lib.setup_daqp.argtypes, lib.setup_daqp.restype = [_ptr, _ptr, _ptr], ctypes.c_int
-        lib.daqp_update_ldp.argtypes, lib.daqp_update_ldp.restype = [ctypes.c_int, _ptr, _ptr], ctypes.c_int
-        lib.daqp_solve.argtypes, lib.daqp_solve.restype = [_ptr, _ptr], None
+        # the per-solve calls carry no argtypes (converting arguments through them costs ~0.3 us a call here):
+        # they are always called with c_void_p objects built once and a Python int (passed as a C int)
+        lib.daqp_update_ldp.restype = ctypes.c_int
+        lib.daqp_solve.restype = None
         lib.free_daqp_workspace.argtypes, lib.free_daqp_workspace.restype = [_ptr], None
         lib.free_daqp_ldp.argtypes, lib.free_daqp_ldp.restype = [_ptr], None
         _lib = lib
@@ -142,7 +144,7 @@ class DaqpWorkspace:
         self.x = np.zeros(n)
         self.lam = np.zeros(m)
         self._res = _Result(self.x.ctypes.data, self.lam.ctypes.data)
-        self._work_p, self._qp_p, self._res_p = (ctypes.addressof(o) for o in (self._work, self._qp, self._res))
+        self._work_p, self._qp_p, self._res_p = (_ptr(ctypes.addressof(o)) for o in (self._work, self._qp, self._res))
         self._update, self._solve = lib.daqp_update_ldp, lib.daqp_solve
 
     def solve(self) -> tuple[int, int]:

@@ -208,6 +208,7 @@ class AxisGPC:
         Phi_a = np.diff(np.vstack([np.zeros((1, Nc)), m["Phi_v"]]), axis=0) / P.dt  # a_j = (v_j - v_{j-1})/dt
         sig_a = max(np.abs(Phi_a).max(), 1e-12) * 10.0 / P.rho
         self.sigma = np.array([sig_y, sig_v, sig_a])
+        self._sigma_f = (float(sig_y), float(sig_v), float(sig_a))  # the same values as floats, for the slack
         eps_s = float(np.trace(Hu)) / Nc  # a quadratic on the slacks too: keeps H positive definite, helps ADMM
         for k in range(3):
             H[Nc + k, Nc + k] = eps_s
@@ -400,8 +401,8 @@ class AxisGPC:
         if P.backend == "closed_form":
             self.slack = 0.0
         else:
-            sg, nc = self.sigma, P.Nc
-            self.slack = max(float(z[nc]) * sg[0], float(z[nc + 1]) * sg[1], float(z[nc + 2]) * sg[2], 0.0)
+            (sy, sv, sa), nc = self._sigma_f, P.Nc
+            self.slack = max(z.item(nc) * sy, z.item(nc + 1) * sv, z.item(nc + 2) * sa, 0.0)
         lo = max(P.du_min, P.u_min - u_prev)
         hi = min(P.du_max, P.u_max - u_prev)
         if lo > hi:  # u_prev outside the box: move toward it at the du limit
