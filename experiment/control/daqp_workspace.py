@@ -64,32 +64,30 @@ class _Result(ctypes.Structure):  # DAQPResult (include/api.h)
     ]
 
 
-_lib: Any = None
+def _load() -> tuple[Any, str]:
+    """The C functions of the installed daqp extension module, or None and why not. Run once at import, so that
+    no set-up in a real-time process (the RT process opens the device before it builds the chain) pays for it."""
+    import daqp
+
+    have = version("daqp")
+    if have not in VERIFIED_VERSIONS:
+        return None, (
+            f"daqp {have}: the C struct layouts in {__name__} were verified for {', '.join(VERIFIED_VERSIONS)} "
+            "only (pyproject.toml pins it); check them against the new version's headers before allowing it"
+        )
+    assert ctypes.sizeof(_Problem) == 80 and ctypes.sizeof(_Result) == 64
+    lib = ctypes.PyDLL(daqp.__file__)
+    lib.setup_daqp.argtypes, lib.setup_daqp.restype = [_ptr, _ptr, _ptr], ctypes.c_int
+    # the per-solve calls carry no argtypes (converting arguments through them costs ~0.3 us a call here):
+    # they are always called with c_void_p objects built once and a Python int (passed as a C int)
+    lib.daqp_update_ldp.restype = ctypes.c_int
+    lib.daqp_solve.restype = None
+    lib.free_daqp_workspace.argtypes, lib.free_daqp_workspace.restype = [_ptr], None
+    lib.free_daqp_ldp.argtypes, lib.free_daqp_ldp.restype = [_ptr], None
+    return lib, ""
 
 
-def _library() -> Any:
-    """The C functions of the installed daqp extension module (loaded once)."""
-    global _lib
-    if _lib is None:
-        import daqp
-
-        have = version("daqp")
-        if have not in VERIFIED_VERSIONS:
-            raise RuntimeError(
-                f"daqp {have}: the C struct layouts in {__name__} were verified for {', '.join(VERIFIED_VERSIONS)} "
-                "only (pyproject.toml pins it); check them against the new version's headers before allowing it"
-            )
-        assert ctypes.sizeof(_Problem) == 80 and ctypes.sizeof(_Result) == 64
-        lib = ctypes.PyDLL(daqp.__file__)
-        lib.setup_daqp.argtypes, lib.setup_daqp.restype = [_ptr, _ptr, _ptr], ctypes.c_int
-        # the per-solve calls carry no argtypes (converting arguments through them costs ~0.3 us a call here):
-        # they are always called with c_void_p objects built once and a Python int (passed as a C int)
-        lib.daqp_update_ldp.restype = ctypes.c_int
-        lib.daqp_solve.restype = None
-        lib.free_daqp_workspace.argtypes, lib.free_daqp_workspace.restype = [_ptr], None
-        lib.free_daqp_ldp.argtypes, lib.free_daqp_ldp.restype = [_ptr], None
-        _lib = lib
-    return _lib
+_LIB, _LIB_ERROR = _load()
 
 
 def _free(lib: Any, work: ctypes.Array, _referenced: object) -> None:
@@ -118,7 +116,9 @@ class DaqpWorkspace:
     def __init__(
         self, H: np.ndarray, f: np.ndarray, A: np.ndarray, bupper: np.ndarray, blower: np.ndarray, sense: np.ndarray
     ) -> None:
-        lib = _library()
+        if _LIB is None:
+            raise RuntimeError(_LIB_ERROR)
+        lib = _LIB
         n, m, m_a = f.shape[0], bupper.shape[0], A.shape[0]
         if H.shape != (n, n) or A.shape[1] != n or blower.shape != (m,) or sense.shape != (m,) or m < m_a:
             raise ValueError(f"inconsistent QP shapes: H {H.shape}, f {f.shape}, A {A.shape}, bounds {m}")
