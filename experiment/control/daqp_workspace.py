@@ -67,8 +67,10 @@ class _Result(ctypes.Structure):  # DAQPResult (include/api.h)
 def _load() -> tuple[Any, str]:
     """The C functions of the installed daqp extension module, or None and why not. Run once at import, so that
     no set-up in a real-time process (the RT process opens the device before it builds the chain) pays for it."""
-    import daqp
-
+    try:
+        import daqp
+    except ImportError as exc:
+        return None, f"daqp is not installed ({exc})"
     have = version("daqp")
     if have not in VERIFIED_VERSIONS:
         return None, (
