@@ -2,14 +2,16 @@
 
 Why not ``daqp.Model``: its Python wrapper costs more per solve than a GPC axis needs. Each ``update`` parses
 keywords and re-acquires a buffer per array; each ``solve`` builds an info dict and copies the solution and all
-163 multipliers into new arrays; both release the GIL around a few microseconds of C. Here the problem struct
-points once at the caller's arrays (the QP's ``f`` and bounds are rewritten in place before each solve), and
-a solve is two foreign calls that write into preallocated ``x`` and ``lam``. The C calls and their arguments
-are those ``daqp.Model`` makes (same workspace set-up, update mask f + bounds, the working set kept between
-solves as the warm start), so the solutions are bit-identical (``tests/unit/test_control_daqp_workspace.py``).
+the multipliers (163 for a GPC axis) into new arrays; both release the GIL around a few microseconds of C. Here
+the problem struct points once at the caller's arrays (the QP's ``f`` and bounds are rewritten in place before
+each solve), and a solve is two foreign calls that write into preallocated ``x`` and ``lam``. The C calls and
+their arguments are those ``daqp.Model`` makes (same workspace set-up, update mask f + bounds, the working set
+kept between solves as the warm start), so the solutions are bit-identical
+(``tests/unit/test_control_daqp_workspace.py``).
 
 The calls hold the GIL (``ctypes.PyDLL``): a solve is ~10 us of C, and releasing the GIL there would let another
-Python thread of the RT process (the recorder's writer) take it for up to its 5 ms switch interval mid-tick.
+Python thread of the RT process (the recorder's writer) take it mid-tick, the loop then waiting up to the GIL switch
+interval (``sys.getswitchinterval()``) to get it back.
 
 The C structs are those of daqp 0.11.0, the version pinned in ``pyproject.toml`` (``DAQPProblem`` 80 bytes,
 ``DAQPResult`` 64 bytes, ``DAQPWorkspace`` 328 bytes, read from the installed binary); another version is refused
