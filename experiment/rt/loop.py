@@ -15,8 +15,9 @@ One tick, in this fixed order (every intermediate signal goes to the trace, see
 7. **publish** the latest state into shared memory (seqlock, never waits for a reader).
 
 On the first tick of a fault the device is disabled, the recorder's partial block is flushed to the writer and
-the cause is kept in ``events``. Nothing is allocated per tick in the loop itself (no lists, dicts or tuples;
-verified by ``tests/unit/test_rt_loop.py`` with ``gc.get_count``).
+the cause is kept in ``events``. Nothing is kept per tick: the only objects a tick creates are the 2-element lists
+of its ``tolist()`` reads (two plain floats for less than one numpy item read), freed at once and recycled by
+CPython's list free list (verified by ``tests/unit/test_rt_loop.py`` with ``gc.get_count``: no net growth).
 
 :func:`run` paces a core with a :class:`~experiment.rt.clock.RealClock` (absolute deadlines, late ticks skipped
 without bursts) or a :class:`~experiment.rt.clock.VirtualClock` (no sleeping, deterministic).

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import gc
+import math
+import struct
 import threading
 import time
 
@@ -12,7 +14,7 @@ import pytest
 from experiment.control.chain import ChainConfig, ControlChain
 from experiment.control.plant import AxisPlant
 from experiment.devices import open_device
-from experiment.devices.sim import HANDLE, SimDevice
+from experiment.devices.sim import HANDLE, HandleSim, SimDevice
 from experiment.errors import UserError
 from experiment.rt.clock import RealClock, VirtualClock
 from experiment.rt.loop import TimingStats, run
@@ -264,3 +266,15 @@ def test_open_device_factory():
 
 def test_row_index_column_helper():
     assert COL["cmdx"] == COLUMN_NAMES.index("cmdx")
+
+
+def test_sim_saturation_picks_what_min_max_picks_bit_for_bit():
+    """HandleSim.advance spells ``min(max(f, -m), m)`` out as comparisons: the same value for every input, the sign
+    of a zero, infinities and NaN included."""
+    for m in (300.0, 0.0):
+        for f in (0.0, -0.0, 1.5, -1.5, 300.0, -300.0, 300.1, -1e9, math.inf, -math.inf, math.nan, np.float64(-0.0)):
+            sim = HandleSim(dt=0.001, max_force_N=m)
+            sim.advance(f, -f)
+            for got, x in zip(sim.u.tolist(), (f, -f), strict=True):
+                want = min(max(float(x), -m), m)
+                assert struct.pack("<d", got) == struct.pack("<d", want), (m, x, got, want)
