@@ -103,6 +103,16 @@ class MotorNoise:
         self._i = 2 * block
         self.state = [0.0, 0.0]  # the filter's output (N; plain floats)
 
+    def __getstate__(self) -> dict[str, object]:
+        """Picklable (a simulated participant is sent to the RT process): the memoryview is rebuilt on arrival."""
+        state = self.__dict__.copy()
+        del state["_white"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._white = memoryview(self._buf.reshape(-1))
+
     def next(self, out: MutableSequence[float]) -> None:
         if self.std_N == 0.0:
             out[0] = 0.0

@@ -72,6 +72,25 @@ def test_motor_noise_std_and_saturation() -> None:
     np.testing.assert_allclose(g, [3.0, 4.0])
 
 
+def test_simulated_humans_pickle_mid_stream_and_continue_identically() -> None:
+    """A simulated participant is sent to the RT process (pickled) with its noise stream mid-block: the copy
+    must continue exactly as the original would."""
+    import pickle
+
+    for human in (Exp1Human(force_noise_N=0.4), Exp2Human()):
+        noise = MotorNoise(0.5, 0.05, DT, np.random.default_rng(3))
+        out = [0.0, 0.0]
+        for _ in range(37):
+            noise.next(out)
+        twin = pickle.loads(pickle.dumps(noise))
+        a, b = [0.0, 0.0], [0.0, 0.0]
+        for _ in range(3000):  # across block refills
+            noise.next(a)
+            twin.next(b)
+            assert a == b
+        assert pickle.loads(pickle.dumps(human)) is not None
+
+
 def test_population_is_deterministic_independent_and_in_range() -> None:
     a = draw_participant(1, "P07")
     assert a == draw_participant(1, "P07")
