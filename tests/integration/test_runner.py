@@ -261,7 +261,12 @@ def test_run_uses_the_display_process_when_a_display_is_available(files: dict[st
     """With a display (SDL's dummy driver here) `phri run` starts the participant display process; without one it
     falls back to the terminal. Either way the session completes."""
     proto = files["protocol"].with_name("exp1_display.yaml")
-    proto.write_text(exp1(False, 1).replace("display: {enabled: false}", "display: {enabled: true}"))
+    # 2/4/6 N pulses: a calibrated participant's over-reaction to 12 N can pass the 1.5 m/s velocity limit in real
+    # time (seen: 1.508 m/s on a loaded CI machine), ending the session this test needs completed
+    text = exp1(False, 1).replace("display: {enabled: false}", "display: {enabled: true}")
+    gentle = '[{id: "1", peak_N: 2}, {id: "2", peak_N: 4}, {id: "3", peak_N: 6}]'
+    proto.write_text(text.replace(EXP1_CONDITIONS, gentle))
+    assert "peak_N: 6" in proto.read_text()
     files["display"] = proto
     args = [a for a in phri_args(files, "P05", "display") if a != "--no-display"]
     env = {**ENV, **({"SDL_VIDEODRIVER": driver} if driver else {})}
