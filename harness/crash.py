@@ -33,6 +33,13 @@ and the next run is ``--resume``: it must continue at the first unfinished condi
 session is killed up to ``per_session`` times, then resumed to the end and checked complete (every condition
 completed, ratings loadable with the scripted values). A kill that lands after the process ended on its own does
 not count. ``run_harness`` returns a :class:`HarnessReport` with kills survived / tried and samples lost at most.
+
+A run that no kill touched (the calibration, a run that ended before its kill moment, the run to the end) may still
+end ``faulted`` on its own: the product's fail-closed answer to a host that could not keep up (a stall, late
+ticks, the emulated firmware's watchdog on a shared CI machine). That is the product working, not this harness's
+subject, so such a run is resumed again (the calibration: run again as the next bystander, ``P98``, ``P97``), at
+most :data:`SPONTANEOUS_RETRIES` times per session; each is logged with the fault the session recorded and listed
+in :attr:`HarnessReport.spontaneous`. A run that exits otherwise, or keeps faulting, is a problem as before.
 """
 
 from __future__ import annotations
@@ -73,6 +80,8 @@ EXPERIMENT = "exp1"
 SESSION_PREFIX = f"ses-{EXPERIMENT}/"
 RATE_HZ = 1.0 / PERIOD_S
 MAX_LOST_SAMPLES = round(MAX_LOST_S * RATE_HZ)  # the storage contract (experiment.rt.recorder.MAX_LOST_S)
+SPONTANEOUS_RETRIES = 2  # resumes of a session whose unkilled run faulted on its own (module docstring)
+CALIBRATION_PIDS = ("P99", "P98", "P97")  # the bystander session; the next one if it faulted on its own
 RT_NOTICE_S = 5.0  # an RT-process kill: the protocol process ends the session and exits within this (s)
 TARGETS = ("group", "protocol", "rt")
 DEVICES = ("sim", "can")
@@ -120,6 +129,7 @@ class HarnessConfig:
     timeout_s: float = 120.0  # one phri run
     python: str = sys.executable
     device: str = "sim"  # sim | can (DEVICES)
+    supervisor: dict[str, float] | None = None  # the children's supervisor overrides (None: HARNESS_SUPERVISOR)
 
 
 @dataclass
@@ -146,16 +156,21 @@ def write_inputs(workdir: Path, cfg: HarnessConfig) -> Inputs:
     return Inputs(proto, answers, workdir / "data", logs)
 
 
-def child_env(device: str = "sim") -> dict[str, str]:
+#: the children's supervisor overrides (``PHRI_SIM_SUPERVISOR``): overrun-tolerant, every other limit as deployed
+HARNESS_SUPERVISOR: dict[str, float] = {"max_overruns": 1_000_000, "max_stall_s": 5.0}
+
+
+def child_env(device: str = "sim", supervisor: dict[str, float] | None = None) -> dict[str, str]:
     """Environment of the ``phri run`` children: no display, overrun-tolerant simulated supervisor (the shared CI
-    machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged), and with the ``sim`` device no
-    SCHED_FIFO. With ``can`` the RT process and the emulated device keep their real-time settings, as deployed:
-    the emulated firmware's own watchdog (50 ms without a command) is not relaxed, and without SCHED_FIFO a
-    loaded machine trips it (a correct fault, but not this harness's subject)."""
+        machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged), and with the ``sim`` device no
+        SCHED_FIFO. With ``can`` the RT process and the emulated device keep their real-time settings, as deployed:
+        the emulated firmware's own watchdog (50 ms without a command) is not relaxed, and without SCHED_FIFO a
+        loaded machine trips it (a correct fault, but not this harness's subject). ``supervisor``: the overrides
+    (default :data:`HARNESS_SUPERVISOR`)."""
     env = {
         **os.environ,
         **({"PHRI_RT_REALTIME": "0"} if device == "sim" else {}),
-        "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
+        "PHRI_SIM_SUPERVISOR": json.dumps(HARNESS_SUPERVISOR if supervisor is None else supervisor),
         "PYTHONPATH": str(PRODUCT_ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
     }
     for k in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
@@ -691,6 +706,7 @@ class HarnessReport:
     calibration: dict[str, float] = field(default_factory=dict)
     leaked: list[str] = field(default_factory=list)  # shared-state blocks left at the end (none expected)
     pids: set[int] = field(default_factory=set)  # every protocol process started (the creator of every block)
+    spontaneous: list[str] = field(default_factory=list)  # unkilled runs that ended faulted on their own: why
 
     @property
     def tried(self) -> int:
@@ -726,7 +742,8 @@ class HarnessReport:
             f"{self.mid_condition} during a condition, samples lost at most {self.max_lost} "
             f"(mean {np.mean(lost) if lost else 0:.0f}); rt kill to exit at most {self.max_exit_s:.2f} s; "
             f"shared-memory blocks leaked {len(self.leaked)}; sessions resumed to the end complete "
-            f"{self.sessions_completed}/{self.sessions}; wall {self.wall_s:.0f} s"
+            f"{self.sessions_completed}/{self.sessions}; runs faulted on their own {len(self.spontaneous)}; "
+            f"wall {self.wall_s:.0f} s"
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -743,6 +760,7 @@ class HarnessReport:
             "calibration": self.calibration,
             "leaked_blocks": self.leaked,
             "max_rt_exit_s": self.max_exit_s,
+            "spontaneous_faults": self.spontaneous,
             "kills": [asdict(k) for k in self.kills],
         }
 
@@ -775,24 +793,31 @@ def run_harness(cfg: HarnessConfig, log: Callable[[str], None] = print) -> Harne
         if (workdir / "data").exists():
             raise UserError(f"{workdir / 'data'}: exists; the harness needs a fresh work folder")
     inp = write_inputs(workdir, cfg)
-    env = child_env(cfg.device)
+    env = child_env(cfg.device, cfg.supervisor)
     report = HarnessReport()
     t_start = time.monotonic()
     try:
         # calibration: one uninterrupted session (a bystander whose files must never change afterwards)
-        proc = PhriProcess(
-            phri_run_argv(inp, "P99", False, cfg.python, cfg.device), env, inp.logs / "P99.log", cfg.timeout_s
-        )
-        report.pids.add(proc.pid)
-        rc = proc.proc.wait(cfg.timeout_s)
-        proc.wait_all()
-        total = time.monotonic() - proc.t0
-        up = (proc.rt_up_at or proc.t0) - proc.t0
+        for cal in CALIBRATION_PIDS:
+            proc = PhriProcess(
+                phri_run_argv(inp, cal, False, cfg.python, cfg.device), env, inp.logs / f"{cal}.log", cfg.timeout_s
+            )
+            report.pids.add(proc.pid)
+            rc = proc.proc.wait(cfg.timeout_s)
+            proc.wait_all()
+            total = time.monotonic() - proc.t0
+            up = (proc.rt_up_at or proc.t0) - proc.t0
+            cal_dir = Layout(inp.data).source_session(cal, EXPERIMENT)
+            why = _faulted_on_its_own(rc, cal_dir)
+            if why is None or cal == CALIBRATION_PIDS[-1]:
+                break
+            report.spontaneous.append(f"{cal} (calibration): {why}")
+            log(f"calibration {cal}: faulted on its own ({why}); the next bystander")
         if rc != 0:
-            raise RuntimeError(f"calibration run failed (exit {rc}); see {proc.log_path}")
+            raise RuntimeError(f"calibration run failed (exit {rc}){_log_tail(proc)}")
         bad = check_session(
-            Layout(inp.data).source_session("P99", EXPERIMENT),
-            expectation(inp.protocol, "P99"),
+            Layout(inp.data).source_session(cal, EXPERIMENT),
+            expectation(inp.protocol, cal),
             Snapshot(),
             None,
             None,
@@ -862,8 +887,16 @@ def _run_session(
             rc = proc.proc.returncode
             chk = check_session(sdir, exp, prev, None, None, final=(rc == 0))
             extra = check_analysis(inp.data, pid, rc == 0, exp)
-            if rc != 0 or chk.problems or extra:
-                report.final_problems += [f"{pid}: run ended with exit {rc} before its kill", *chk.problems, *extra]
+            why = _faulted_on_its_own(rc, sdir)
+            if why is not None and not (chk.problems or extra):
+                report.spontaneous.append(f"{pid}: {why}")
+                log(f"{pid}: run faulted on its own before the kill moment ({why}); resumed")
+            elif rc != 0 or chk.problems or extra:
+                report.final_problems += [
+                    f"{pid}: run ended with exit {rc} before its kill{_log_tail(proc)}",
+                    *chk.problems,
+                    *extra,
+                ]
             log(f"{pid}: run ended (exit {rc}) before the kill moment; {'ok' if not chk.problems else chk.problems}")
             if rc == 0:
                 report.sessions_completed += 0 if chk.problems or extra else 1
@@ -923,26 +956,58 @@ def _run_session(
         resume = False
     else:
         resume = True
-    before = tree_fingerprint(inp.data, sdir)
-    proc = PhriProcess(
-        phri_run_argv(inp, pid, resume, cfg.python, cfg.device), env, inp.logs / f"{pid}.log", cfg.timeout_s
-    )
-    report.pids.add(proc.pid)
-    try:
-        rc = proc.proc.wait(cfg.timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill("group")
-        rc = -1
-    problems = proc.wait_all()
-    proc.cleanup()
-    problems += compare_outside(before, tree_fingerprint(inp.data, sdir), inp.data, pid)
+    for retry in range(SPONTANEOUS_RETRIES + 1):
+        before = tree_fingerprint(inp.data, sdir)
+        proc = PhriProcess(
+            phri_run_argv(inp, pid, resume, cfg.python, cfg.device), env, inp.logs / f"{pid}.log", cfg.timeout_s
+        )
+        report.pids.add(proc.pid)
+        try:
+            rc = proc.proc.wait(cfg.timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill("group")
+            rc = -1
+        problems = proc.wait_all()
+        proc.cleanup()
+        problems += compare_outside(before, tree_fingerprint(inp.data, sdir), inp.data, pid)
+        why = _faulted_on_its_own(rc, sdir)
+        if why is not None and retry < SPONTANEOUS_RETRIES:
+            chk = check_session(sdir, exp, prev, None, None, final=False)
+            if not (problems or chk.problems):
+                report.spontaneous.append(f"{pid}: {why}")
+                log(f"{pid}: the run to the end faulted on its own ({why}); resumed again")
+                prev, resume = chk.snapshot, True
+                continue
+        break
     if rc != 0:
-        problems.append(f"{pid}: the run to the end exited {rc} (see {proc.log_path})")
+        problems.append(f"{pid}: the run to the end exited {rc}{_log_tail(proc)}")
     chk = check_session(sdir, exp, prev, None, None, final=True)
     problems += chk.problems + check_analysis(inp.data, pid, True, exp)
     report.final_problems += problems
     report.sessions_completed += 0 if problems else 1
     log(f"{pid}: {'resumed' if resume else 'run'} to the end: {'complete' if not problems else problems}")
+
+
+def _faulted_on_its_own(rc: int | None, sdir: Path) -> str | None:
+    """Why an unkilled run ended ``faulted`` (exit 1, the session ``faulted``): the reason its last faulted attempt
+    recorded; None if it did not end so."""
+    if rc != 1:
+        return None
+    try:
+        meta = json.loads((sdir / "session.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    if meta.get("status") != "faulted":
+        return None
+    faulted = [a for c in meta.get("conditions", []) for a in c.get("attempts", []) if a.get("status") == "faulted"]
+    last = max(faulted, key=lambda a: a.get("started") or "", default=None)
+    return f"{last.get('stem')}: {last.get('reason')}" if last else str(meta.get("reason"))
+
+
+def _log_tail(proc: PhriProcess, lines: int = 6) -> str:
+    """The last console lines of a ``phri run`` child, for a problem's message."""
+    tail = " | ".join(s for s in proc.lines[-lines:] if s.strip())
+    return f" (see {proc.log_path}; last lines: {tail})"
 
 
 def _status(sdir: Path) -> str | None:

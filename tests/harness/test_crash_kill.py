@@ -90,3 +90,21 @@ def test_recorder_hands_off_a_block_that_spans_one_second_of_ticks(tmp_path: Pat
     rec.sync()
     assert len(read_timeseries(tmp_path / "cond-01_a")) == 801
     rec.close()
+
+
+@pytest.mark.slow
+def test_a_run_that_keeps_faulting_on_its_own_is_retried_a_bounded_number_of_times_and_named(tmp_path: Path) -> None:
+    """A supervisor that faults every run (a 1 mm/s velocity limit the participant's first push exceeds): the
+    calibration is tried as each bystander (P99, P98, P97), each fault is listed with the cause the session recorded,
+    and the harness then stops with the run's last console lines instead of a bare exit code."""
+    from harness.crash import CALIBRATION_PIDS, HARNESS_SUPERVISOR
+
+    lines: list[str] = []
+    strict = {**HARNESS_SUPERVISOR, "velocity_limit_mps": 0.001}
+    cfg = HarnessConfig(kills=1, seed=1, workdir=tmp_path / "crash", keep=True, supervisor=strict)
+    with pytest.raises(RuntimeError, match=r"calibration run failed \(exit 1\).*last lines: .*faulted") as err:
+        run_harness(cfg, log=lines.append)
+    assert len(lines) == len(CALIBRATION_PIDS) - 1, lines
+    assert all("faulted on its own" in s and "velocity" in s.lower() for s in lines), lines
+    sessions = sorted(p.parent.parent.name for p in (tmp_path / "crash" / "data").rglob("session.json"))
+    assert sessions == [f"sub-{p}" for p in sorted(CALIBRATION_PIDS)], (sessions, str(err.value))
