@@ -10,6 +10,12 @@ of ``phri pilot --jobs 2`` over ``--jobs 1`` on the same participants, in the sa
    trees, same seed), each timed as a subprocess, ``--repeat`` times in alternation (best of each kept, as
    ``timeit`` does: on a shared machine the best run is the one least disturbed); the ratings of the trees are
    checked equal. Target speed-up (best ``--jobs 1`` / best ``--jobs 2``) >= 1.7.
+3. The machine's own ceiling for that speed-up, in the same run, before and after the pilot runs: one
+   CPU-bound pure-Python process alone, then two identical ones at once (:func:`two_process_ceiling`); the
+   ceiling is ``2 x alone / the slower of the two``, the speed-up two jobs could reach if Dask cost nothing
+   (2.0 on two idle physical cores; measured 1.2-1.7 on the 2-vCPU firecracker VM of issue 16, whose vCPUs
+   share the host). The pilot's speed-up is printed as a share of it: the 1.7x target is a figure of the
+   machine as much as of the code, and this line tells the two apart. The target's verdict is unchanged.
 
 Beside the figures: ``sum(range(1000))`` timed by :mod:`timeit` in the same run (best of 5) and the 1-minute
 load average, before and after, so a figure from a loaded machine can be read against a quiet one. The last two
@@ -72,6 +78,43 @@ def timed(cmd: list[str]) -> float:
     return wall
 
 
+#: ~1 s of pure-Python integer work on the 2-core machine (no memory traffic, no I/O, no threads)
+CEILING_CODE = (
+    "import time\nt = time.perf_counter()\nx = 0\nfor i in range(8_000_000):\n    x += i\n"
+    "print(time.perf_counter() - t)"
+)
+
+
+def two_process_ceiling(repeat: int = 3) -> tuple[float, float, float]:
+    """The speed-up two independent CPU-bound processes get on this machine: ``(alone_s, together_s, ceiling)``,
+    ``alone_s`` the best of ``repeat`` single runs of :data:`CEILING_CODE`, ``together_s`` the best over
+    ``repeat`` rounds of the slower of two started at once, ``ceiling = 2 * alone_s / together_s``. On a host
+    whose speed drifts the figure is noisy (a single round has given 2.37, more than two cores can give)."""
+
+    def start() -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-c", CEILING_CODE], stdout=subprocess.PIPE, text=True)
+
+    def seconds(proc: subprocess.Popen[str]) -> float:
+        out, _ = proc.communicate()
+        return float(out)
+
+    alone, together = [], []
+    for _ in range(repeat):  # interleaved: this host's speed drifts by tens of % within a minute
+        alone.append(seconds(start()))
+        together.append(max(seconds(p) for p in [start(), start()]))
+    return min(alone), min(together), 2.0 * min(alone) / min(together)
+
+
+def ceiling_line(when: str) -> tuple[str, float]:
+    alone, together, ceiling = two_process_ceiling()
+    line = (
+        f"machine ceiling for 2 jobs ({when}): {ceiling:.2f}x (one CPU-bound process alone {alone:.2f} s, "
+        f"two at once {together:.2f} s)"
+    )
+    print(line, flush=True)
+    return line, ceiling
+
+
 def phri(*args: str) -> list[str]:
     return [sys.executable, "-m", "experiment", *args]
 
@@ -115,7 +158,8 @@ def power_part(args: argparse.Namespace, tmp: Path) -> str:
     )
 
 
-def pilot_part(args: argparse.Namespace, tmp: Path) -> str:
+def pilot_part(args: argparse.Namespace, tmp: Path) -> list[str]:
+    _, c_before = ceiling_line("before the pilot runs")
     walls: dict[int, list[float]] = {1: [], 2: []}
     for rep in range(args.repeat):
         for jobs in (1, 2):
@@ -131,11 +175,15 @@ def pilot_part(args: argparse.Namespace, tmp: Path) -> str:
     same = "identical" if ratings[0] == ratings[1] and ratings[0] else "DIFFERENT"
     b1, b2 = min(walls[1]), min(walls[2])
     ratio = b1 / b2
-    return (
+    _, c_after = ceiling_line("after the pilot runs")
+    ceiling = max(c_before, c_after)
+    return [
+        f"pilot speed-up against the machine's ceiling: {ratio:.2f}x of {ceiling:.2f}x = {100 * ratio / ceiling:.0f} %"
+        f" (the better of the ceilings before and after)",
         f"TARGET phri pilot --jobs 2 speed-up over --jobs 1 ({args.pilot_participants} participants) >= "
         f"{SPEEDUP_TARGET}x: {verdict(ratio >= SPEEDUP_TARGET)} ({ratio:.2f}x: {b1:.1f} s vs {b2:.1f} s, best of "
-        f"{args.repeat}; ratings {same})"
-    )
+        f"{args.repeat}; ratings {same})",
+    ]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -145,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.skip_power:
             results.append(power_part(args, Path(tmp)))
         if not args.skip_pilot:
-            results.append(pilot_part(args, Path(tmp)))
+            results += pilot_part(args, Path(tmp))
     after = baseline("after")
     print(f"same-run baseline: {before.split(': ', 1)[1]}; {after.split(': ', 1)[1]}")
     for line in results:
