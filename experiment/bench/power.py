@@ -14,8 +14,9 @@ of ``phri pilot --jobs 2`` over ``--jobs 1`` on the same participants, in the sa
    CPU-bound pure-Python process alone, then two identical ones at once (:func:`two_process_ceiling`); the
    ceiling is ``2 x alone / the slower of the two``, the speed-up two jobs could reach if Dask cost nothing
    (2.0 on two idle physical cores; measured 1.2-1.7 on the 2-vCPU firecracker VM of issue 16, whose vCPUs
-   share the host). The pilot's speed-up is printed as a share of it: the 1.7x target is a figure of the
-   machine as much as of the code, and this line tells the two apart. The target's verdict is unchanged.
+   share the host). The pilot's speed-up is printed as a share of each (a ceiling above 2 is flagged: the host's
+   speed drifted during it): the 1.7x target is a figure of the machine as much as of the code, and this line
+   tells the two apart. The target's verdict is unchanged.
 
 Beside the figures: ``sum(range(1000))`` timed by :mod:`timeit` in the same run (best of 5) and the 1-minute
 load average, before and after, so a figure from a loaded machine can be read against a quiet one. The last two
@@ -176,10 +177,12 @@ def pilot_part(args: argparse.Namespace, tmp: Path) -> list[str]:
     b1, b2 = min(walls[1]), min(walls[2])
     ratio = b1 / b2
     _, c_after = ceiling_line("after the pilot runs")
-    ceiling = max(c_before, c_after)
+    shares = ", ".join(
+        f"{100 * ratio / c:.0f} % of {c:.2f}x {when}{' (drifted: above 2, the host changed speed meanwhile)' * (c > 2)}"
+        for when, c in (("before", c_before), ("after", c_after))
+    )
     return [
-        f"pilot speed-up against the machine's ceiling: {ratio:.2f}x of {ceiling:.2f}x = {100 * ratio / ceiling:.0f} %"
-        f" (the better of the ceilings before and after)",
+        f"pilot speed-up {ratio:.2f}x against the machine's ceiling: {shares}",
         f"TARGET phri pilot --jobs 2 speed-up over --jobs 1 ({args.pilot_participants} participants) >= "
         f"{SPEEDUP_TARGET}x: {verdict(ratio >= SPEEDUP_TARGET)} ({ratio:.2f}x: {b1:.1f} s vs {b2:.1f} s, best of "
         f"{args.repeat}; ratings {same})",
