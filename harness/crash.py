@@ -38,8 +38,9 @@ A run that no kill touched (the calibration, a run that ended before its kill mo
 end ``faulted`` on its own: the product's fail-closed answer to a host that could not keep up (a stall, late
 ticks, the emulated firmware's watchdog on a shared CI machine). That is the product working, not this harness's
 subject, so such a run is resumed again (the calibration: run again as the next bystander, ``P98``, ``P97``), at
-most :data:`SPONTANEOUS_RETRIES` times per session; each is logged with the fault the session recorded and listed
-in :attr:`HarnessReport.spontaneous`. A run that exits otherwise, or keeps faulting, is a problem as before.
+most :data:`SPONTANEOUS_RETRIES` times per session (counted over all its unkilled runs); each is logged with the
+fault the session recorded and listed in :attr:`HarnessReport.spontaneous`. A run that exits otherwise, or keeps
+faulting, is a problem as before.
 """
 
 from __future__ import annotations
@@ -162,10 +163,10 @@ HARNESS_SUPERVISOR: dict[str, float] = {"max_overruns": 1_000_000, "max_stall_s"
 
 def child_env(device: str = "sim", supervisor: dict[str, float] | None = None) -> dict[str, str]:
     """Environment of the ``phri run`` children: no display, overrun-tolerant simulated supervisor (the shared CI
-        machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged), and with the ``sim`` device no
-        SCHED_FIFO. With ``can`` the RT process and the emulated device keep their real-time settings, as deployed:
-        the emulated firmware's own watchdog (50 ms without a command) is not relaxed, and without SCHED_FIFO a
-        loaded machine trips it (a correct fault, but not this harness's subject). ``supervisor``: the overrides
+    machine cannot keep 1 kHz deadlines; the fail-closed paths are unchanged), and with the ``sim`` device no
+    SCHED_FIFO. With ``can`` the RT process and the emulated device keep their real-time settings, as deployed:
+    the emulated firmware's own watchdog (50 ms without a command) is not relaxed, and without SCHED_FIFO a
+    loaded machine trips it (a correct fault, but not this harness's subject). ``supervisor``: the overrides
     (default :data:`HARNESS_SUPERVISOR`)."""
     env = {
         **os.environ,
@@ -857,6 +858,7 @@ def _run_session(
     prev = Snapshot()
     report.sessions += 1
     kills_here = 0
+    spontaneous = 0  # this session's unkilled runs that faulted on their own (at most SPONTANEOUS_RETRIES resumed)
     while kills_here < cfg.per_session and len(report.kills) < cfg.kills:
         if _status(sdir) == "completed":  # killed after the session closed: nothing left to resume
             break
@@ -888,7 +890,8 @@ def _run_session(
             chk = check_session(sdir, exp, prev, None, None, final=(rc == 0))
             extra = check_analysis(inp.data, pid, rc == 0, exp)
             why = _faulted_on_its_own(rc, sdir)
-            if why is not None and not (chk.problems or extra):
+            if why is not None and not (chk.problems or extra) and spontaneous < SPONTANEOUS_RETRIES:
+                spontaneous += 1
                 report.spontaneous.append(f"{pid}: {why}")
                 log(f"{pid}: run faulted on its own before the kill moment ({why}); resumed")
             elif rc != 0 or chk.problems or extra:
@@ -956,7 +959,7 @@ def _run_session(
         resume = False
     else:
         resume = True
-    for retry in range(SPONTANEOUS_RETRIES + 1):
+    while True:
         before = tree_fingerprint(inp.data, sdir)
         proc = PhriProcess(
             phri_run_argv(inp, pid, resume, cfg.python, cfg.device), env, inp.logs / f"{pid}.log", cfg.timeout_s
@@ -971,9 +974,10 @@ def _run_session(
         proc.cleanup()
         problems += compare_outside(before, tree_fingerprint(inp.data, sdir), inp.data, pid)
         why = _faulted_on_its_own(rc, sdir)
-        if why is not None and retry < SPONTANEOUS_RETRIES:
+        if why is not None and spontaneous < SPONTANEOUS_RETRIES:
             chk = check_session(sdir, exp, prev, None, None, final=False)
             if not (problems or chk.problems):
+                spontaneous += 1
                 report.spontaneous.append(f"{pid}: {why}")
                 log(f"{pid}: the run to the end faulted on its own ({why}); resumed again")
                 prev, resume = chk.snapshot, True
