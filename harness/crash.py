@@ -995,12 +995,7 @@ def _run_session(
 def _faulted_on_its_own(rc: int | None, sdir: Path) -> str | None:
     """Why an unkilled run ended ``faulted`` (exit 1, the session ``faulted``): the reason its last faulted attempt
     recorded; None if it did not end so."""
-    if rc != 1:
-        return None
-    try:
-        meta = json.loads((sdir / "session.json").read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
-        return None
+    meta = _session_meta(sdir) if rc == 1 else {}
     if meta.get("status") != "faulted":
         return None
     faulted = [a for c in meta.get("conditions", []) for a in c.get("attempts", []) if a.get("status") == "faulted"]
@@ -1014,18 +1009,20 @@ def _log_tail(proc: PhriProcess, lines: int = 6) -> str:
     return f" (see {proc.log_path}; last lines: {tail})"
 
 
-def _status(sdir: Path) -> str | None:
+def _session_meta(sdir: Path) -> dict[str, Any]:
+    """``session.json`` of ``sdir`` as stored; empty if it is missing or unreadable (a kill can leave either)."""
     try:
-        return json.loads((sdir / "session.json").read_text(encoding="utf-8")).get("status")
+        return json.loads((sdir / "session.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
-        return None
+        return {}
+
+
+def _status(sdir: Path) -> str | None:
+    return _session_meta(sdir).get("status")
 
 
 def _unfinished(sdir: Path) -> list[str]:
-    try:
-        meta = json.loads((sdir / "session.json").read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
-        return []
+    meta = _session_meta(sdir)
     return [c["id"] for c in meta.get("conditions", []) if c.get("status") not in ("completed", "skipped")]
 
 

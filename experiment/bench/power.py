@@ -106,14 +106,15 @@ def two_process_ceiling(repeat: int = 3) -> tuple[float, float, float]:
     return min(alone), min(together), 2.0 * min(alone) / min(together)
 
 
-def ceiling_line(when: str) -> tuple[str, float]:
+def print_ceiling(when: str) -> float:
+    """Measure :func:`two_process_ceiling`, print it as a line, return the ceiling."""
     alone, together, ceiling = two_process_ceiling()
-    line = (
+    print(
         f"machine ceiling for 2 jobs ({when}): {ceiling:.2f}x (one CPU-bound process alone {alone:.2f} s, "
-        f"two at once {together:.2f} s)"
+        f"two at once {together:.2f} s)",
+        flush=True,
     )
-    print(line, flush=True)
-    return line, ceiling
+    return ceiling
 
 
 def phri(*args: str) -> list[str]:
@@ -160,7 +161,7 @@ def power_part(args: argparse.Namespace, tmp: Path) -> str:
 
 
 def pilot_part(args: argparse.Namespace, tmp: Path) -> list[str]:
-    _, c_before = ceiling_line("before the pilot runs")
+    c_before = print_ceiling("before the pilot runs")
     walls: dict[int, list[float]] = {1: [], 2: []}
     for rep in range(args.repeat):
         for jobs in (1, 2):
@@ -176,7 +177,7 @@ def pilot_part(args: argparse.Namespace, tmp: Path) -> list[str]:
     same = "identical" if ratings[0] == ratings[1] and ratings[0] else "DIFFERENT"
     b1, b2 = min(walls[1]), min(walls[2])
     ratio = b1 / b2
-    _, c_after = ceiling_line("after the pilot runs")
+    c_after = print_ceiling("after the pilot runs")
     shares = ", ".join(
         f"{100 * ratio / c:.0f} % of {c:.2f}x {when}{' (drifted: above 2, the host changed speed meanwhile)' * (c > 2)}"
         for when, c in (("before", c_before), ("after", c_after))
