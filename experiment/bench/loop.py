@@ -218,6 +218,11 @@ def main(args: argparse.Namespace) -> int:
         f"full run: {full.get('rows', 0)} rows recorded, {full.get('clips', 0)} limiter clips, "
         f"{full.get('overruns', 0)} overruns, fault {full.get('fault', 0)} {full.get('fault_cause', '')}".rstrip()
     )
+    late_cmds = int(full.get("commands_late", 0))
+    print(
+        f"device: {late_cmds} of {full['ticks']} samples ({100 * late_cmds / max(full['ticks'], 1):.2f} %) made "
+        "without the host's previous command (CMD_LATE: it came after the device's period boundary)"
+    )
     print(f"display reader: {display['snapshots']} snapshots at 60 Hz, {display['misses']} without a consistent copy")
     print()
     print(stage_table(full["stages"]))
@@ -247,6 +252,7 @@ def main(args: argparse.Namespace) -> int:
         out["baseline"] = {k: base[k] for k in KEYS}
         out["virtual_time_factor"] = vt["factor"]
         out["busy_p99_us"] = full["busy_p99_us"]
+        out["commands_late"] = late_cmds
         out["stages"] = full["stages"]
         out["solve_p99_us_bench"] = bench_ctrl["p99_us"]
         out["solve_p99_us_bench_paced"] = paced_ctrl["p99_us"]

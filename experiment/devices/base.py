@@ -30,6 +30,7 @@ class Status(IntFlag):
     RANGE = 16  # a frame carried an out-of-range value and was rejected
     BUS_ERROR = 32
     HEARTBEAT = 64  # the device's heartbeat is overdue (set together with FAULT)
+    CMD_LATE = 128  # the device made this sample without the host's last command (it came after the period boundary)
 
 
 class DeviceState(StrEnum):
@@ -109,6 +110,12 @@ class Device(ABC):
         """Drop what the device queued while nothing ticked (idle), then read one fresh sample, so that ``enable()``
         finds its answer in time; at most ``max_s`` s. Never raises (a failure shows in the next tick's read).
         Default: nothing is queued."""
+
+    def commands_late(self) -> int:
+        """How many new samples so far the device reported it made without the host's last command (the command came
+        after the device's period boundary: ``Status.CMD_LATE``); 0 for devices that apply every command in its
+        period (sim, replay)."""
+        return 0
 
     def attach_human(self, human: Human | None) -> bool:
         """Let ``human`` (a simulated participant) hold the handle from now on; False when the backend has no

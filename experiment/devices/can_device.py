@@ -14,7 +14,11 @@ because of the bus or a bad frame:
   periods in a row (libfranka's rule), ``stats.lost_total`` all of them;
 - a frame failing its length, checksum or range check -> dropped, ``Status.RANGE``, ``stats.range_errors``;
 - ``can.CanError`` on receive (or on a send since the last read) -> ``Status.BUS_ERROR``, ``stats.bus_errors``;
-- no heartbeat for ``heartbeat_timeout_periods`` device periods -> ``Status.FAULT`` (``stats.heartbeat_losses``).
+- no heartbeat for ``heartbeat_timeout_periods`` device periods -> ``Status.FAULT`` (``stats.heartbeat_losses``);
+- a new sample whose force frame's ``CmdCounter`` is not the Counter of the last command sent -> ``Status.CMD_LATE``
+  (``stats.commands_late``): that command arrived after the device's period boundary, so the device held the one
+  before for this period (the trace's ``cmd`` of the previous tick is not what the motor applied). Reported, not a
+  fault: the device watchdog and the lost-frame rule bound what a late host can do.
 
 ``ENABLED``/``FAULT``/``WATCHDOG`` come from the device state in the frames. ``command(fx, fy)`` refuses an
 out-of-range or non-finite force with :class:`~experiment.devices.can_config.FrameRangeError` (a ``ValueError``)
@@ -102,6 +106,7 @@ class LinkStats:
     range_errors: int = 0  # frames rejected (length, checksum, range)
     bus_errors: int = 0  # can.CanError on send or receive
     heartbeat_losses: int = 0  # onsets of heartbeat loss
+    commands_late: int = 0  # new samples the device produced without our last command (CMD_LATE reads)
     frames_rx: int = 0
     frames_tx: int = 0
 
@@ -151,9 +156,12 @@ class CanDevice(Device):
         self._asm_mask = 0
         self._asm = np.zeros(6)  # px py vx vy fx fy
         self._asm_state = (0, 0)
+        self._asm_cmd = 0  # CmdCounter of the force frame of the newest partial set
         self._ready_seq = -1
         self._ready = np.zeros(6)
         self._ready_state = (0, 0)
+        self._ready_cmd = 0  # CmdCounter of the newest complete set: the command the device took for that sample
+        self._sent: int | None = None  # Counter of the last force command sent (None before the first)
         self._pub_seq = -1
         self._hb_seq = -1  # device seq of the last heartbeat
         self._hb_lost = False
@@ -200,7 +208,8 @@ class CanDevice(Device):
         """Zero force, then the disable request; never raises, safe to call repeatedly (also before open)."""
         if not self._opened or self.bus is None:
             return
-        self._send(cc.ID_FORCE_CMD, self.codec.encode(cc.ID_FORCE_CMD, self._cmd_values(0.0, 0.0)))
+        if self._send(cc.ID_FORCE_CMD, self.codec.encode(cc.ID_FORCE_CMD, self._cmd_values(0.0, 0.0))):
+            self._sent = self._counter
         self._request(cc.REQ_DISABLE)
 
     def close(self) -> None:
@@ -225,7 +234,8 @@ class CanDevice(Device):
         """Send the motor force (N) for the next period; FrameRangeError if outside the DBC's +-300 N."""
         self._require_open()
         data = self.codec.encode(cc.ID_FORCE_CMD, self._cmd_values(fx, fy))
-        self._send(cc.ID_FORCE_CMD, data)
+        if self._send(cc.ID_FORCE_CMD, data):
+            self._sent = self._counter
 
     def read(self) -> Sample:
         """The newest complete sample, waiting at most ``read_timeout_s``; see the module doc for the flags."""
@@ -253,6 +263,9 @@ class CanDevice(Device):
             s.seq = self._ready_seq
             s.t = self._ready_seq * self.spec.period_s
             st.consecutive_losses = 0
+            if self._sent is not None and self._ready_cmd != self._sent:
+                flags |= Status.CMD_LATE  # produced without our last command: it missed the period boundary
+                st.commands_late += 1
             if self._hb_seq < 0:
                 self._hb_seq = self._pub_seq  # grace from the first sample on
         else:
@@ -274,6 +287,9 @@ class CanDevice(Device):
             flags |= Status.WATCHDOG
         s.status = int(flags)
         return s
+
+    def commands_late(self) -> int:
+        return self.stats.commands_late
 
     @property
     def heartbeat_ok(self) -> bool:
@@ -385,12 +401,14 @@ class CanDevice(Device):
             else:
                 a[4], a[5] = v["Fx"], v["Fy"]
                 self._asm_state = (int(v["State"]), int(v["Watchdog"]))
+                self._asm_cmd = int(v["CmdCounter"])
                 self.device_state, self.device_watchdog = self._asm_state[0], bool(self._asm_state[1])
             self._asm_mask |= _MASK[fid]
             if self._asm_mask == _POS | _VEL | _FRC and seq > self._ready_seq:
                 self._ready_seq = seq
                 self._ready[:] = a
                 self._ready_state = self._asm_state
+                self._ready_cmd = self._asm_cmd
         elif fid in (cc.ID_FAULT, cc.ID_HEARTBEAT):
             self.device_state = int(v["State"])
             self.device_watchdog = bool(v["FaultWatchdog"])

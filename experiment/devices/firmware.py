@@ -3,7 +3,8 @@
 It owns its own ``can.Bus`` on the same channel as the host (python-can's ``virtual`` interface joins buses only
 inside one process, so it runs as a thread there). Each period it applies the latest force command, advances the
 physics by one period, samples the sensors and sends the status frames (position, velocity, F/T force with the
-device state); every ``heartbeat_periods`` periods a heartbeat with the full sample counter.
+device state and the ``CmdCounter`` of the command taken); every ``heartbeat_periods`` periods a heartbeat with
+the full sample counter.
 
 State machine: ``INACTIVE`` (motors off) -ENABLE-> ``ACTIVE`` (commanded forces applied) -DISABLE-> ``INACTIVE``;
 the watchdog (no *fresh* command frame -- valid checksum and range, rolling counter changed -- for
@@ -534,6 +535,7 @@ class FirmwareEmulator:
                 "Seq": seq,
                 "State": self.state,
                 "Watchdog": int(self.watchdog_tripped),
+                "CmdCounter": self._last_counter or 0,  # the command taken at this period's start
             },
         )
         self._send(cc.ID_POSITION, pos)

@@ -7,6 +7,9 @@ None of these stops a session; each is shown to the experimenter and recorded (`
   whole condition (a hand resting on the handle already gives more than the sensor noise);
 * a pulse's measured peak |f| below ``PULSE_MIN_FRACTION`` (25 %) of its commanded peak (Exp 1): the
   disturbance was not felt as commanded (handle not held, device not powered, wrong scaling);
+* commands late: more than ``CMD_LATE_MAX`` (1 %) of a condition's ticks flagged ``CMD_LATE`` in the trace's
+  ``status`` (CAN): the device held the previous command for that many periods because the host's command came
+  after its period boundary (a host too slow or too jittery for the bus, docs/can-bus.md);
 * an Exp 2 condition's force bound below ``EXP2_MIN_FORCE_N`` (1 N): the robot cannot resist at all (often a
   force scale applied twice or a constraints file in the wrong unit);
 * an identified limit outside ``LIMIT_RATIO`` (x1/2 .. x2) of the paper's (12.5 N, 0.6 m/s, 0.3 m/s^2) or more
@@ -21,10 +24,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from experiment.devices.base import Status
+
 HELD_MIN_N = 0.5
 PULSE_MIN_FRACTION = 0.25
 EXP2_MIN_FORCE_N = 1.0
 LIMIT_RATIO = 2.0
+CMD_LATE_MAX = 0.01
 PREVIOUS_REL = 0.25
 PAPER_LIMITS = {"force_N": 12.5, "velocity_mps": 0.6, "acceleration_mps2": 0.3}  # Sec. V.B
 
@@ -56,6 +62,14 @@ def trace_warnings(df: pd.DataFrame, events: Iterable[tuple[float, float, str, M
             f"{len(low)} pulse(s) measured far below their command (pulse {k}: peak |f| {peak:.2f} N for "
             f"{cmd:g} N commanded, < {PULSE_MIN_FRACTION:.0%})"
         )
+    if "status" in df:
+        late = int(np.count_nonzero(df["status"].to_numpy(dtype=float).astype(np.int64) & int(Status.CMD_LATE)))
+        if late > CMD_LATE_MAX * len(df):
+            out.append(
+                f"{late} of {len(df)} commands ({100 * late / len(df):.1f} %) reached the device after its period "
+                "boundary (status CMD_LATE): it held the previous command for those periods; the host is too slow "
+                "or too jittery for the bus"
+            )
     return out
 
 

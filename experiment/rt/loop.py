@@ -233,6 +233,7 @@ class LoopCore:
         self.t = 0.0
         self.tick_index = 0
         self._ts = [0] * (len(STAGES) + 1)
+        self._late0 = 0  # device.commands_late() at the start of the condition
         self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
 
     # -- condition lifecycle ---------------------------------------------------------------------------------
@@ -261,6 +262,7 @@ class LoopCore:
             task.reset(0.0)
         self.stats.reset()
         self.sup.clips = 0
+        self._late0 = self.device.commands_late()
         self._fault_seen = False
         self.device.enable()
         self.running = True
@@ -272,6 +274,7 @@ class LoopCore:
         self.stats.skipped = skipped
         summary = self.stats.summary()
         summary["clips"] = self.sup.clips
+        summary["commands_late"] = self.device.commands_late() - self._late0  # CMD_LATE samples (CAN)
         summary["fault"] = self.sup.fault
         summary["fault_cause"] = self.sup.cause
         summary["t0_monotonic_s"] = self.t0_monotonic_s

@@ -189,6 +189,12 @@ def test_plausibility_warnings() -> None:
     (w2,) = trace_warnings(_trace(0.6), pulse)
     assert "pulse 0: peak |f| 0.60 N for 4 N commanded" in w2
     assert trace_warnings(_trace(3.5), pulse) == []
+    late = _trace(3.5).assign(status=1.0)
+    late.loc[:20, "status"] = float(1 | 128)  # 21 of 2000 ticks flagged CMD_LATE: above 1 %
+    (w3,) = trace_warnings(late, [])
+    assert w3.startswith("21 of 2000 commands (1.1 %) reached the device after its period boundary")
+    late.loc[:19, "status"] = 1.0  # 1 of 2000: tolerated
+    assert trace_warnings(late, []) == []
     text = EXP2.text.replace("constraints: {force_N: 12.5,", "constraints: {force_N: 0.22,")
     low = load_protocol_text(text)
     assert any("condition a: force bound 0.11 N" in w for w in protocol_warnings(low))

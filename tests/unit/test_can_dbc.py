@@ -153,7 +153,7 @@ def test_bus_load_at_1kHz_fits_1Mbit() -> None:
     names = {r.name for r in rows}
     assert {"PHRI_ForceCmd", "PHRI_Position", "PHRI_Velocity", "PHRI_Force", "PHRI_Heartbeat"} == names
     worst = sum(r.load_worst for r in rows)
-    assert 0.3 < worst < 0.6  # 52 % worst case at 1 kHz on 1 Mbit/s
+    assert 0.3 < worst < 0.6  # 53 % worst case at 1 kHz on 1 Mbit/s
     text = cc.format_bus_load()
     assert f"{100 * worst:.1f} %" in text
 

@@ -173,6 +173,41 @@ def test_dropped_frames_give_stale_with_consecutive_loss_count(channel: str) -> 
             assert dev.stats.range_errors == 0
 
 
+def test_a_sample_made_without_the_last_command_is_flagged_cmd_late(channel: str) -> None:
+    """The test plays the device: a status set whose CmdCounter is not the Counter of the host's last command
+    (it came after the period boundary, the device held the one before) reads as CMD_LATE and is counted; the
+    lockstep emulator echoes every command (the closed-loop test above sees ENABLED only)."""
+    codec = cc.FrameCodec()
+
+    def period(bus: can.BusABC, seq: int, cmd_counter: int) -> None:
+        frames = {
+            cc.ID_POSITION: {"Px": 0.001 * seq, "Py": 0.0, "Seq": seq},
+            cc.ID_VELOCITY: {"Vx": 0.0, "Vy": 0.0, "Seq": seq},
+            cc.ID_FORCE: {"Fx": 0.0, "Fy": 0.0, "Seq": seq, "State": cc.STATE_ACTIVE, "Watchdog": 0,
+                          "CmdCounter": cmd_counter},
+        }  # fmt: skip
+        for fid, values in frames.items():
+            bus.send(can.Message(arbitration_id=fid, data=codec.encode(fid, values), is_extended_id=False))
+
+    with can.Bus(interface="virtual", channel=channel) as device_bus:
+        with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.05) as dev:
+            period(device_bus, 0, 0)
+            s = dev.read()  # nothing sent yet: nothing to be late
+            assert s.status == Status.ENABLED and dev.commands_late() == 0
+            dev.command(1.0, 0.0)  # Counter 1
+            period(device_bus, 1, 1)  # taken in time
+            assert dev.read().status == Status.ENABLED
+            dev.command(2.0, 0.0)  # Counter 2, after the device's boundary
+            period(device_bus, 2, 1)  # the device held command 1 for this period
+            s = dev.read()
+            assert s.status == Status.ENABLED | Status.CMD_LATE and s.seq == 2
+            assert dev.stats.commands_late == 1 and dev.commands_late() == 1
+            s = dev.read()  # no new sample: stale, and no judgement on the command
+            assert s.status & Status.STALE and not s.status & Status.CMD_LATE
+            period(device_bus, 3, 2)  # command 2 applied one period late; nothing newer was sent
+            assert dev.read().status == Status.ENABLED and dev.commands_late() == 1
+
+
 def test_corrupted_and_out_of_range_frames_give_range(channel: str) -> None:
     with FirmwareEmulator(channel, mode="lockstep") as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.002) as dev:
