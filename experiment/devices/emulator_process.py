@@ -50,6 +50,7 @@ _STATUS = (
     "send_errors",
 )
 _IDX = {n: i for i, n in enumerate(_STATUS)}
+SPIN_S = 1e-4  # the emulator owns its process: it spins the last 0.1 ms before each period boundary (s)
 PARENT_GRACE_S = 2.0  # after the parent is gone, the longest the emulator waits for its watchdog to trip
 
 
@@ -158,8 +159,8 @@ class EmulatorProcess:
 
     ``channel``/``port``: the multicast group and UDP port of the bus; ``priority``: SCHED_FIFO priority of the
     emulator process (None: ordinary scheduling); ``cpus``: the CPUs it may run on (None: all). Other keywords go
-    to :class:`~experiment.devices.firmware.FirmwareEmulator` (``mode``, ``sim``, ``human``, ``seed``,
-    ``watchdog_periods``, ...; a ``sim`` or ``human`` must be picklable).
+    to :class:`~experiment.devices.firmware.FirmwareEmulator` (``mode``, ``spin_s`` (0.1 ms here), ``sim``,
+    ``human``, ``seed``, ``watchdog_periods``, ...; a ``sim`` or ``human`` must be picklable).
     """
 
     def __init__(
@@ -172,6 +173,7 @@ class EmulatorProcess:
         **emulator_kw: Any,
     ) -> None:
         emulator_kw.setdefault("mode", "realtime")
+        emulator_kw.setdefault("spin_s", SPIN_S)
         emulator_kw.pop("interface", None)
         self.channel = channel
         self.port = int(port)

@@ -19,8 +19,16 @@ Clocking:
   A command is applied in the period in which it arrived, by its bus timestamp, so a stalled emulator thread does
   not trip its own watchdog. ``phase_lead_s`` (default 0.3 ms; None: free-running) phase-locks the device period to
   the host, as a CANopen SYNC consumer does: the period boundary drifts (at most 5 us per fresh command) until
-  fresh commands arrive ``phase_lead_s`` before it, so the period's status frames reach the host well before its
-  next tick and ``read()`` does not wait for them. The device clock keeps its rate; only its phase moves.
+  fresh commands arrive ``phase_lead_s`` before it. The device clock keeps its rate; only its phase moves. When
+  the host's cycle (a sample's arrival to its command's) plus the device's own period work leave room in the
+  period, the status frames reach the host before its next tick and ``read()`` does not wait; when they fill it
+  (a Python host and this emulator on a slow VM, docs/realtime.md), the host waits in ``read()`` instead and a
+  command that misses its boundary is taken one period later (the host sees ``CMD_LATE``). The bus is drained
+  ``_PREDRAIN_S`` (0.3 ms) before each boundary as well as at it, so the echoes of the device's own frames
+  (``udp_multicast`` loops them back) are off the boundary's critical path; ``spin_s`` (s, default 0) spins the
+  last part of the wait for a boundary instead of sleeping (a sleep wakes up to ~0.1 ms late on a VM): only for
+  an emulator that owns its process and CPU (:class:`~experiment.devices.emulator_process.EmulatorProcess` uses
+  0.1 ms), never for a thread that shares the host's GIL.
 - ``mode="lockstep"``: every received force-command frame steps exactly one period (deterministic; for
   virtual-time runs and tests). A rejected command frame still steps (with the previous force held) and counts
   as a missed period for the watchdog. Because there is no device clock, a wall-clock guard
@@ -54,6 +62,8 @@ from experiment.shm import block_name
 Mode = Literal["realtime", "lockstep"]
 _PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
 _PHASE_STEP_S = 5e-6  # phase lock: largest shift of the device period per command (s)
+_PREDRAIN_S = 0.3e-3  # realtime: the bus is also drained this long before each period boundary (s)
+_HOST_IDS = frozenset((cc.ID_FORCE_CMD, cc.ID_REQUEST))  # what the device takes from the bus
 Stuck = Literal["force", "position", "all"]
 
 
@@ -229,6 +239,7 @@ class FirmwareEmulator:
         max_catchup: int = 50,
         faults: FaultInjector | None = None,
         phase_lead_s: float | None = 0.3e-3,
+        spin_s: float = 0.0,
         **bus_kwargs: object,
     ) -> None:
         if mode not in ("realtime", "lockstep"):
@@ -243,6 +254,7 @@ class FirmwareEmulator:
         self.lockstep_timeout_s = lockstep_timeout_s
         self.max_catchup = max_catchup
         self.phase_lead_s = phase_lead_s
+        self.spin_s = float(spin_s)
         self.faults = faults if faults is not None else FaultInjector()
         self.on_step: Callable[[FirmwareEmulator], None] | None = None  # called at the end of every period
         self.codec = cc.FrameCodec()
@@ -353,13 +365,33 @@ class FirmwareEmulator:
         t0 = time.perf_counter()
         wall_offset = time.time() - t0  # python-can timestamps are time.time()
         lead_target = self.phase_lead_s
+        spin_s = self.spin_s
         k = 0
+
+        def drain() -> None:
+            while True:
+                try:
+                    msg = bus.recv(timeout=0.0)
+                except can.CanError:
+                    return
+                if msg is None:
+                    return
+                if msg.arbitration_id in _HOST_IDS:  # our own status frames come back on udp_multicast: dropped
+                    pending.append(msg)
+
         while not self._stop.is_set():
             k += 1
             deadline = t0 + k * dt
-            delay = deadline - time.perf_counter()
+            delay = deadline - _PREDRAIN_S - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
+                drain()  # the echoes of this period's frames, off the period boundary's critical path
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                if delay > spin_s:
+                    time.sleep(delay - spin_s)
+                while time.perf_counter() < deadline:  # spin_s > 0: a sleep alone wakes up to ~0.1 ms late
+                    pass
             else:
                 late = int(-delay / dt)
                 if late > self.max_catchup:
@@ -368,14 +400,7 @@ class FirmwareEmulator:
                     deadline = t0 + k * dt
                 elif late >= 1:
                     self.late_periods += 1
-            while True:
-                try:
-                    msg = bus.recv(timeout=0.0)
-                except can.CanError:
-                    break
-                if msg is None:
-                    break
-                pending.append(msg)
+            drain()
             cutoff = deadline + wall_offset
             with self._lock:
                 while pending and pending[0].timestamp <= cutoff:
