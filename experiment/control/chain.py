@@ -183,6 +183,19 @@ class ControlChain:
         o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
         self.tick = 0
 
+    def warm_up(self) -> None:
+        """One MPC solve of every QP on a zero state, then :meth:`reset`. A real-time process calls it once, after
+        its real-time settings and before its first condition: otherwise that condition's first solve pays the
+        numerics' first-call set-up inside a tick (measured: the first matrix-vector product of ``update_vectors``
+        15 ms under ``mlockall``, against 77 us without it; the solve then falls back over its budget and the loop
+        skips ~15 deadlines). Nothing of it stays: the chain is reset, as every condition's start resets it."""
+        zero = np.zeros(2)
+        if self.planar is not None:
+            self.planar.solve(zero, zero, zero, zero, (0.0, 0.0))
+        for g in self.gpc:
+            g.solve(0.0, 0.0, 0.0, 0.0, 0.0)
+        self.reset()
+
     def set_budget(self, budget_us: float | None) -> None:
         """Real time only: an MPC solve slower than ``budget_us`` (per axis) is discarded for the fallback.
         Virtual-time runs (pilot, replay, simulate) leave it None so they are deterministic."""

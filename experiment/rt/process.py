@@ -158,6 +158,8 @@ class _RTServer:
             rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
             if self.emulator is not None:
                 self._emulator_priority(rep)
+            self.rig.chain.warm_up()  # the numerics' first-call set-up (15 ms under mlockall) before any tick
+            rep.applied.append("controller warmed up")
         else:
             rep = apply_realtime(None, None, False)
             rep.failed.append("SCHED_FIFO/pinning/mlockall not requested (realtime=False)")

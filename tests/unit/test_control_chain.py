@@ -98,3 +98,14 @@ def test_config_from_dict_validates_and_builds_per_axis_models():
         ChainConfig.from_dict({"mcp": {}})
     with pytest.raises(ValueError, match="integer multiple"):
         ControlChain(ChainConfig.from_dict({"mpc": {"dt": 0.0015}}), dt=0.001)
+
+
+@pytest.mark.parametrize("force_bound", ["axis", "norm"])
+def test_warm_up_leaves_no_trace_in_what_the_chain_computes(force_bound):
+    """The RT process warms the chain up once before its first condition (the numerics' first-call set-up out of
+    the ticks); the closed loop after it is bit-identical to one without it, on both QP layouts."""
+    cold = ControlChain(ChainConfig(force_bound=force_bound), dt=0.001)
+    warm = ControlChain(ChainConfig(force_bound=force_bound), dt=0.001)
+    warm.warm_up()
+    a, b = run(cold, Push(20.0), seconds=0.5), run(warm, Push(20.0), seconds=0.5)
+    assert np.array_equal(a, b) and np.abs(a[:, 2]).max() > 1.0  # identical, and the MPC did push back
