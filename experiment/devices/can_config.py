@@ -38,6 +38,7 @@ ID_FORCE = 0x102
 ID_HEARTBEAT = 0x701
 
 STATUS_IDS = (ID_POSITION, ID_VELOCITY, ID_FORCE)  # the frames of one period's sample
+HOST_IDS = frozenset((ID_FORCE_CMD, ID_REQUEST))  # the frames the host sends (and the device takes)
 
 # Device states (signal ``State``) and host requests (signal ``Request``).
 STATE_INACTIVE, STATE_ACTIVE, STATE_ERROR = 0, 1, 2

@@ -42,7 +42,6 @@ from experiment.errors import UserError
 _HALF = cc.SEQ_MOD // 2
 _POS, _VEL, _FRC = 1, 2, 4
 _MASK = {cc.ID_POSITION: _POS, cc.ID_VELOCITY: _VEL, cc.ID_FORCE: _FRC}
-_HOST_IDS = frozenset((cc.ID_FORCE_CMD, cc.ID_REQUEST))  # our own frames (a udp_multicast bus echoes them)
 
 
 EMULATED_INTERFACES = ("virtual", "udp_multicast")  # python-can interfaces on which the platform emulates the device
@@ -381,7 +380,7 @@ class CanDevice(Device):
     def _on_frame(self, msg: can.Message) -> bool:
         """Take one frame into the state; False if it was rejected (bad length, checksum, range)."""
         fid = msg.arbitration_id
-        if fid in _HOST_IDS or msg.is_error_frame or msg.is_remote_frame or fid not in self.codec.by_id:
+        if fid in cc.HOST_IDS or msg.is_error_frame or msg.is_remote_frame or fid not in self.codec.by_id:
             return True  # sent by the host (echoed) or not ours: ignore
         try:
             v = self.codec.decode(fid, msg.data)

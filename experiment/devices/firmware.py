@@ -63,7 +63,6 @@ Mode = Literal["realtime", "lockstep"]
 _PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
 _PHASE_STEP_S = 5e-6  # phase lock: largest shift of the device period per command (s)
 _PREDRAIN_S = 0.3e-3  # realtime: the bus is also drained this long before each period boundary (s)
-_HOST_IDS = frozenset((cc.ID_FORCE_CMD, cc.ID_REQUEST))  # what the device takes from the bus
 Stuck = Literal["force", "position", "all"]
 
 
@@ -376,7 +375,7 @@ class FirmwareEmulator:
                     return
                 if msg is None:
                     return
-                if msg.arbitration_id in _HOST_IDS:  # our own status frames come back on udp_multicast: dropped
+                if msg.arbitration_id in cc.HOST_IDS:  # our own frames come back on udp_multicast: dropped
                     pending.append(msg)
 
         while not self._stop.is_set():
