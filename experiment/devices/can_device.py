@@ -158,7 +158,6 @@ class CanDevice(Device):
         self._asm_cmd = 0  # CmdCounter of the force frame of the newest partial set
         self._ready_seq = -1
         self._ready = np.zeros(6)
-        self._ready_state = (0, 0)
         self._ready_cmd = 0  # CmdCounter of the newest complete set: the command the device took for that sample
         self._sent: int | None = None  # Counter of the last force command sent (None before the first)
         self._pub_seq = -1
@@ -207,8 +206,7 @@ class CanDevice(Device):
         """Zero force, then the disable request; never raises, safe to call repeatedly (also before open)."""
         if not self._opened or self.bus is None:
             return
-        if self._send(cc.ID_FORCE_CMD, self.codec.encode(cc.ID_FORCE_CMD, self._cmd_values(0.0, 0.0))):
-            self._sent = self._counter
+        self._send_command(0.0, 0.0)
         self._request(cc.REQ_DISABLE)
 
     def close(self) -> None:
@@ -232,9 +230,7 @@ class CanDevice(Device):
     def command(self, fx: float, fy: float) -> None:
         """Send the motor force (N) for the next period; FrameRangeError if outside the DBC's +-300 N."""
         self._require_open()
-        data = self.codec.encode(cc.ID_FORCE_CMD, self._cmd_values(fx, fy))
-        if self._send(cc.ID_FORCE_CMD, data):
-            self._sent = self._counter
+        self._send_command(fx, fy)
 
     def read(self) -> Sample:
         """The newest complete sample, waiting at most ``read_timeout_s``; see the module doc for the flags."""
@@ -303,9 +299,13 @@ class CanDevice(Device):
     def _state_name(state: int) -> str:
         return {cc.STATE_INACTIVE: "INACTIVE", cc.STATE_ACTIVE: "ACTIVE", cc.STATE_ERROR: "ERROR"}.get(state, "none")
 
-    def _cmd_values(self, fx: float, fy: float) -> dict[str, float]:
+    def _send_command(self, fx: float, fy: float) -> None:
+        """Encode (FrameRangeError before anything is sent) and send a force command with the next Counter; a sent
+        one is what the next sample's ``CmdCounter`` should echo."""
         self._counter = (self._counter + 1) & 0xFF
-        return {"Fx": float(fx), "Fy": float(fy), "Counter": self._counter}
+        values = {"Fx": float(fx), "Fy": float(fy), "Counter": self._counter}
+        if self._send(cc.ID_FORCE_CMD, self.codec.encode(cc.ID_FORCE_CMD, values)):
+            self._sent = self._counter
 
     def _send(self, frame_id: int, data: bytes) -> bool:
         bus = self.bus
@@ -406,7 +406,6 @@ class CanDevice(Device):
             if self._asm_mask == _POS | _VEL | _FRC and seq > self._ready_seq:
                 self._ready_seq = seq
                 self._ready[:] = a
-                self._ready_state = self._asm_state
                 self._ready_cmd = self._asm_cmd
         elif fid in (cc.ID_FAULT, cc.ID_HEARTBEAT):
             self.device_state = int(v["State"])
