@@ -108,7 +108,12 @@ class HandleSim:
 
 
 class SimDevice(Device):
-    """Simulated 2-DOF device; forces are applied only while enabled and without a fault."""
+    """Simulated 2-DOF device; forces are applied only while enabled and without a fault.
+
+    The simulated world advances one period per :meth:`command`: a deadline the loop skipped is time that did not
+    pass for the handle (the task's clock counts deadlines and moves on), so on the wall clock under load a
+    condition gives the handle fewer periods than its duration; in virtual time every period is run. Between
+    conditions nothing advances: the handle starts a condition in the state the last one left it."""
 
     def __init__(self, human: Human | None = None, seed: int = 0, spec: DeviceSpec | None = None, **physics) -> None:
         self.spec = spec or DeviceSpec(name="sim")

@@ -16,8 +16,13 @@ ballistic response triggered by a perceived disturbance, with a refractory perio
 speed on an axis exceeds ``CATCH_TRIGGER_MPS``, the participant follows the force they feel from the arm,
 ``f_felt = -K_arm p(t - T) - D_arm v(t - T)``, until it stops growing (or for at most ``CATCH_WINDOW_S``), then
 pushes back with ``c(t) = G f_felt_peak sin^2(pi (t - t_0) / tau_c)`` for ``tau_c`` seconds (``G`` =
-``catch_gain``, ``tau_c`` = ``catch_duration_s``); the next push on that axis can start ``CATCH_REFRACTORY_S``
-after. The participant over-reacts (G ~ 8.5): this is what makes the participant-averaged peak force at 4 N pulses
+``catch_gain``, ``tau_c`` = ``catch_duration_s``). A push answers a disturbance that comes out of quiet holding: an
+axis triggers only when its delayed speed had stayed below the trigger for ``CATCH_QUIET_S`` before (and at least
+``CATCH_REFRACTORY_S`` after its last push; at a condition start the participant first has to have held still).
+The motion a push causes itself therefore never triggers the next one: without this re-arm rule an over-reacting
+participant (G of about 10 and more) answered their own push's overshoot 0.8 s later with a larger one and shook
+the handle in a growing oscillation (1.4 m/s after 8 s in a 12 N condition, seed 7 P33). The participant
+over-reacts (G ~ 8.5): this is what makes the participant-averaged peak force at 4 N pulses
 about 3.5 times the pulse, as the paper's 12.5 N at 4 N (docs/tasks-and-humans.md has the calibration). Parameters
 come from :class:`experiment.humans.population.Participant` (see its ranges).
 """
@@ -34,6 +39,7 @@ from experiment.humans.population import Participant
 CATCH_TRIGGER_MPS = 0.01  # delayed handle speed that counts as a disturbance (m/s)
 CATCH_WINDOW_S = 0.15  # longest time the participant waits for the felt force to peak before pushing (s)
 CATCH_REFRACTORY_S = 0.8  # no new push on the same axis within this time of the last one (s)
+CATCH_QUIET_S = 0.2  # the delayed speed must have stayed below the trigger this long before a push can start (s)
 
 
 class Exp1Human:
@@ -91,6 +97,7 @@ class Exp1Human:
         self._felt = np.zeros(2)
         self._launch = np.full(2, -math.inf)
         self._amp = np.zeros(2)
+        self._fast = [math.nan, math.nan]  # last time the delayed speed was above the trigger (nan: not seen yet)
 
     @classmethod
     def from_participant(cls, part: Participant, dt: float = 0.001, rng: np.random.Generator | None = None):
@@ -123,6 +130,7 @@ class Exp1Human:
         self._felt[:] = 0.0
         self._launch[:] = -math.inf
         self._amp[:] = 0.0
+        self._fast[0] = self._fast[1] = math.nan
 
     def force(self, t: float, p: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
         new_tick = t > self._t_last
@@ -152,13 +160,18 @@ class Exp1Human:
 
     def _catch(self, t: float, i: int) -> None:
         """Update the intermittent push from the delayed state (row ``i`` of the delay line; once per tick)."""
-        det, felt, launch, amp = self._detect, self._felt, self._launch, self._amp
+        det, felt, launch, amp, fast = self._detect, self._felt, self._launch, self._amp, self._fast
         pd, vd = self.line.p, self.line.v
         for ax in range(2):
+            moving = abs(vd[i][ax]) > CATCH_TRIGGER_MPS
+            last_fast = fast[ax]
+            if moving or math.isnan(last_fast):  # the first tick after a reset counts as not yet quiet
+                fast[ax] = t
             if t - launch[ax] < CATCH_REFRACTORY_S:
                 continue
             if det[ax] == math.inf:
-                if abs(vd[i][ax]) > CATCH_TRIGGER_MPS:
+                # a new disturbance: moving now after CATCH_QUIET_S of quiet (the quiet ended before this tick)
+                if moving and t - last_fast > CATCH_QUIET_S:
                     det[ax] = t
                     felt[ax] = 0.0
                 else:

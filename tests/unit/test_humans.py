@@ -191,13 +191,18 @@ def test_exp1_stiffer_participant_is_disturbed_less() -> None:
     assert np.abs(pk).max() < 0.4 * np.abs(ps).max()
 
 
-@pytest.mark.parametrize("pid", ["P01", "P02", "P05", "P09", "P11", "P14"])
-def test_exp1_drawn_participants_are_stable(pid: str) -> None:
-    human = Exp1Human.from_participant(draw_participant(3, pid), rng=participant_rng(3, pid, "human"))
-    # the intermittent pushes ring down (each push's motion can trigger the next, 0.8 s later, smaller by about 0.4
-    # at G ~ 8.5): 4 s after the last pulse nothing is left of it -- no sustained oscillation
+@pytest.mark.parametrize(
+    ("seed", "pid"), [(3, "P01"), (3, "P02"), (3, "P05"), (3, "P09"), (3, "P11"), (3, "P14"), (7, "P33")]
+)
+def test_exp1_drawn_participants_are_stable(seed: int, pid: str) -> None:
+    human = Exp1Human.from_participant(draw_participant(seed, pid), rng=participant_rng(seed, pid, "human"))
+    # a push re-arms only after quiet holding, so the motion of one push never triggers the next: 4 s after the
+    # last pulse nothing is left -- no sustained oscillation (seed 7 P33, G 10, used to answer its own overshoot
+    # with ever larger pushes: 1.4 m/s after 8 s)
     p, _ = run_exp1(human, peak_N=12.0, settle_s=4.0)
     assert np.abs(p[-300:]).max() < 0.004
+    speed = np.hypot(*np.diff(p[-1000:], axis=0).T) / DT
+    assert speed.max() < 0.1  # m/s over the last second
 
 
 def test_exp1_human_force_is_allocation_free() -> None:
