@@ -19,9 +19,13 @@ counts as a late tick (the fractions are over deadlines). Then the per-stage cos
 repeated in this run (:func:`controller_p99`) so the loop's MPC solve p99 is compared on the same machine state:
 back to back (hot caches, the target's reference) and paced at the loop's MPC period with sleeps in between (what
 a solve costs here after 10 ms of other work; the loop/paced ratio is what the loop itself adds).
-Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute; busy p99 <= 300 us; loop solve p99
-<= 1.5 x the bench's; ``virtual_time_factor`` >= 20. ``--json`` adds ``busy_p99_us``, ``stages`` (name ->
-p50_us/p99_us/mean_us), ``solve_p99_us_bench`` and ``solve_p99_us_bench_paced`` to the keys of :data:`KEYS`.
+Last, a whole Exp 2 pilot session in virtual time (:func:`session_virtual_time`: the calibrated simulated
+participant, as ``phri pilot`` runs it). Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute;
+busy p99 <= 300 us; loop solve p99 <= 1.5 x the bench's; ``virtual_time_factor`` (the Exp 2 chain, the bench's
+human) and ``virtual_time_factor_session`` (the whole session) >= 20. ``--json`` adds ``busy_p99_us``, ``stages``
+(name -> p50_us/p99_us/mean_us), ``solve_p99_us_bench``, ``solve_p99_us_bench_paced``,
+``commands_late_split`` (:func:`late_after_solves`) and ``virtual_time_factor_session`` to the keys of
+:data:`KEYS`.
 """
 
 from __future__ import annotations
@@ -82,6 +86,48 @@ def virtual_time_factor(seconds: float) -> dict[str, float]:
     wall = time.perf_counter() - t0
     rig.stop()
     return {"ticks": ticks, "wall_s": wall, "factor": ticks / wall / 1000.0}
+
+
+def session_virtual_time(pid: str = "P01", seed: int = 1) -> dict[str, float]:
+    """A whole Exp 2 pilot session in virtual time, as ``phri pilot`` runs it (``protocols/exp2_pilot.yaml``: the
+    calibrated simulated participant ``pid`` of ``seed``, its four conditions, questionnaires and session files,
+    traces written and dropped as with ``--no-traces``) into a temporary pilot tree: simulated condition time over
+    the wall time of the whole session (the modules imported before the clock starts)."""
+    from experiment.protocol.cmd_pilot import pilot_participant
+    from experiment.protocol.loader import load_protocol
+    from experiment.resources import data_dir
+
+    path = data_dir("protocols") / "exp2_pilot.yaml"
+    proto = load_protocol(path)
+    with tempfile.TemporaryDirectory(prefix="phri-bench-session-") as tmp:
+        t0 = time.perf_counter()
+        res = pilot_participant(str(path.resolve()), proto.sha256, tmp, pid, seed, False)
+        wall = time.perf_counter() - t0
+    if res["status"] != "completed":
+        raise RuntimeError(f"bench session {pid}: {res['status']} ({res['reason']})")
+    return {"sim_s": res["sim_s"], "wall_s": wall, "factor": res["sim_s"] / wall}
+
+
+def late_after_solves(trace_stem: str) -> dict[str, float]:
+    """Where a recorded run's ``CMD_LATE`` samples come from: the share of the commands sent in ticks that solved the
+    MPC (``solve_us`` > 0) and in the other ticks that the device took a period late (the flag is on the next
+    sample: that command missed the boundary)."""
+    import numpy as np
+
+    from experiment.devices.base import Status
+    from experiment.storage.timeseries import read_timeseries
+
+    df = read_timeseries(trace_stem)
+    late = (df["status"].to_numpy().astype(np.int64) & int(Status.CMD_LATE)) > 0
+    solved = df["solve_us"].to_numpy() > 0
+    late_next, solved_sent = late[1:], solved[:-1]
+    n_s, n_o = int(solved_sent.sum()), int((~solved_sent).sum())
+    return {
+        "solving_ticks": n_s,
+        "late_share_solving": float(late_next[solved_sent].sum() / n_s) if n_s else 0.0,
+        "other_ticks": n_o,
+        "late_share_other": float(late_next[~solved_sent].sum() / n_o) if n_o else 0.0,
+    }
 
 
 def controller_p99(ticks: int = 3000, pace_s: float = 0.0) -> dict[str, float]:
@@ -173,6 +219,7 @@ def main(args: argparse.Namespace) -> int:
         )
         rt.start_condition(spec)
         full = rt.wait_done(seconds + 60)
+        late_split = late_after_solves(spec.trace)
         with_display = None
         if args.display:
             with_display = _run_with_display(rt, spec, seconds, tmp)
@@ -187,6 +234,7 @@ def main(args: argparse.Namespace) -> int:
             reader.terminate()
     vt_seconds = args.virtual_seconds if args.virtual_seconds is not None else min(10.0, max(2.0, seconds))
     vt = virtual_time_factor(vt_seconds)
+    vt_session = session_virtual_time()
     bench_ctrl = controller_p99()
     mpc_period_s = round(full["ticks"] / max(full["solves"], 1)) * full["period_s"]  # the full run's MPC cadence
     paced_ctrl = controller_p99(ticks=500, pace_s=mpc_period_s)
@@ -223,6 +271,11 @@ def main(args: argparse.Namespace) -> int:
         f"device: {late_cmds} of {full['ticks']} samples ({100 * late_cmds / max(full['ticks'], 1):.2f} %) made "
         "without the host's previous command (CMD_LATE: it came after the device's period boundary)"
     )
+    print(
+        f"  late: {100 * late_split['late_share_solving']:.1f} % of the commands of the "
+        f"{late_split['solving_ticks']} ticks that solved the MPC, {100 * late_split['late_share_other']:.1f} % of "
+        f"the other {late_split['other_ticks']} ticks' commands"
+    )
     print(f"display reader: {display['snapshots']} snapshots at 60 Hz, {display['misses']} without a consistent copy")
     print()
     print(stage_table(full["stages"]))
@@ -243,7 +296,13 @@ def main(args: argparse.Namespace) -> int:
     )
     print(
         f"virtual time (sim backend): {vt['ticks']} ticks in {vt['wall_s']:.2f} s = {vt['factor']:.1f}x real time "
-        f"(target >= 20x: {'met' if vt['factor'] >= 20 else 'NOT met'})"
+        f"(target >= 20x: {'met' if vt['factor'] >= 20 else 'NOT met'}; the Exp 2 chain with the bench's human)"
+    )
+    fs = vt_session["factor"]
+    print(
+        f"virtual time, a whole Exp 2 pilot session (P01 of exp2_pilot.yaml, the calibrated simulated participant): "
+        f"{vt_session['sim_s']:.1f} s simulated in {vt_session['wall_s']:.2f} s = {fs:.1f}x real time "
+        f"(target >= 20x: {'met' if fs >= 20 else 'NOT met'})"
     )
     for n in notes:
         print(f"note: {n}")
@@ -251,8 +310,10 @@ def main(args: argparse.Namespace) -> int:
         out = {k: full[k] for k in KEYS}
         out["baseline"] = {k: base[k] for k in KEYS}
         out["virtual_time_factor"] = vt["factor"]
+        out["virtual_time_factor_session"] = fs
         out["busy_p99_us"] = full["busy_p99_us"]
         out["commands_late"] = late_cmds
+        out["commands_late_split"] = late_split
         out["stages"] = full["stages"]
         out["solve_p99_us_bench"] = bench_ctrl["p99_us"]
         out["solve_p99_us_bench_paced"] = paced_ctrl["p99_us"]

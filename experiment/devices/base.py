@@ -77,6 +77,10 @@ class Device(ABC):
     """Abstract 2-DOF device; use as a context manager (``with open_device("sim") as dev``)."""
 
     spec: DeviceSpec
+    #: the part of the last ``read()`` spent waiting for the period's sample once the frames already queued were
+    #: taken (ns: waiting for frames not yet arrived, and taking them as they came); 0 for a device whose sample is
+    #: always there (sim, replay). The loop times it as the stage ``read_wait``, apart from ``read``.
+    wait_ns: int = 0
 
     @abstractmethod
     def open(self) -> None: ...

@@ -243,11 +243,13 @@ class CanDevice(Device):
             self._bus_error_pending = False
         deadline = time.perf_counter() + self.read_timeout_s
         flags |= self._pump(0.0, until_ready=False)  # drain what is queued (newest wins)
+        wait0 = time.perf_counter_ns()
         while self._ready_seq <= self._pub_seq and not flags & Status.BUS_ERROR:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 break
             flags |= self._pump(remaining, until_ready=True)
+        self.wait_ns = time.perf_counter_ns() - wait0
         s = self._sample
         if self._ready_seq > self._pub_seq:
             if self._pub_seq >= 0 and self._ready_seq > self._pub_seq + 1:

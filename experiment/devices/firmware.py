@@ -21,9 +21,10 @@ Clocking:
   the host, as a CANopen SYNC consumer does: the period boundary drifts (at most 5 us per fresh command) until
   fresh commands arrive ``phase_lead_s`` before it. The device clock keeps its rate; only its phase moves. When
   the host's cycle (a sample's arrival to its command's) plus the device's own period work leave room in the
-  period, the status frames reach the host before its next tick and ``read()`` does not wait; when they fill it
-  (a Python host and this emulator on a slow VM, docs/realtime.md), the host waits in ``read()`` instead and a
-  command that misses its boundary is taken one period later (the host sees ``CMD_LATE``). The bus is drained
+  period, the status frames reach the host before its next tick and ``read()`` does not wait (the loop's stage
+  ``read_wait``); when they fill it, the host waits in ``read()`` instead. A command that misses its boundary (a
+  tick that ran long: on a slow VM mostly the MPC ticks, docs/realtime.md) is taken one period later (the host sees
+  ``CMD_LATE``). The bus is drained
   ``_PREDRAIN_S`` (0.3 ms) before each boundary as well as at it, so the echoes of the device's own frames
   (``udp_multicast`` loops them back) are off the boundary's critical path; ``spin_s`` (s, default 0) spins the
   last part of the wait for a boundary instead of sleeping (a sleep wakes up to ~0.1 ms late on a VM): only for

@@ -56,10 +56,12 @@ S_UX, S_UY, S_STATUS, S_FAULT, S_ESTOP, S_RUNNING = (
 S_CONDITION, S_LATE, S_HEARTBEAT = (INDEX[n] for n in ("condition", "late", "heartbeat"))
 
 
-STAGES = ("read", "supervisor", "task", "chain", "mpc", "limiter", "write", "record", "publish")
-"""The stages of one tick timed by :meth:`LoopCore.tick`: device read + decode, supervisor checks (timing, sample),
-task, controller chain without the MPC solve, MPC solve, independent limiter (with the supervisor's controller
-check), device encode + write (and the first tick of a fault's disable/flush), record, publish."""
+STAGES = ("read", "read_wait", "supervisor", "task", "chain", "mpc", "limiter", "write", "record", "publish")
+"""The stages of one tick timed by :meth:`LoopCore.tick`: device read + decode without its wait, the read's wait for
+the period's sample (:attr:`~experiment.devices.base.Device.wait_ns`: 0 on sim and replay), supervisor checks
+(timing, sample), task, controller chain without the MPC solve, MPC solve, independent limiter (with the
+supervisor's controller check), device encode + write (and the first tick of a fault's disable/flush), record,
+publish. Their sum is the tick body (busy)."""
 
 
 class TimingStats:
@@ -86,18 +88,24 @@ class TimingStats:
         self.stage_ns: list[int] = [0] * len(STAGES)
         self.reset()
 
-    def add_stages(self, t: list[int], solve_ns: int) -> None:
-        """One tick's stage boundaries ``t`` (perf_counter_ns, :data:`STAGES` + 1 values, the chain's span
-        including the solve ``solve_ns``)."""
+    def add_stages(self, t: list[int], solve_ns: int, wait_ns: int = 0) -> None:
+        """One tick into the histograms of :data:`STAGES`: ``t`` the 10 boundaries :meth:`LoopCore.tick` takes
+        (perf_counter_ns: start, then the ends of read, supervisor, task, chain (twice: ``t[4] == t[5]``), limiter,
+        write, record, publish); the read's span includes its wait ``wait_ns``, the chain's the solve ``solve_ns``."""
         h, tot, nb = self.stage_h, self.stage_ns, self.N_STAGE
-        for k in range(9):
-            d = t[k + 1] - t[k]
-            if k == 3:
-                d -= solve_ns
+        for k in range(10):
+            if k == 0:
+                d = t[1] - t[0] - wait_ns
+            elif k == 1:
+                d = wait_ns
             elif k == 4:
+                d = t[4] - t[3] - solve_ns
+            elif k == 5:
                 if solve_ns <= 0:
                     continue
                 d = solve_ns
+            else:
+                d = t[k] - t[k - 1]
             tot[k] += d
             i = d // 100
             h[k * nb + (i if i < nb else nb - 1)] += 1
@@ -232,7 +240,7 @@ class LoopCore:
         self._sample: Sample | None = None
         self.t = 0.0
         self.tick_index = 0
-        self._ts = [0] * (len(STAGES) + 1)
+        self._ts = [0] * 10  # the stage boundaries of one tick (TimingStats.add_stages)
         self._late0 = 0  # device.commands_late() at the start of the condition
         self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
 
@@ -362,9 +370,11 @@ class LoopCore:
         try:
             s = dev.read()
             self._sample = s
+            wait_ns = dev.wait_ns
         except Exception as exc:  # noqa: BLE001
             sup.trip(Fault.BUS_ERROR, f"device read failed: {exc!r}", t)
             s = self._sample
+            wait_ns = 0
         if timed:
             ts[1] = pc()
         sup.check_timing(late, t)
@@ -469,7 +479,7 @@ class LoopCore:
         solve_us = out.solve_us if out.solver else 0.0
         stats.add(late, solve_us, (t_end - t_start) * 1e-3)
         if timed:
-            stats.add_stages(ts, int(solve_us * 1e3))
+            stats.add_stages(ts, int(solve_us * 1e3), wait_ns)
         return sup.fault
 
     def _handle_fault(self) -> None:

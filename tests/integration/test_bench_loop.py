@@ -2,7 +2,8 @@
 
 No timing is asserted (benchmarks are not timed tests); what is asserted is what a user reads: the stage table
 names every stage, and the `can` run against the emulator process reports the samples the device made without
-the host's previous command (``CMD_LATE``), which the `sim` device never does.
+the host's previous command (``CMD_LATE``) and the read's wait, which the `sim` device never has; the whole-session
+virtual-time line is printed.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def test_bench_loop_prints_its_tables_and_writes_the_documented_keys(backend: st
     doc, text = _bench(backend, tmp_path / "loop.json")
     assert doc["backend"] == backend
     for k in (*KEYS, "baseline", "virtual_time_factor", "busy_p99_us", "stages", "solve_p99_us_bench",
-              "solve_p99_us_bench_paced", "commands_late"):  # fmt: skip
+              "solve_p99_us_bench_paced", "commands_late", "virtual_time_factor_session"):  # fmt: skip
         assert k in doc, k
     assert set(KEYS) <= set(doc["baseline"])
     assert set(doc["stages"]) == set(STAGES)
@@ -48,3 +49,9 @@ def test_bench_loop_prints_its_tables_and_writes_the_documented_keys(backend: st
         assert late == 0  # the simulated device applies every command in its period
     assert f"device: {late} of {doc['ticks']} samples" in text
     assert all(f"\n{s} " in text for s in STAGES) and "full tick body (busy) p99" in text
+    assert doc["virtual_time_factor_session"] > 0 and "virtual time, a whole Exp 2 pilot session" in text
+    split = doc["commands_late_split"]
+    assert split["solving_ticks"] + split["other_ticks"] == doc["ticks"] - 1 and "ticks that solved the MPC" in text
+    if backend == "sim":
+        assert doc["stages"]["read_wait"]["mean_us"] == 0.0  # the simulated device never waits for its sample
+        assert split["late_share_solving"] == split["late_share_other"] == 0.0

@@ -333,6 +333,27 @@ def test_read_never_blocks_longer_than_its_bound(channel: str) -> None:
     assert reads[len(reads) // 4] >= bound * 0.9  # it did wait, up to the bound
 
 
+def test_read_reports_how_long_it_waited_for_the_sample(channel: str) -> None:
+    """``wait_ns`` (the loop's stage ``read_wait``) is the time read() spent waiting for a sample that was not yet
+    queued: the whole bound when the device is silent, (almost) nothing when the sample was already there."""
+    bound = 0.002
+    with FirmwareEmulator(channel, mode="lockstep") as fw:
+        with CanDevice(interface="virtual", channel=channel, read_timeout_s=bound) as dev:
+            dev.enable()
+            queued = []
+            for _ in range(50):
+                _step(dev, fw)  # the emulator has answered before read() is called
+                queued.append(dev.wait_ns)
+            fw.faults.bus_off = True  # nothing will answer
+            silent = []
+            for _ in range(20):
+                s = dev.read()
+                assert s.status & Status.STALE
+                silent.append(dev.wait_ns)
+    assert min(silent) >= bound * 0.9e9, silent  # waited up to the bound for a sample that never came
+    assert statistics.median(queued) < 0.1 * bound * 1e9, queued  # took the queued sample, waited for nothing
+
+
 def test_enable_refused_while_latched_and_unconfirmed(channel: str) -> None:
     with FirmwareEmulator(channel, mode="lockstep", lockstep_timeout_s=0.05) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5) as dev:

@@ -17,7 +17,7 @@ from experiment.devices import open_device
 from experiment.devices.sim import HANDLE, HandleSim, SimDevice
 from experiment.errors import UserError
 from experiment.rt.clock import RealClock, VirtualClock
-from experiment.rt.loop import TimingStats, run
+from experiment.rt.loop import STAGES, TimingStats, run
 from experiment.rt.recorder import COL, COLUMN_NAMES, TRACE_COLUMNS, Recorder
 from experiment.rt.rig import Rig
 from experiment.rt.shared_state import SharedState
@@ -233,6 +233,28 @@ def test_timing_stats_percentiles_and_fractions():
     assert s["frac_late_1ms"] == pytest.approx(20 / 1010)
     assert 98 <= s["solve_p99_us"] <= 100 and 49 <= s["solve_p50_us"] <= 51
     assert s["late_max_ms"] == pytest.approx(2.0)
+
+
+def test_stage_split_read_wait_and_mpc_out_of_their_spans():
+    """The read's wait and the MPC solve are stages of their own, taken out of the read's and the chain's spans: the
+    stage means add up to the tick's span, and a tick without a solve leaves ``mpc``'s percentiles alone."""
+    st = TimingStats(0.001)
+    # boundaries (ns): read 300 of which 200 waiting, supervisor 10, task 1, chain 150 of which 100 solving,
+    # limiter 5, write 60, record 12, publish 9
+    t = [0, 300, 310, 311, 461, 461, 466, 526, 538, 547]
+    st.add_stages([x * 1000 for x in t], solve_ns=100_000, wait_ns=200_000)
+    st.add(0.0, 100.0, 547.0)
+    t2 = [0, 40, 50, 51, 71, 71, 76, 136, 148, 157]  # no solve, no wait
+    st.add_stages([x * 1000 for x in t2], solve_ns=0, wait_ns=0)
+    st.add(0.0, 0.0, 157.0)
+    stages = st.summary()["stages"]
+    assert list(stages) == list(STAGES)
+    mean = {k: v["mean_us"] for k, v in stages.items()}
+    assert mean == pytest.approx({"read": (100 + 40) / 2, "read_wait": 200 / 2, "supervisor": 10, "task": 1,
+                                  "chain": (50 + 20) / 2, "mpc": 100 / 2, "limiter": 5, "write": 60, "record": 12,
+                                  "publish": 9})  # fmt: skip
+    assert sum(mean.values()) == pytest.approx((547 + 157) / 2)  # the busy time, stage by stage
+    assert stages["mpc"]["p50_us"] == pytest.approx(100, abs=0.15)  # over the solving tick only (0.1 us bins)
 
 
 def test_virtual_time_never_waits_for_the_wall_clock(monkeypatch: pytest.MonkeyPatch):
