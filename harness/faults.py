@@ -645,16 +645,22 @@ class _Driver:
 
     def _device_period_now(self) -> int:
         """The device period the next command applies in. Lockstep: every command steps exactly one period, so
-        once the emulator has taken the last one (quiescent) it is the emulator's seq; realtime: its clock."""
+        once the emulator has taken the host's last command (its ``command_counter`` is the host's) and stepped
+        every command it received (``periods`` reached ``commands_rx``: the count, the take and the step are one
+        locked block) it is the emulator's seq; realtime: its clock. (Waiting for the emulator to look quiet
+        instead, a 2 ms sleep without a new period, raced on a loaded machine: a thread not scheduled for 2 ms
+        looked quiescent, the fault went in before the period's frames and a stuck row latched one tick early.)"""
         fw = self.ctx.fw
         if self.row.mode == "lockstep":
-            end = time.monotonic() + 0.5
-            last = fw.periods
-            while time.monotonic() < end:
-                time.sleep(0.002)
-                if fw.periods == last:
-                    break
-                last = fw.periods
+            sent = self.ctx.dev.command_counter
+            end = time.monotonic() + 5.0
+            while not (fw.command_counter == sent and fw.periods >= fw.commands_rx):
+                if time.monotonic() > end:
+                    raise RuntimeError(
+                        f"the lockstep emulator did not take the host's command {sent} in 5 s "
+                        f"(took {fw.command_counter}, received {fw.commands_rx}, stepped {fw.periods})"
+                    )
+                time.sleep(0.0005)
         return int(fw.seq)
 
     def __call__(self) -> bool:

@@ -301,6 +301,11 @@ class CanDevice(Device):
     def _state_name(state: int) -> str:
         return {cc.STATE_INACTIVE: "INACTIVE", cc.STATE_ACTIVE: "ACTIVE", cc.STATE_ERROR: "ERROR"}.get(state, "none")
 
+    @property
+    def command_counter(self) -> int | None:
+        """The ``Counter`` of the last force command sent (None before the first)."""
+        return self._sent
+
     def _send_command(self, fx: float, fy: float) -> None:
         """Encode (FrameRangeError before anything is sent) and send a force command with the next Counter; a sent
         one is what the next sample's ``CmdCounter`` should echo."""

@@ -333,6 +333,12 @@ class FirmwareEmulator:
         """Device sample counter of the current period."""
         return self.sim.seq
 
+    @property
+    def command_counter(self) -> int | None:
+        """The ``Counter`` of the last fresh force command taken (None before the first): the force frame's
+        ``CmdCounter``."""
+        return self._last_counter
+
     def set_human(self, human: Human | None) -> None:
         """Attach the simulated human to the handle physics from the next period on."""
         with self._lock:

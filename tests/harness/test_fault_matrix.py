@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 
 import numpy as np
 import pytest
@@ -128,6 +129,30 @@ def test_frames_lost_during_a_stuck_sensor_are_counted_not_hidden():
     assert "3 tick(s) without a fresh frame" in " ".join(r.notes)
     strict = dataclasses.replace(row, fresh_ticks=False)  # without the allowance the same run is late
     assert not faults.verdict(strict, dataclasses.replace(r, notes=[]))
+
+
+def test_stuck_row_is_deterministic_when_the_emulator_thread_is_slow(monkeypatch):
+    """The injection waits until the lockstep emulator has taken the host's last command: an emulator thread that
+    does not run for 20 ms around the injection (a loaded CI machine) still gives the 201 ticks of a free one (the
+    driver used to take 2 ms without a new period for quiescence, injected before that period's frames, and the
+    row latched at 200: a CI failure)."""
+    build = faults._build
+
+    def slow_build(row, seed, section=None):
+        ctx = build(row, seed, section)
+
+        def stall(fw) -> None:
+            if faults.WARM - 3 <= fw.periods <= faults.WARM + 3:
+                time.sleep(0.02)
+
+        ctx.fw.on_step = stall
+        return ctx
+
+    monkeypatch.setattr(faults, "_build", slow_build)
+    base = next(r for r in faults.ROWS if r.key == "stuck-force")
+    r = faults.run_loop_row(base, seed=3, end=True)
+    assert r.ok and r.got == "STUCK_SENSOR", format_matrix([r])
+    assert r.stale_ticks == 0 and r.detect_ticks == 201, r
 
 
 def test_unknown_row_is_a_user_error():
