@@ -3,6 +3,7 @@ protocol-process death, and the command protocol."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import time
@@ -93,6 +94,10 @@ def test_estop_reset_and_stop_over_the_pipe(tmp_path, cfg):
 
 
 def test_protocol_process_death_fails_closed(tmp_path, cfg):
+    # the overrun policy off (its own tests are the supervisor's and the fault matrix's): on a loaded host this
+    # non-real-time loop filled its overrun bucket before the pipe's EOF arrived and latched OVERRUN first, which
+    # says nothing about the parent-death path under test
+    cfg = dataclasses.replace(cfg, supervisor={"max_overruns": 10**6, "max_stall_s": 60.0})
     rt = RTProcess(cfg)
     rt.start()
     stem = str(tmp_path / "cond-03_c")

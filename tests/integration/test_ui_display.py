@@ -61,6 +61,7 @@ def figures(rec: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:
         "ticks": len(sel), "late_p50_ms": round(float(np.percentile(sel[:, 1], 50)) * 1e3, 3),
         "late_p99_ms": round(float(np.percentile(sel[:, 1], 99)) * 1e3, 3),
         "late_max_ms": round(float(sel[:, 1].max()) * 1e3, 3),
+        "write_p50_ms": round(float(np.percentile(sel[:, 2], 50)) * 1e3, 4),
         "write_p99_ms": round(float(np.percentile(sel[:, 2], 99)) * 1e3, 4),
         "write_max_ms": round(float(sel[:, 2].max()) * 1e3, 4),
     }  # fmt: skip
@@ -105,10 +106,14 @@ def test_display_killed_mid_condition_loop_keeps_deadlines_and_death_is_recorded
     print(f"\nloop alone: {alone}\nwith display: {running}\nafter SIGKILL: {after}")
     assert len(rec) == 4000  # every tick ran
     # The writer never waited for the reader, whatever the reader did: a seqlock write takes microseconds with
-    # or without the display. Lateness tails here are the OS scheduling a non-real-time process on a shared
-    # 2-core box (the same with and without the display), so they are printed, not asserted.
+    # or without the display (p50), and its tail with the display, and after its death, is the tail of the loop
+    # alone in the same run (0.2 ms, or 3x the loop alone's p99 when a loaded host preempts the writer that
+    # often: 0.2035 ms once, with a 45 us timeit). Lateness tails here are the OS scheduling a non-real-time
+    # process on a shared 2-core box (the same with and without the display), so they are printed, not asserted.
     for fig in (alone, running, after):
-        assert fig["write_p99_ms"] < 0.2 and fig["late_p50_ms"] < 0.5, fig
+        assert fig["write_p50_ms"] < 0.05 and fig["late_p50_ms"] < 0.5, fig
+    for fig in (running, after):
+        assert fig["write_p99_ms"] < max(0.2, 3 * alone["write_p99_ms"]), (fig, alone)
     # the display was reading the shared state: its frame shows the cursor where the loop put the handle
     img = pygame.image.load(str(shot))
     assert tuple(img.get_at(to_px(CFG, CFG.size, 0.03, 0.02)))[:3] == CFG.colours.cursor
