@@ -136,19 +136,16 @@ def test_stuck_row_is_deterministic_when_the_emulator_thread_is_slow(monkeypatch
     does not run for 20 ms around the injection (a loaded CI machine) still gives the 201 ticks of a free one (the
     driver used to take 2 ms without a new period for quiescence, injected before that period's frames, and the
     row latched at 200: a CI failure)."""
-    build = faults._build
 
-    def slow_build(row, seed, section=None):
-        ctx = build(row, seed, section)
+    class StallingSim(faults.LoggingHandleSim):
+        """The emulator's physics, not scheduled for 20 ms in the periods around the injection."""
 
-        def stall(fw) -> None:
-            if faults.WARM - 3 <= fw.periods <= faults.WARM + 3:
+        def advance(self, fx: float, fy: float) -> None:
+            if faults.WARM - 3 <= self.seq <= faults.WARM + 3:
                 time.sleep(0.02)
+            super().advance(fx, fy)
 
-        ctx.fw.on_step = stall
-        return ctx
-
-    monkeypatch.setattr(faults, "_build", slow_build)
+    monkeypatch.setattr(faults, "LoggingHandleSim", StallingSim)
     base = next(r for r in faults.ROWS if r.key == "stuck-force")
     r = faults.run_loop_row(base, seed=3, end=True)
     assert r.ok and r.got == "STUCK_SENSOR", format_matrix([r])
