@@ -10,6 +10,14 @@ holding u_safe in between, while admittance and position loop run every tick. At
 spans only 30 ms and the controller barely acts; the experiment protocols use ``mpc.dt = 0.01 s`` (N = 30 ->
 0.3 s), chosen in docs/controller.md from the closed-loop study there.
 
+Applying the solve (``mpc_delay_ticks``): 0 (the default) adds the MPC's increment to u_safe in the tick that
+solved, from that tick's state, as the paper's controller does; 1 adds it one loop tick later (the solve still uses
+the state of its own tick), which is the timing of a solver that runs beside the loop rather than inside its tick
+(the real-time plan of docs/realtime.md: the 1 kHz tick no longer waits for the solve). In virtual time the delay is
+applied synchronously, so a pilot or replay with ``mpc_delay_ticks: 1`` simulates that timing exactly. The solve's
+status, slack and time are reported in the tick that applies it (the supervisor counts fallbacks there); a pending
+increment is dropped when that tick carries an override (an Exp 1 pulse replaces u_safe) or the chain is reset.
+
 With ``admittance.enabled = false`` the chain is the paper's Sec. IV setting: u_c = u_safe drives the plant directly
 (used by ``phri simulate``).
 
@@ -72,12 +80,16 @@ class ChainConfig:
     pulse_drive: str = "motor"  # Exp 1 pulses: "motor" (u_c = pulse) or "admittance" (pulse as a virtual force)
     force_bound: str = "axis"  # "axis": |u_x|, |u_y| <= u_max (two QPs); "norm": |u| <= u_max (PlanarGPC)
     norm_sides: int = 16  # polygon sides of the norm bound
+    mpc_delay_ticks: int = 0  # loop ticks between an MPC solve and the tick that applies its increment (0 or 1)
 
     def __post_init__(self) -> None:
         if self.force_bound not in ("axis", "norm"):
             raise ValueError(f"force_bound must be axis or norm, got {self.force_bound!r}")
         if isinstance(self.norm_sides, bool) or not isinstance(self.norm_sides, int) or not 4 <= self.norm_sides <= 64:
             raise ValueError(f"norm_sides must be an integer in 4..64, got {self.norm_sides!r}")
+        d = self.mpc_delay_ticks
+        if isinstance(d, bool) or d not in (0, 1):
+            raise ValueError(f"mpc_delay_ticks must be 0 or 1, got {d!r}")
         if self.pulse_drive not in PULSE_DRIVES:
             raise ValueError(f"pulse_drive must be one of {', '.join(PULSE_DRIVES)}, got {self.pulse_drive!r}")
 
@@ -88,7 +100,7 @@ class ChainConfig:
         pulse_drive}``."""
         d = dict(d or {})
         allowed = {"mpc", "mpc_axes", "mpc_enabled", "estimator", "admittance", "position", "pulse_drive"}
-        allowed |= {"force_bound", "norm_sides"}
+        allowed |= {"force_bound", "norm_sides", "mpc_delay_ticks"}
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"unknown controller key(s): {', '.join(sorted(unknown))}")
@@ -99,7 +111,7 @@ class ChainConfig:
             if not (isinstance(axes, list | tuple) and len(axes) == 2):
                 raise ValueError("mpc_axes must be a list of two mappings (x, y)")
             kw["mpc_axes"] = (dict(axes[0] or {}), dict(axes[1] or {}))
-        for key in ("mpc_enabled", "estimator", "pulse_drive", "force_bound", "norm_sides"):
+        for key in ("mpc_enabled", "estimator", "pulse_drive", "force_bound", "norm_sides", "mpc_delay_ticks"):
             if key in d:
                 kw[key] = d[key]
         adm = dict(d.get("admittance") or {})
@@ -163,6 +175,9 @@ class ControlChain:
         self._r = [np.zeros(g.params.N) for g in self.gpc]
         self.solves = 0
         self.fallbacks = 0
+        self._du = [0.0, 0.0]  # the last solve's increment (N) and its report, until the tick that applies it
+        self._pending = False
+        self._report: tuple[int, float, float, str] = (NOT_SOLVED, 0.0, 0.0, "")
 
     @property
     def horizon(self) -> int:
@@ -181,6 +196,7 @@ class ControlChain:
         o.fh[:] = o.u_safe[:] = o.u_c[:] = 0.0
         o.p_d[0], o.p_d[1] = self.admittance.p_d
         o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
+        self._pending = False
         self.tick = 0
 
     def warm_up(self) -> None:
@@ -241,6 +257,55 @@ class ControlChain:
         self.tick += 1
         return o
 
+    def _solve(self, p, v, r, r_preview, fh_mean) -> None:
+        """One MPC solve from this tick's state and u_safe: the increment into ``_du``, its report into
+        ``_report`` (status, slack, solve time, event); :meth:`_apply` adds them to the outputs."""
+        o = self.out
+        du = self._du
+        worst, slack, us, event = SOLVED, 0.0, 0.0, ""
+        if self.planar is not None:
+            refs: list[float | np.ndarray] = []
+            for i, g in enumerate(self.gpc):
+                if r_preview is not None:
+                    self._r[i][:] = r_preview[i, : g.params.N]
+                    refs.append(self._r[i])
+                else:
+                    refs.append(float(r[i]))
+            pl = self.planar
+            worst = pl.solve(p, v, o.u_safe, fh_mean, refs)
+            du[0], du[1] = pl.du.tolist()
+            if worst == FALLBACK:
+                event = f"axes xy: {pl.event}"
+            slack, us = pl.slack, pl.solve_us
+        for i, g in enumerate(self.gpc if self.planar is None else ()):
+            if r_preview is not None:
+                ri = self._r[i]
+                ri[:] = r_preview[i, : g.params.N]
+            else:
+                ri = float(r[i])  # held over the horizon: the solver's fast path
+            st = g.solve(float(p[i]), float(v[i]), float(o.u_safe[i]), float(fh_mean[i]), ri)
+            du[i] = g.du
+            if st == FALLBACK:
+                worst = FALLBACK
+                event = f"axis {'xy'[i]}: {g.event}"
+            elif worst != FALLBACK:
+                worst = max(worst, st)
+            slack = max(slack, g.slack)
+            us += g.solve_us
+        self._report = (worst, slack, us, event)
+        self.solves += 1
+        self.fallbacks += worst == FALLBACK
+
+    def _apply(self) -> None:
+        """The last solve's increment into u_safe and its report into the outputs (this tick)."""
+        o = self.out
+        us = o.u_safe
+        us[0] += self._du[0]
+        us[1] += self._du[1]
+        o.solver, o.slack, o.solve_us, ev = self._report
+        if ev:
+            o.event = ev
+
     def _step(self, p, v, f_meas, r, u_override, r_preview) -> None:
         # the per-tick arithmetic is on plain floats (numpy item arithmetic on 2-element arrays costs ~20x more;
         # the same IEEE operations in the same order, so the values are identical); the outputs go to ``out``
@@ -251,6 +316,10 @@ class ControlChain:
         fh = self.estimator.update(f_meas, o.u_safe)
         ofh = o.fh
         ofh[0], ofh[1] = fh
+        if self._pending:  # mpc_delay_ticks 1: the previous tick's solve enters u_safe now
+            self._pending = False
+            if u_override is None:
+                self._apply()
         if u_override is not None:
             o.u_safe[:] = u_override
             self.estimator.take_mean()
@@ -259,40 +328,11 @@ class ControlChain:
                 o.u_c[:] = u_override
                 return
         elif cfg.mpc_enabled and self.tick % self.mpc_every == 0:
-            fh_mean = self.estimator.take_mean()
-            worst, slack, us = SOLVED, 0.0, 0.0
-            if self.planar is not None:
-                refs: list[float | np.ndarray] = []
-                for i, g in enumerate(self.gpc):
-                    if r_preview is not None:
-                        self._r[i][:] = r_preview[i, : g.params.N]
-                        refs.append(self._r[i])
-                    else:
-                        refs.append(float(r[i]))
-                pl = self.planar
-                worst = pl.solve(p, v, o.u_safe, fh_mean, refs)
-                o.u_safe += pl.du
-                if worst == FALLBACK:
-                    o.event = f"axes xy: {pl.event}"
-                slack, us = pl.slack, pl.solve_us
-            for i, g in enumerate(self.gpc if self.planar is None else ()):
-                if r_preview is not None:
-                    ri = self._r[i]
-                    ri[:] = r_preview[i, : g.params.N]
-                else:
-                    ri = float(r[i])  # held over the horizon: the solver's fast path
-                st = g.solve(float(p[i]), float(v[i]), float(o.u_safe[i]), float(fh_mean[i]), ri)
-                o.u_safe[i] += g.du
-                if st == FALLBACK:
-                    worst = FALLBACK
-                    o.event = f"axis {'xy'[i]}: {g.event}"
-                elif worst != FALLBACK:
-                    worst = max(worst, st)
-                slack = max(slack, g.slack)
-                us += g.solve_us
-            o.solver, o.slack, o.solve_us = worst, slack, us
-            self.solves += 1
-            self.fallbacks += worst == FALLBACK
+            self._solve(p, v, r, r_preview, self.estimator.take_mean())
+            if cfg.mpc_delay_ticks:
+                self._pending = True
+            else:
+                self._apply()
         if cfg.admittance_enabled:
             adm = self.admittance
             us0, us1 = o.u_safe.tolist()

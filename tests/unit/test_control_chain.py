@@ -109,3 +109,57 @@ def test_warm_up_leaves_no_trace_in_what_the_chain_computes(force_bound):
     warm.warm_up()
     a, b = run(cold, Push(20.0), seconds=0.5), run(warm, Push(20.0), seconds=0.5)
     assert np.array_equal(a, b) and np.abs(a[:, 2]).max() > 1.0  # identical, and the MPC did push back
+
+
+@pytest.mark.parametrize("force_bound", ["axis", "norm"])
+def test_delayed_application_adds_the_same_increment_one_tick_later(force_bound):
+    """``mpc_delay_ticks: 1``: the solve of tick k (from tick k's state) enters u_safe at tick k + 1, with its
+    report; tick k itself keeps the held u_safe. Fed the same inputs, the first solve's increment is the one the
+    immediate chain adds at tick k (nothing differs before it)."""
+    now = ControlChain(ChainConfig(force_bound=force_bound), dt=0.001)
+    late = ControlChain(ChainConfig(force_bound=force_bound, mpc_delay_ticks=1), dt=0.001)
+    p, v, r = np.array([0.01, -0.02]), np.array([0.05, 0.0]), np.zeros(2)
+    f = np.array([4.0, -3.0])
+    a0 = now.step(p, v, f, r)  # tick 0: MPC tick
+    u_now0, solver_now0 = a0.u_safe.copy(), a0.solver
+    b0 = late.step(p, v, f, r)
+    assert solver_now0 != NOT_SOLVED and np.abs(u_now0).max() > 0.5  # the immediate chain moved u_safe
+    assert b0.solver == NOT_SOLVED and b0.solve_us == 0.0 and (b0.u_safe == 0.0).all()  # held in the solving tick
+    b1 = late.step(p, v, f, r)  # tick 1: the increment of tick 0's solve, reported here
+    assert b1.u_safe.tolist() == u_now0.tolist() and b1.solver == solver_now0 and b1.solve_us > 0.0
+    b2 = late.step(p, v, f, r)
+    assert b2.solver == NOT_SOLVED and b2.u_safe.tolist() == u_now0.tolist()  # applied once
+    assert late.solves == now.solves == 1
+
+
+def test_delayed_increment_is_dropped_by_an_override_and_by_a_reset():
+    late = ControlChain(ChainConfig(mpc_delay_ticks=1), dt=0.001)
+    p, v, f, r = np.zeros(2), np.zeros(2), np.array([5.0, 0.0]), np.zeros(2)
+    late.step(p, v, f, r)  # solves, pending
+    o = late.step(p, v, f, r, u_override=np.array([4.0, 0.0]))  # an Exp 1 pulse replaces u_safe
+    assert o.u_safe.tolist() == [4.0, 0.0] and o.solver == NOT_SOLVED
+    assert late.step(p, v, f, r).u_safe.tolist() == [4.0, 0.0]  # nothing pending any more
+    late.reset()
+    late.step(p, v, f, r)  # tick 0 after the reset: solves, pending
+    late.reset()
+    o = late.step(p, v, f, r)  # a new solve in tick 0, and no increment of the one before the reset
+    assert o.solver == NOT_SOLVED and (o.u_safe == 0.0).all()
+
+
+@pytest.mark.parametrize("bad", [2, -1, True, 0.5, "1"])
+def test_delay_must_be_zero_or_one(bad):
+    with pytest.raises(ValueError, match="mpc_delay_ticks must be 0 or 1"):
+        ChainConfig.from_dict({"mpc_delay_ticks": bad})
+
+
+def test_delayed_closed_loop_holds_the_push_like_the_immediate_one():
+    """One tick (1 ms of a 10 ms MPC period) of delay changes the closed loop little: same force limit, the
+    handle's excursion against a 15 N push within a millimetre of the immediate chain's."""
+    out = {}
+    for d in (0, 1):
+        chain = ControlChain(ChainConfig(mpc_delay_ticks=d), dt=0.001)
+        chain.set_limits(force_N=25.0)
+        out[d] = run(chain, Push(15.0))
+    assert np.abs(out[1][:, 2]).max() <= 25.0 + 1e-9
+    assert abs(np.abs(out[1][:, 1]).max() - np.abs(out[0][:, 1]).max()) < 1e-3
+    assert not np.array_equal(out[0][:, 2], out[1][:, 2])  # but it is a different controller
