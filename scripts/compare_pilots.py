@@ -6,14 +6,12 @@ Prints how many participant x condition rating rows are identical (every questio
 :func:`analysis.load.load_sessions`, the analysis' own reader), then, per condition summary of session.json
 (peak forces in N, RMS error in m, hits, ...), the largest and the mean absolute difference between A and B, and
 the faults of each. Exit 2, one line, when a tree is not a study tree or the two do not hold the same
-participants and conditions. Used for the
-``mpc_delay_ticks`` A/B of docs/realtime.md.
+participants and conditions. Used for the ``mpc_delay_ticks`` A/B of docs/realtime.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -22,36 +20,38 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from analysis.load import load_sessions, session_dirs  # noqa: E402
+from analysis.load import Study, load_sessions  # noqa: E402
 from experiment.errors import UserError  # noqa: E402
 
 METRICS = ("peak_force_N", "peak_command_N", "peak_mpc_force_N", "rms_error_m", "peak_disturbance_m", "hits",
            "misses", "time_at_force_bound_s")  # fmt: skip
 
 
-def summaries(data: Path, experiment: str) -> dict[tuple[str, str], dict]:
-    """(participant, condition id) -> the summary of its last attempt (session.json)."""
+def summaries(study: Study) -> dict[tuple[str, str], dict]:
+    """(participant, condition id) -> the summary of its last attempt, from the session.json each of ``study``'s
+    sessions was read from."""
     out = {}
-    for d in session_dirs(data, experiment):
-        sj = json.loads((d / "session.json").read_text())
+    for ses in study.sessions:
+        sj = ses["session"]
         for c in sj["conditions"]:
             if c.get("attempts"):
-                out[(sj["participant"], c["id"])] = c["attempts"][-1].get("summary") or {}
+                out[(ses["participant"], c["id"])] = c["attempts"][-1].get("summary") or {}
     return out
 
 
 def compare(a: Path, b: Path, experiment: str = "exp2") -> dict:
     """The comparison as a mapping: ``rows``, ``identical_rows``, ``faults`` (A, B) and ``metrics`` (name ->
     max_abs_diff, mean_abs_diff); ValueError when the trees do not hold the same participants and conditions."""
-    ra = load_sessions(a, experiment, include_pilot=True).ratings
-    rb = load_sessions(b, experiment, include_pilot=True).ratings
+    study_a = load_sessions(a, experiment, include_pilot=True)
+    study_b = load_sessions(b, experiment, include_pilot=True)
+    ra, rb = study_a.ratings, study_b.ratings
     key = ["participant", "condition"]
     ra, rb = ra.sort_values(key).reset_index(drop=True), rb.sort_values(key).reset_index(drop=True)
     if ra[key].astype(str).values.tolist() != rb[key].astype(str).values.tolist():
         raise ValueError("their rated participants and conditions differ")
     items = [c for c in ra.columns if c not in ("participant", "condition", "position")]
     same = (ra[items].fillna(-1e9).to_numpy() == rb[items].fillna(-1e9).to_numpy()).all(axis=1)
-    sa, sb = summaries(a, experiment), summaries(b, experiment)
+    sa, sb = summaries(study_a), summaries(study_b)
     if set(sa) != set(sb):
         raise ValueError("their sessions' participants and conditions differ")
     metrics = {}
