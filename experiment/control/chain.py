@@ -178,6 +178,20 @@ class ControlChain:
         self._du = [0.0, 0.0]  # the last solve's increment (N) and its report, until the tick that applies it
         self._pending = False
         self._report: tuple[int, float, float, str] = (NOT_SOLVED, 0.0, 0.0, "")
+        self.remote: Any = None  # the solver process (attach_solver), or None: the MPC solves in the tick
+        self._seq = 0  # the last solve handed to the solver process
+        self._budget_us: float | None = None
+
+    def attach_solver(self, remote: Any) -> None:
+        """Solve the MPC in ``remote`` (an :class:`experiment.rt.solver_process.SolverProcess` started on this
+        chain's config) instead of inside the tick: the MPC tick hands its state over and the next tick applies the
+        result, the timing of ``mpc_delay_ticks: 1``, which it requires. ``set_limits``, ``set_budget`` and
+        ``reset`` are forwarded to it (in order with the solves); a result not back by the next tick is a fallback;
+        a solver process that is gone raises in the tick, which the chain turns into a zero command and a
+        controller exception (the supervisor latches on it)."""
+        if self.cfg.mpc_delay_ticks != 1:
+            raise ValueError("a solver process needs controller.mpc_delay_ticks: 1 (its result is applied next tick)")
+        self.remote = remote
 
     @property
     def horizon(self) -> int:
@@ -198,6 +212,8 @@ class ControlChain:
         o.solver, o.slack, o.solve_us, o.event = NOT_SOLVED, 0.0, 0.0, ""
         self._pending = False
         self.tick = 0
+        if self.remote is not None:
+            self.remote.command("reset")
 
     def warm_up(self) -> None:
         """One MPC solve of every QP on a zero state, then :meth:`reset`. A real-time process calls it once, after
@@ -217,6 +233,9 @@ class ControlChain:
         Virtual-time runs (pilot, replay, simulate) leave it None so they are deterministic."""
         for g in self.gpc:
             g.params = replace(g.params, budget_us=budget_us)
+        self._budget_us = budget_us
+        if self.remote is not None:  # virtual time (None): the tick waits for the solver process's result
+            self.remote.command("set_budget", budget_us)
 
     def set_limits(
         self,
@@ -235,6 +254,8 @@ class ControlChain:
                 y_max=position_m,
                 y_min=None if position_m is None else -position_m,
             )
+        if self.remote is not None:
+            self.remote.command("set_limits", force_N, velocity_mps, acceleration_mps2, position_m)
 
     def step(
         self,
@@ -257,12 +278,22 @@ class ControlChain:
         self.tick += 1
         return o
 
-    def _solve(self, p, v, r, r_preview, fh_mean) -> None:
-        """One MPC solve from this tick's state and u_safe: the increment into ``_du``, its report into
-        ``_report`` (status, slack, solve time, event); :meth:`_apply` adds them to the outputs."""
-        o = self.out
-        du = self._du
+    def solve_mpc(
+        self,
+        p: np.ndarray,
+        v: np.ndarray,
+        u_safe: np.ndarray,
+        fh_mean: np.ndarray,
+        r: np.ndarray,
+        r_preview: np.ndarray | None = None,
+    ) -> tuple[float, float, int, float, float, str]:
+        """One MPC solve of both axes from a state (m, m/s), the force u_safe it increments (N), the mean human
+        force since the last solve (N) and the reference (``r`` (2,) held, or ``r_preview`` (2, N)). Returns
+        ``(du_x, du_y, status, slack, solve_us, event)`` (N, N, worst status, largest slack, total solve time in us,
+        the fallback's cause) and counts it in ``solves``/``fallbacks``. The solver process
+        (:mod:`experiment.rt.solver_process`) calls exactly this."""
         worst, slack, us, event = SOLVED, 0.0, 0.0, ""
+        du0 = du1 = 0.0
         if self.planar is not None:
             refs: list[float | np.ndarray] = []
             for i, g in enumerate(self.gpc):
@@ -272,8 +303,8 @@ class ControlChain:
                 else:
                     refs.append(float(r[i]))
             pl = self.planar
-            worst = pl.solve(p, v, o.u_safe, fh_mean, refs)
-            du[0], du[1] = pl.du.tolist()
+            worst = pl.solve(p, v, u_safe, fh_mean, refs)
+            du0, du1 = pl.du.tolist()
             if worst == FALLBACK:
                 event = f"axes xy: {pl.event}"
             slack, us = pl.slack, pl.solve_us
@@ -283,8 +314,11 @@ class ControlChain:
                 ri[:] = r_preview[i, : g.params.N]
             else:
                 ri = float(r[i])  # held over the horizon: the solver's fast path
-            st = g.solve(float(p[i]), float(v[i]), float(o.u_safe[i]), float(fh_mean[i]), ri)
-            du[i] = g.du
+            st = g.solve(float(p[i]), float(v[i]), float(u_safe[i]), float(fh_mean[i]), ri)
+            if i == 0:
+                du0 = g.du
+            else:
+                du1 = g.du
             if st == FALLBACK:
                 worst = FALLBACK
                 event = f"axis {'xy'[i]}: {g.event}"
@@ -292,9 +326,37 @@ class ControlChain:
                 worst = max(worst, st)
             slack = max(slack, g.slack)
             us += g.solve_us
-        self._report = (worst, slack, us, event)
         self.solves += 1
         self.fallbacks += worst == FALLBACK
+        return du0, du1, worst, slack, us, event
+
+    def _solve(self, p, v, r, r_preview, fh_mean) -> None:
+        """This tick's MPC solve: in this process (the increment into ``_du``, its report into ``_report``, added
+        by :meth:`_apply`), or handed to the attached solver process (:meth:`_apply` collects it next tick)."""
+        o = self.out
+        remote = self.remote
+        if remote is not None:
+            self._seq += 1
+            remote.submit(self._seq, p, v, o.u_safe, fh_mean, r, r_preview)
+            return
+        res = self.solve_mpc(p, v, o.u_safe, fh_mean, r, r_preview)
+        self._du[0], self._du[1] = res[0], res[1]
+        self._report = res[2:]
+
+    def _collect(self) -> None:
+        """The solver process's result of the previous tick's solve into ``_du``/``_report``; a result not back
+        (the process was late) is this tick's fallback: the increment that decays u_safe toward zero."""
+        res = self.remote.collect(self._seq, self._budget_us is None)
+        self.solves += 1
+        if res is None:
+            us = self.out.u_safe
+            self._du[0], self._du[1] = self.gpc[0].safe_du(float(us[0])), self.gpc[1].safe_du(float(us[1]))
+            self._report = (FALLBACK, 0.0, 0.0, "MPC result late: the solver process had not answered by this tick")
+            self.fallbacks += 1
+            return
+        self._du[0], self._du[1] = res[0], res[1]
+        self._report = res[2:]
+        self.fallbacks += res[2] == FALLBACK
 
     def _apply(self) -> None:
         """The last solve's increment into u_safe and its report into the outputs (this tick)."""
@@ -318,6 +380,8 @@ class ControlChain:
         ofh[0], ofh[1] = fh
         if self._pending:  # mpc_delay_ticks 1: the previous tick's solve enters u_safe now
             self._pending = False
+            if self.remote is not None:
+                self._collect()  # also under an override: the result is taken (and dropped) in order
             if u_override is None:
                 self._apply()
         if u_override is not None:

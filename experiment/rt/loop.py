@@ -341,9 +341,9 @@ class LoopCore:
     def reset(self) -> None:
         """Leave a latched fault: supervisor, controller (previous u, warm start, admittance) and device reset,
         then the device is re-enabled if a condition is running."""
-        self.sup.reset()
         s = self._sample
-        self.chain.reset(None if s is None else s.p, None if s is None else s.v)
+        self.chain.reset(None if s is None else s.p, None if s is None else s.v)  # first: a lost solver raises
+        self.sup.reset()  # here, and the fault stays latched
         self.device.reset()
         self._fault_seen = False
         if self.running:
@@ -479,7 +479,7 @@ class LoopCore:
         solve_us = out.solve_us if out.solver else 0.0
         stats.add(late, solve_us, (t_end - t_start) * 1e-3)
         if timed:
-            stats.add_stages(ts, int(solve_us * 1e3), wait_ns)
+            stats.add_stages(ts, int(solve_us * 1e3) if chain.remote is None else 0, wait_ns)  # beside: not in the tick
         return sup.fault
 
     def _handle_fault(self) -> None:

@@ -77,6 +77,9 @@ class RTConfig:
     emulator: dict[str, Any] | None = None
     switch_interval_s: float = 2e-4  # GIL hand-over bound when the emulator *thread* shares the process (s)
     mpc_budget_us: float | None = 800.0  # real-time conditions: a slower MPC solve is discarded for the fallback
+    # with controller.mpc_delay_ticks 1 the MPC solves in its own process beside the loop (experiment.rt.
+    # solver_process); False keeps it in the RT process (the same timing, solved inside the tick)
+    mpc_process: bool = True
     # Lab Streaming Layer (experiment.rt.lsl; protocol lsl.enabled): None = off, else the stream metadata
     # {"participant": pseudonym, "protocol_sha256": hash}; the outlets exist from the RT process's start on
     lsl: dict[str, str] | None = None
@@ -85,8 +88,9 @@ class RTConfig:
 class _RTServer:
     """The RT process's side: command handling around the loop (runs in the child)."""
 
-    def __init__(self, conn: Any, cfg: RTConfig, parent_pid: int) -> None:
+    def __init__(self, conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple[Any, int] | None = None) -> None:
         self.conn = conn
+        self.solver_end = solver  # (pipe end, pid) of the MPC solver process RTProcess.start started
         self.cfg = cfg
         self.parent_pid = parent_pid
         self.signal_name = ""
@@ -97,6 +101,7 @@ class _RTServer:
         self.rig: Rig | None = None
         self.state: SharedState | None = None
         self.emulator: Any = None
+        self.solver: Any = None  # experiment.rt.solver_process.SolverProcess when the chain asks for one
         self.lsl: Any = None  # experiment.rt.lsl.LslPublisher when cfg.lsl (made in build)
 
     # -- messaging -----------------------------------------------------------------------------------------
@@ -146,6 +151,11 @@ class _RTServer:
         rig_cfg = RigConfig(cfg.device, cfg.device_kw, cfg.chain, cfg.supervisor, cfg.period_s)
         self.rig = Rig(rig_cfg, self.state)
         self.rig.on_fault = self._on_fault
+        if self.solver_end is not None:
+            from experiment.rt.solver_process import SolverProcess
+
+            self.solver = SolverProcess.over(*self.solver_end)
+            self.rig.chain.attach_solver(self.solver)
         if cfg.lsl is not None:  # before SCHED_FIFO: liblsl's own threads stay ordinary threads
             from experiment.rt.lsl import LslPublisher
 
@@ -163,7 +173,14 @@ class _RTServer:
         else:
             rep = apply_realtime(None, None, False)
             rep.failed.append("SCHED_FIFO/pinning/mlockall not requested (realtime=False)")
-        return {"pid": os.getpid(), "device": cfg.device, "realtime": rep.as_dict(), "realtime_note": str(rep)}
+        solver_pid = None if self.solver_end is None else self.solver_end[1]
+        return {
+            "pid": os.getpid(),
+            "device": cfg.device,
+            "realtime": rep.as_dict(),
+            "realtime_note": str(rep),
+            "solver_pid": solver_pid,
+        }
 
     def _emulator_priority(self, rep: Any) -> None:
         """The in-process emulated device (virtual bus) stands in for hardware: run its thread just below the loop
@@ -348,15 +365,17 @@ class _RTServer:
             self.send("error", "shutdown", f"device close failed: {exc!r}")
         if self.emulator is not None:
             self.emulator.stop()
+        if self.solver is not None:
+            self.solver.stop()
         if self.state is not None:
             if self.parent_lost:  # the survivor releases the block its dead creator can no longer unlink
                 self.state.unlink()
             self.state.close()
 
 
-def rt_main(conn: Any, cfg: RTConfig, parent_pid: int) -> None:
-    """Entry point of the RT process."""
-    srv = _RTServer(conn, cfg, parent_pid)
+def rt_main(conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple[Any, int] | None = None) -> None:
+    """Entry point of the RT process (``solver``: the pipe end and pid of its MPC solver process, if any)."""
+    srv = _RTServer(conn, cfg, parent_pid, solver)
     signal.signal(signal.SIGINT, srv._on_signal)
     signal.signal(signal.SIGTERM, srv._on_signal)
     reason = "exception"
@@ -407,6 +426,7 @@ class RTProcess:
         self.info: dict[str, Any] = {}
         self.lost: str | None = None  # why the pipe ended (EOF / reset), set by messages(); None while it is open
         self.emulator: Any = None  # the emulated device's own process, when RTConfig.emulator asks for one
+        self.solver: Any = None  # the MPC solver's own process, when the chain asks for one (RTConfig.mpc_process)
 
     def start(self, timeout: float = 60.0) -> dict[str, Any]:
         """Spawn the process and wait for its ``ready`` message (returns its info).
@@ -431,12 +451,21 @@ class RTProcess:
                 bus = {k: v for k, v in self.cfg.device_kw.items() if k not in ("interface", "channel", "bitrate")}
                 over |= {"emulator": None, "device_kw": {**bus, **self.emulator.bus_kwargs}}
             cfg = RTConfig(**{**asdict(self.cfg), **over})
+            self.solver = self._spawn_solver()
+            solver_end = None
+            if self.solver is not None:
+                notes.append(f"MPC solver: its own process {self.solver.pid}")
+                notes.extend(f"solver {a}" for a in self.solver.info.get("applied", []))
+                solver_end = (self.solver.conn, self.solver.pid)
             parent_conn, child_conn = self.ctx.Pipe(duplex=True)
             self.proc = self.ctx.Process(
-                target=rt_main, args=(child_conn, cfg, os.getpid()), name="phri-rt", daemon=True
+                target=rt_main, args=(child_conn, cfg, os.getpid(), solver_end), name="phri-rt", daemon=True
             )
             self.proc.start()
         child_conn.close()  # so that the child's death is EOF here, and ours is EOF there
+        if self.solver is not None:  # the RT process holds the solver's pipe now: its death ends the solver
+            with contextlib.suppress(OSError):
+                self.solver.release().close()
         self.conn = parent_conn
         try:
             msg = self._recv(timeout)
@@ -459,12 +488,36 @@ class RTProcess:
         """Start-up failed before the RT process was spawned (no namespace, emulator did not start): release."""
         if self.proc is not None:
             return
+        if self.solver is not None:
+            self.solver.stop()
+            self.solver = None
         if self.emulator is not None:
             self.emulator.stop()
             self.emulator = None
         if self.state is not None:
             self.state.close()
             self.state = None
+
+    def _spawn_solver(self) -> Any:
+        """The MPC's own process when the chain solves a tick ahead of applying (``mpc_delay_ticks: 1``) and
+        ``RTConfig.mpc_process``: SCHED_FIFO two below the loop and off its CPU when real-time."""
+        from experiment.control.chain import ChainConfig
+        from experiment.rt.solver_process import SolverLost, SolverProcess
+
+        cfg = self.cfg
+        chain = ChainConfig.from_dict(cfg.chain)
+        if not (cfg.mpc_process and chain.mpc_enabled and chain.mpc_delay_ticks == 1):
+            return None
+        prio = cpus = None
+        if cfg.realtime:
+            allowed = sorted(os.sched_getaffinity(0))
+            loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
+            cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
+            prio = max(1, cfg.priority - 2)
+        try:
+            return SolverProcess(chain, cfg.period_s, priority=prio, cpus=cpus).start()
+        except SolverLost as exc:
+            raise UserError(str(exc)) from exc
 
     def _spawn_emulator(self, emu: dict[str, Any]) -> Any:
         from experiment.devices.emulator_process import EmulatorProcess
@@ -614,6 +667,9 @@ class RTProcess:
         if self.emulator is not None:  # after the RT process: it disabled the device on its way out
             self.emulator.stop()
             self.emulator = None
+        if self.solver is not None:  # its pipe end was the RT process's: it has ended with it
+            self.solver.stop()
+            self.solver = None
 
     def __enter__(self) -> RTProcess:
         self.start()

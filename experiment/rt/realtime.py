@@ -56,13 +56,14 @@ class RealtimeReport:
 
 def apply_realtime(
     priority: int | None = 50,
-    cpu: int | None = -1,
+    cpu: int | set[int] | None = -1,
     lock_memory: bool = True,
     blas_threads: int | None = 1,
     freeze_gc: bool = True,
 ) -> RealtimeReport:
     """Apply the steps above to the calling process. ``priority=None``, ``cpu=None`` etc. skip a step;
-    ``cpu=-1`` means the last CPU this process may run on."""
+    ``cpu=-1`` means the last CPU this process may run on; a set of CPUs places it on those (a helper process
+    beside the loop: the MPC solver)."""
     rep = RealtimeReport()
     if blas_threads is not None:
         for k in _BLAS_ENV:
@@ -77,9 +78,9 @@ def apply_realtime(
     if cpu is not None:
         try:
             allowed = sorted(os.sched_getaffinity(0))
-            target = allowed[-1] if cpu == -1 else cpu
-            os.sched_setaffinity(0, {target})
-            rep.applied.append(f"pinned to CPU {target}")
+            target = set(cpu) if isinstance(cpu, set) else {allowed[-1] if cpu == -1 else cpu}
+            os.sched_setaffinity(0, target)
+            rep.applied.append(f"pinned to CPU {','.join(map(str, sorted(target)))}")
         except (OSError, ValueError, AttributeError) as exc:
             rep.failed.append(f"CPU pinning ({exc})")
     if priority is not None:

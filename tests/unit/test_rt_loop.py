@@ -66,6 +66,7 @@ class NullChain:
 
     def __init__(self) -> None:
         self.out = self.Out()
+        self.remote = None  # the MPC (none here) solves in the tick
 
     def reset(self, p=None, v=None) -> None:
         self.out.u_c[:] = 0.0

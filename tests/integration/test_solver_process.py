@@ -1,0 +1,143 @@
+"""The MPC solver in its own process (experiment.rt.solver_process): the same numbers as solving in the tick with
+the same timing, a late result is a fallback, its death a zero command and a latched fault, in the RT process too."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from experiment.control.chain import ChainConfig, ControlChain
+from experiment.control.gpc import FALLBACK
+from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
+from experiment.rt.recorder import COL
+from experiment.rt.solver_process import SolverLost, SolverProcess
+from experiment.rt.supervisor import Fault
+from experiment.storage.timeseries import read_timeseries
+
+DELAYED = {"mpc_delay_ticks": 1}
+
+
+def drive(chains, ticks, seed=1, events=None):
+    """Step every chain with the same inputs (a crude closed loop on the first chain's command); returns the
+    commands (ticks, len(chains), 2)."""
+    rng = np.random.default_rng(seed)
+    p, v, r = np.zeros(2), np.zeros(2), np.array([0.03, -0.02])
+    out = np.zeros((ticks, len(chains), 2))
+    for k in range(ticks):
+        if events and k in events:
+            for c in chains:
+                events[k](c, p, v)
+        f = rng.normal(0.0, 3.0, 2)
+        for j, c in enumerate(chains):
+            out[k, j] = c.step(p, v, f, r).u_c
+        p = p + 0.001 * v
+        v = v + 0.001 * (out[k, 0] + f) / 5.0
+    return out
+
+
+@pytest.fixture
+def solver():
+    sp = SolverProcess(ChainConfig.from_dict(DELAYED), 0.001).start()
+    yield sp
+    sp.stop()
+
+
+@pytest.mark.parametrize("bound", ["axis", "norm"])
+def test_the_solver_process_computes_what_the_tick_computes(bound):
+    cfg = ChainConfig.from_dict({**DELAYED, "force_bound": bound})
+    local, beside = ControlChain(cfg), ControlChain(cfg)
+    with SolverProcess(cfg, 0.001) as sp:
+        beside.attach_solver(sp)
+
+        def new_limits(c, p, v):
+            c.set_limits(force_N=5.0, velocity_mps=0.3)
+            c.reset(p, v)
+
+        u = drive([local, beside], 2000, events={1000: new_limits})
+    assert np.abs(u[:, 0]).max() > 1.0  # the controller acted
+    assert np.array_equal(u[:, 0], u[:, 1])  # bit for bit, limits and reset forwarded in order
+    assert local.solves == beside.solves == 200 and beside.fallbacks == 0
+
+
+def test_attaching_needs_the_delayed_timing(solver):
+    with pytest.raises(ValueError, match="mpc_delay_ticks: 1"):
+        ControlChain(ChainConfig()).attach_solver(solver)
+
+
+def test_a_result_not_back_by_the_next_tick_is_a_fallback_and_is_discarded_later(solver):
+    cfg = ChainConfig.from_dict(DELAYED)
+    c = ControlChain(cfg)
+    c.attach_solver(solver)
+    c.set_budget(800.0)  # real time: the tick does not wait
+    c.out.u_safe[:] = 4.0
+    p, v, f, r = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
+    os.kill(solver.pid, signal.SIGSTOP)
+    try:
+        c.step(p, v, f, r)  # the MPC tick: handed over
+        out = c.step(p, v, f, r)  # the next: nothing back
+        assert out.solver == FALLBACK and "late" in out.event
+        assert c.fallbacks == 1
+        expect = max(-4.0, cfg.mpc.du_min)  # the fallback decays u_safe toward zero within the du limit
+        assert out.u_safe.tolist() == [4.0 + expect] * 2
+    finally:
+        os.kill(solver.pid, signal.SIGCONT)
+    for _ in range(8):
+        c.step(p, v, f, r)
+    time.sleep(0.2)  # the late result is queued now
+    c.step(p, v, f, r)  # MPC tick 10
+    deadline = time.monotonic() + 5
+    while not solver.conn.poll(0) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    out = c.step(p, v, f, r)
+    assert out.solver > 0 and c.fallbacks == 1  # its own result, the stale one skipped
+
+
+def test_a_dead_solver_process_is_a_zero_command_and_stays_lost(solver):
+    c = ControlChain(ChainConfig.from_dict(DELAYED))
+    c.attach_solver(solver)
+    drive([c], 30)
+    os.kill(solver.pid, signal.SIGKILL)
+    solver.proc.join(5)
+    lost = []  # (event, command) of the ticks that failed (the chain reuses its output object)
+    for _ in range(20):
+        o = c.step(np.zeros(2), np.zeros(2), np.ones(2), np.zeros(2))
+        if o.event.startswith("controller exception"):
+            lost.append((o.event, o.u_c.tolist(), o.solver))
+    assert lost and "SolverLost" in lost[0][0] and "solver process" in lost[0][0]
+    assert lost[0][1:] == ([0.0, 0.0], FALLBACK)
+    with pytest.raises(SolverLost):
+        c.reset()
+
+
+class SteadyPush:
+    """Picklable simulated human: a steady push (N)."""
+
+    def force(self, t, p, v, out) -> None:
+        out[0] = 3.0
+        out[1] = -2.0
+
+
+def test_rt_process_solves_beside_the_loop_and_fails_closed_when_the_solver_dies(tmp_path):
+    cfg = RTConfig(realtime=False, device_kw={"seed": 1}, chain={**DELAYED, "mpc": {"budget_us": 1e9}})
+    with RTProcess(cfg) as rt:
+        pid = rt.info["solver_pid"]
+        assert pid and pid != rt.pid and "MPC solver: its own process" in rt.info["realtime_note"]
+        stem = str(tmp_path / "cond-01_a")
+        rt.start_condition(ConditionSpec(condition=0, trace=stem, human=SteadyPush(), limits={"force_N": 12.5}))
+        rt.wait_running(ticks=500)
+        os.kill(pid, signal.SIGKILL)
+        fault = rt.wait_for("fault", 10)[1]
+        assert fault["code"] == Fault.CONTROLLER_EXCEPTION and "solver process" in fault["cause"]
+        rt.stop()
+        assert rt.wait_done(10)["fault"] == Fault.CONTROLLER_EXCEPTION
+    a = read_timeseries(stem).to_numpy()
+    f = a[:, COL["fault"]]
+    k0 = int(np.argmax(f != 0))
+    assert f[k0] == Fault.CONTROLLER_EXCEPTION
+    assert np.abs(a[:k0, COL["cmdx"]]).max() > 1.0 and (a[:k0, COL["solver"]] > 0).any()
+    assert (a[k0:, [COL["cmdx"], COL["cmdy"]]] == 0).all()  # zero force from the fault tick on
