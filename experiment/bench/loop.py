@@ -167,6 +167,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "driver when there is no X display) to compare the loop's lateness with the display running vs not",
     )
     p.add_argument("--lsl", action="store_true", help="add a run with LSL outlets on (experiment.bench.lsl_run)")
+    p.add_argument(
+        "--mpc",
+        choices=("beside", "tick"),
+        default="beside",
+        help="beside (default, as the protocols run it): controller.mpc_delay_ticks 1, the MPC solves in its own "
+        "process and the next tick applies it; tick: mpc_delay_ticks 0, the solve inside the tick that applies it",
+    )
 
 
 def _row(name: str, s: dict[str, Any]) -> str:
@@ -198,11 +205,15 @@ def main(args: argparse.Namespace) -> int:
     if backend == "can":  # the emulated device in its own process on udp_multicast (private network namespace)
         emulator = {"mode": "realtime", "seed": 0}
         device_kw = {"interface": "udp_multicast"}
-    cfg = RTConfig(device=backend, device_kw=device_kw, emulator=emulator, realtime=not args.no_realtime)
+    chain = {"mpc_delay_ticks": 1 if args.mpc == "beside" else 0}
+    cfg = RTConfig(device=backend, device_kw=device_kw, emulator=emulator, realtime=not args.no_realtime, chain=chain)
     seconds = float(args.seconds)
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory(prefix="phri-bench-loop-") as tmp, RTProcess(cfg) as rt:
-        print(f"loop benchmark: {seconds:g} s each at 1 kHz, backend {backend}, RT process pid {rt.pid}")
+        print(
+            f"loop benchmark: {seconds:g} s each at 1 kHz, backend {backend}, RT process pid {rt.pid}, MPC "
+            + ("in its own process beside the loop (mpc_delay_ticks 1)" if args.mpc == "beside" else "in the tick")
+        )
         print(rt.info["realtime_note"])
         q = ctx.Queue()
         reader = ctx.Process(target=_display_reader, args=(rt.state.name, 2 * seconds + 5, q), daemon=True)
@@ -318,6 +329,7 @@ def main(args: argparse.Namespace) -> int:
         out["solve_p99_us_bench"] = bench_ctrl["p99_us"]
         out["solve_p99_us_bench_paced"] = paced_ctrl["p99_us"]
         out["backend"] = backend
+        out["mpc"] = args.mpc
         out["seconds"] = seconds
         out["realtime"] = rt.info["realtime"]
         out["full"] = full

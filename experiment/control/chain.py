@@ -179,15 +179,17 @@ class ControlChain:
         self._pending = False
         self._report: tuple[int, float, float, str] = (NOT_SOLVED, 0.0, 0.0, "")
         self.remote: Any = None  # the solver process (attach_solver), or None: the MPC solves in the tick
-        self._seq = 0  # the last solve handed to the solver process
+        self._seq = 0  # the last solve handed to the solver process, and the tick that handed it over
+        self._seq_tick = 0
+        self.late_results = 0  # results of the solver process applied later than the next tick
         self._budget_us: float | None = None
 
     def attach_solver(self, remote: Any) -> None:
         """Solve the MPC in ``remote`` (an :class:`experiment.rt.solver_process.SolverProcess` started on this
         chain's config) instead of inside the tick: the MPC tick hands its state over and the next tick applies the
         result, the timing of ``mpc_delay_ticks: 1``, which it requires. ``set_limits``, ``set_budget`` and
-        ``reset`` are forwarded to it (in order with the solves); a result not back by the next tick is a fallback;
-        a solver process that is gone raises in the tick, which the chain turns into a zero command and a
+        ``reset`` are forwarded to it (in order with the solves); a result later than that is applied at the first
+        tick it is back, one not back by the next MPC tick is a fallback (:meth:`_collect`); a solver process that is gone raises in the tick, which the chain turns into a zero command and a
         controller exception (the supervisor latches on it)."""
         if self.cfg.mpc_delay_ticks != 1:
             raise ValueError("a solver process needs controller.mpc_delay_ticks: 1 (its result is applied next tick)")
@@ -337,26 +339,34 @@ class ControlChain:
         remote = self.remote
         if remote is not None:
             self._seq += 1
+            self._seq_tick = self.tick
             remote.submit(self._seq, p, v, o.u_safe, fh_mean, r, r_preview)
             return
         res = self.solve_mpc(p, v, o.u_safe, fh_mean, r, r_preview)
         self._du[0], self._du[1] = res[0], res[1]
         self._report = res[2:]
 
-    def _collect(self) -> None:
-        """The solver process's result of the previous tick's solve into ``_du``/``_report``; a result not back
-        (the process was late) is this tick's fallback: the increment that decays u_safe toward zero."""
+    def _collect(self, last_chance: bool) -> bool:
+        """The solver process's result of the last solve handed over into ``_du``/``_report``; True when there is
+        one to apply. A result later than the next tick is applied at the first tick it is back (``late_results``
+        counts them; u_safe is held until then); when it is not back by the next MPC tick (``last_chance``) that
+        tick applies the fallback instead: the increment that decays u_safe toward zero (a ``fallbacks``)."""
         res = self.remote.collect(self._seq, self._budget_us is None)
-        self.solves += 1
         if res is None:
+            if not last_chance:
+                return False
             us = self.out.u_safe
             self._du[0], self._du[1] = self.gpc[0].safe_du(float(us[0])), self.gpc[1].safe_du(float(us[1]))
-            self._report = (FALLBACK, 0.0, 0.0, "MPC result late: the solver process had not answered by this tick")
+            self._report = (FALLBACK, 0.0, 0.0, "MPC result late: not back from the solver process by the next solve")
+            self.solves += 1
             self.fallbacks += 1
-            return
+            return True
         self._du[0], self._du[1] = res[0], res[1]
         self._report = res[2:]
+        self.solves += 1
         self.fallbacks += res[2] == FALLBACK
+        self.late_results += self.tick - self._seq_tick > 1
+        return True
 
     def _apply(self) -> None:
         """The last solve's increment into u_safe and its report into the outputs (this tick)."""
@@ -378,11 +388,12 @@ class ControlChain:
         fh = self.estimator.update(f_meas, o.u_safe)
         ofh = o.fh
         ofh[0], ofh[1] = fh
+        solving = cfg.mpc_enabled and self.tick % self.mpc_every == 0
         if self._pending:  # mpc_delay_ticks 1: the previous tick's solve enters u_safe now
-            self._pending = False
-            if self.remote is not None:
-                self._collect()  # also under an override: the result is taken (and dropped) in order
-            if u_override is None:
+            if u_override is not None:  # dropped (the solver process's result, when it comes, is skipped)
+                self._pending = False
+            elif self.remote is None or self._collect(last_chance=solving):
+                self._pending = False
                 self._apply()
         if u_override is not None:
             o.u_safe[:] = u_override
@@ -391,7 +402,7 @@ class ControlChain:
                 o.p_d[:] = p
                 o.u_c[:] = u_override
                 return
-        elif cfg.mpc_enabled and self.tick % self.mpc_every == 0:
+        elif solving:
             self._solve(p, v, r, r_preview, self.estimator.take_mean())
             if cfg.mpc_delay_ticks:
                 self._pending = True

@@ -242,6 +242,7 @@ class LoopCore:
         self.tick_index = 0
         self._ts = [0] * 10  # the stage boundaries of one tick (TimingStats.add_stages)
         self._late0 = 0  # device.commands_late() at the start of the condition
+        self._mpc_late0 = 0  # the chain's late_results (solver process) at the start of the condition
         self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
 
     # -- condition lifecycle ---------------------------------------------------------------------------------
@@ -271,6 +272,7 @@ class LoopCore:
         self.stats.reset()
         self.sup.clips = 0
         self._late0 = self.device.commands_late()
+        self._mpc_late0 = getattr(self.chain, "late_results", 0)
         self._fault_seen = False
         self.device.enable()
         self.running = True
@@ -283,6 +285,7 @@ class LoopCore:
         summary = self.stats.summary()
         summary["clips"] = self.sup.clips
         summary["commands_late"] = self.device.commands_late() - self._late0  # CMD_LATE samples (CAN)
+        summary["mpc_late"] = getattr(self.chain, "late_results", 0) - self._mpc_late0  # applied after tick + 1
         summary["fault"] = self.sup.fault
         summary["fault_cause"] = self.sup.cause
         summary["t0_monotonic_s"] = self.t0_monotonic_s

@@ -500,7 +500,11 @@ class RTProcess:
 
     def _spawn_solver(self) -> Any:
         """The MPC's own process when the chain solves a tick ahead of applying (``mpc_delay_ticks: 1``) and
-        ``RTConfig.mpc_process``: SCHED_FIFO two below the loop and off its CPU when real-time."""
+        ``RTConfig.mpc_process``. Real-time: SCHED_FIFO one below the loop, off its CPU: on a rig that CPU is the
+        solver's; beside the emulated device (the same priority: neither preempts the other) it was measured
+        (10 s ``can`` runs, timeit 14.6-23.4 usec): 0 fallbacks and 8 of 1000 results later than the next tick,
+        solve p99 213 us; one priority lower (preempted by the emulator) 51 late, p99 421 us; on the loop's CPU
+        below the loop 8 late and 1 fallback, p99 229 us."""
         from experiment.control.chain import ChainConfig
         from experiment.rt.solver_process import SolverLost, SolverProcess
 
@@ -513,7 +517,7 @@ class RTProcess:
             allowed = sorted(os.sched_getaffinity(0))
             loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
             cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
-            prio = max(1, cfg.priority - 2)
+            prio = max(1, cfg.priority - 1)
         try:
             return SolverProcess(chain, cfg.period_s, priority=prio, cpus=cpus).start()
         except SolverLost as exc:

@@ -30,8 +30,8 @@ Conventions, decided here:
 * The protocol process starts it (:class:`~experiment.rt.process.RTProcess`: a daemonic RT process may have no
   children) and hands its pipe end to the RT process (:meth:`release`, :meth:`over`); it dies with the RT
   process: end-of-file on its pipe ends it.
-* Real time: SCHED_FIFO two below the loop (one below the emulated device, which stands in for hardware), on the
-  CPUs the loop is not pinned to, memory locked, the numerics warmed up before ``ready``.
+* Real time: SCHED_FIFO one below the loop (the emulated device's priority), on the CPUs the loop is not pinned
+  to, memory locked, the numerics warmed up before ``ready`` (the placement as measured in docs/realtime.md).
 """
 
 from __future__ import annotations

@@ -68,7 +68,14 @@ def test_attaching_needs_the_delayed_timing(solver):
         ControlChain(ChainConfig()).attach_solver(solver)
 
 
-def test_a_result_not_back_by_the_next_tick_is_a_fallback_and_is_discarded_later(solver):
+def wait_queued(solver, timeout=5.0):
+    """Until the solver process's answer is in the pipe (the tick reads it without waiting)."""
+    deadline = time.monotonic() + timeout
+    while not solver.conn.poll(0) and time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def test_a_late_result_is_applied_when_it_is_back_and_a_missing_one_is_a_fallback(solver):
     cfg = ChainConfig.from_dict(DELAYED)
     c = ControlChain(cfg)
     c.attach_solver(solver)
@@ -77,24 +84,31 @@ def test_a_result_not_back_by_the_next_tick_is_a_fallback_and_is_discarded_later
     p, v, f, r = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
     os.kill(solver.pid, signal.SIGSTOP)
     try:
-        c.step(p, v, f, r)  # the MPC tick: handed over
-        out = c.step(p, v, f, r)  # the next: nothing back
-        assert out.solver == FALLBACK and "late" in out.event
-        assert c.fallbacks == 1
-        expect = max(-4.0, cfg.mpc.du_min)  # the fallback decays u_safe toward zero within the du limit
-        assert out.u_safe.tolist() == [4.0 + expect] * 2
+        c.step(p, v, f, r)  # tick 0, an MPC tick: handed over
+        out = c.step(p, v, f, r)  # tick 1: nothing back, u_safe held
+        assert out.solver == 0 and out.u_safe.tolist() == [4.0, 4.0] and c.fallbacks == 0
     finally:
         os.kill(solver.pid, signal.SIGCONT)
-    for _ in range(8):
+    wait_queued(solver)
+    out = c.step(p, v, f, r)  # tick 2: back, applied now
+    assert out.solver > 0 and out.u_safe[0] != 4.0 and c.late_results == 1 and c.fallbacks == 0
+    for _ in range(7):
         c.step(p, v, f, r)
-    time.sleep(0.2)  # the late result is queued now
-    c.step(p, v, f, r)  # MPC tick 10
-    deadline = time.monotonic() + 5
-    while not solver.conn.poll(0) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    time.sleep(0.05)
+    os.kill(solver.pid, signal.SIGSTOP)
+    try:
+        c.step(p, v, f, r)  # tick 10: handed over
+        held = c.out.u_safe.tolist()
+        for _ in range(9):
+            assert c.step(p, v, f, r).solver == 0  # ticks 11-19: held
+        out = c.step(p, v, f, r)  # tick 20, the next MPC tick: the fallback, then the next solve handed over
+        assert out.solver == FALLBACK and "late" in out.event and c.fallbacks == 1
+        expect = [h + max(min(-h, cfg.mpc.du_max), cfg.mpc.du_min) for h in held]  # toward zero within du limits
+        assert out.u_safe.tolist() == expect
+    finally:
+        os.kill(solver.pid, signal.SIGCONT)
+    time.sleep(0.2)  # both answers (tick 10's, stale now, and tick 20's) are queued
     out = c.step(p, v, f, r)
-    assert out.solver > 0 and c.fallbacks == 1  # its own result, the stale one skipped
+    assert out.solver > 0 and c.fallbacks == 1 and c.solves == 3  # tick 20's result; tick 10's skipped
 
 
 def test_a_dead_solver_process_is_a_zero_command_and_stays_lost(solver):
