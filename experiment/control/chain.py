@@ -189,8 +189,8 @@ class ControlChain:
         chain's config) instead of inside the tick: the MPC tick hands its state over and the next tick applies the
         result, the timing of ``mpc_delay_ticks: 1``, which it requires. ``set_limits``, ``set_budget`` and
         ``reset`` are forwarded to it (in order with the solves); a result later than that is applied at the first
-        tick it is back, one not back by the next MPC tick is a fallback (:meth:`_collect`); a solver process that is gone raises in the tick, which the chain turns into a zero command and a
-        controller exception (the supervisor latches on it)."""
+        tick it is back, one not back by the next MPC tick is a fallback; a solver process that is gone raises in
+        the tick, which the chain turns into a zero command and a controller exception (the supervisor latches)."""
         if self.cfg.mpc_delay_ticks != 1:
             raise ValueError("a solver process needs controller.mpc_delay_ticks: 1 (its result is applied next tick)")
         self.remote = remote
