@@ -355,6 +355,7 @@ class ControlChain:
         if res is None:
             if not last_chance:
                 return False
+            self.remote.missing()  # raises if the solver process is gone
             us = self.out.u_safe
             self._du[0], self._du[1] = self.gpc[0].safe_du(float(us[0])), self.gpc[1].safe_du(float(us[1]))
             self._report = (FALLBACK, 0.0, 0.0, "MPC result late: not back from the solver process by the next solve")

@@ -88,9 +88,9 @@ class RTConfig:
 class _RTServer:
     """The RT process's side: command handling around the loop (runs in the child)."""
 
-    def __init__(self, conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple[Any, int] | None = None) -> None:
+    def __init__(self, conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple | None = None) -> None:
         self.conn = conn
-        self.solver_end = solver  # (pipe end, pid) of the MPC solver process RTProcess.start started
+        self.solver_end = solver  # SolverProcess.handover of the MPC solver process RTProcess.start started
         self.cfg = cfg
         self.parent_pid = parent_pid
         self.signal_name = ""
@@ -373,8 +373,8 @@ class _RTServer:
             self.state.close()
 
 
-def rt_main(conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple[Any, int] | None = None) -> None:
-    """Entry point of the RT process (``solver``: the pipe end and pid of its MPC solver process, if any)."""
+def rt_main(conn: Any, cfg: RTConfig, parent_pid: int, solver: tuple | None = None) -> None:
+    """Entry point of the RT process (``solver``: :attr:`SolverProcess.handover` of its MPC solver, if any)."""
     srv = _RTServer(conn, cfg, parent_pid, solver)
     signal.signal(signal.SIGINT, srv._on_signal)
     signal.signal(signal.SIGTERM, srv._on_signal)
@@ -456,7 +456,7 @@ class RTProcess:
             if self.solver is not None:
                 notes.append(f"MPC solver: its own process {self.solver.pid}")
                 notes.extend(f"solver {a}" for a in self.solver.info.get("applied", []))
-                solver_end = (self.solver.conn, self.solver.pid)
+                solver_end = self.solver.handover
             parent_conn, child_conn = self.ctx.Pipe(duplex=True)
             self.proc = self.ctx.Process(
                 target=rt_main, args=(child_conn, cfg, os.getpid(), solver_end), name="phri-rt", daemon=True

@@ -7,26 +7,31 @@ the next loop tick (:meth:`collect`): the timing of ``controller.mpc_delay_ticks
 (pilot, replay) simulate exactly. The tick no longer contains the solve, and the solve no longer shares the RT
 process's interpreter (its GIL, its garbage, its cache).
 
-Across the pipe (one :func:`multiprocessing.Pipe`, byte messages, in order):
+The hot path is a shared-memory block (``phri_<pid>_*``, :mod:`experiment.shm`) with two seqlocked slots, so
+that a tick makes no system call for it (a pipe write that wakes a process on another CPU was measured at
+~65 us per message on this VM, p99 ~180-470 us):
 
-=================  ==================================================================================
-RT -> solver       ``S`` + seq, p, v, u_safe, mean human force, r (float64) [+ the (2, N) preview]
-solver -> RT       ``R`` + seq, du (2), status, slack, solve time (us) + the event text
-RT -> solver       ``C`` + a pickled ``(method, args)``: ``set_limits``, ``set_budget``, ``reset``
-solver -> RT       ``A`` (done) or ``E`` + the error, for every ``C``
-=================  ==================================================================================
+* the request, written by the RT process: solve number, p, v, u_safe, mean human force, r (2 each), the
+  optional (2, N) reference preview;
+* the result, written by the solver process: solve number, du (2), status, slack, solve time (us), event text.
+
+The solver process looks for a new request every :data:`POLL_S` (and at its pipe, which carries the commands
+``set_limits``, ``set_budget`` and ``reset`` as a pickled ``(method, args)``, each answered ``A`` or ``E`` + the
+error). A command is run after any request written before it (the solver takes the request slot first).
 
 Conventions, decided here:
 
-* A result is matched by its sequence number; one not back when the next tick collects it is that tick's
-  fallback (the chain decays u_safe toward zero within the du limits, the supervisor counts it) and is discarded
-  when it arrives. In virtual time (no budget) :meth:`collect` waits for it, so the run is deterministic.
+* A result is matched by its solve number. One back later than the next tick is applied at the first tick it
+  is back (u_safe held until then); one not back by the next MPC tick is that tick's fallback (the chain decays
+  u_safe toward zero within the du limits, the supervisor counts it) and is skipped when it comes. In virtual
+  time (no budget) :meth:`collect` waits for it, so the run is deterministic.
 * The solver process's state advances with every solve it makes, a late one included (its warm start): a late
   result changes what the next solves start from, not what the device receives.
-* Its death (killed, crashed) or a silence of :data:`LOST_AFTER_S` while waiting raises :class:`SolverLost` in
-  the tick: the chain's exception path (zero command, ``CONTROLLER_EXCEPTION`` latched by the supervisor). A lost
-  solver is not restarted: ``reset`` raises again, so the fault stays latched; the RT process must be started
-  anew (the protocol process ends the session as for any fault that cannot be reset).
+* Its death (killed, crashed) is found when a result is missing at the next MPC tick (its pipe is at
+  end-of-file) or at a command, and a wait of :data:`LOST_AFTER_S` without an answer is the same: it raises
+  :class:`SolverLost` in the tick, the chain's exception path (zero command, ``CONTROLLER_EXCEPTION`` latched by
+  the supervisor), at most one MPC period plus a tick after the death, u_safe held in between. A lost solver is
+  not restarted: ``reset`` raises again, so the fault stays latched; the RT process must be started anew.
 * The protocol process starts it (:class:`~experiment.rt.process.RTProcess`: a daemonic RT process may have no
   children) and hands its pipe end to the RT process (:meth:`release`, :meth:`over`); it dies with the RT
   process: end-of-file on its pipe ends it.
@@ -41,21 +46,66 @@ import multiprocessing as mp
 import os
 import pickle
 import signal
-import struct
+import time
+from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
 
-REQ = struct.Struct("<q10d")  # seq, p (2), v (2), u_safe (2), mean human force (2), r (2)
-RES = struct.Struct("<q2dqdd")  # seq, du (2), status, slack, solve_us
+from experiment.shm import block_name
+
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
+POLL_S = 2e-4  # the solver process looks for a new request this often (s)
+EVENT_BYTES = 248  # the longest event text carried back (UTF-8, cut there)
+# request slot: [seqlock, solve number, p (2), v (2), u_safe (2), mean human force (2), r (2), preview length]
+# + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, event length] + event
+_REQ_N = 13
+_RES_N = 8
 
 
 class SolverLost(RuntimeError):
     """The solver process is gone (or silent): the tick that needed it fails closed."""
 
 
-def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpus: set[int] | None) -> None:
+class _Slots:
+    """The two seqlocked slots over one shared block (created by the starter, attached to by the others)."""
+
+    def __init__(self, name: str | None, horizon: int) -> None:
+        self.horizon = horizon
+        n = _REQ_N + 2 * horizon + _RES_N
+        size = 8 * n + EVENT_BYTES
+        self.shm = shared_memory.SharedMemory(name=name or block_name(), create=name is None, size=size)
+        self.a = np.ndarray((n,), dtype=np.float64, buffer=self.shm.buf)
+        self.res0 = _REQ_N + 2 * horizon
+        self.ev0 = 8 * n
+        if name is None:
+            self.a[:] = 0.0
+
+    def close(self, unlink: bool = False) -> None:
+        del self.a
+        self.shm.close()
+        if unlink:
+            with contextlib.suppress(FileNotFoundError):
+                self.shm.unlink()
+
+
+def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int, int]:
+    """A new consistent request into ``x`` (the 11 values after the seqlock); (seqlock value, solve number,
+    preview length), or (last, -1, 0) when there is none."""
+    a = slots.a
+    s1 = a[0]
+    if s1 == last or int(s1) % 2:
+        return last, -1, 0
+    x[:11] = a[1:12]
+    n = int(a[12])
+    if n:
+        x[11 : 11 + 2 * n] = a[_REQ_N : _REQ_N + 2 * n]
+    if a[0] != s1:
+        return last, -1, 0
+    return s1, int(x[0]), n
+
+
+def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpus: set[int] | None, block: str) -> None:
     """Entry point of the solver process: build the chain, apply the real-time settings, warm up, serve."""
     from experiment.control.chain import ControlChain
     from experiment.rt.realtime import apply_realtime
@@ -63,49 +113,61 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the RT process decides
     try:
         chain = ControlChain(chain_cfg, dt)
+        slots = _Slots(block, chain.horizon)
         rep = apply_realtime(priority, cpus, lock_memory=priority is not None)
         chain.warm_up()
-    except Exception as exc:  # noqa: BLE001 - reported to the RT process, which raises
+    except Exception as exc:  # noqa: BLE001 - reported to the starter, which raises
         conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
         return
     conn.send_bytes(b"A" + pickle.dumps({"pid": os.getpid(), "applied": rep.applied, "failed": rep.failed}))
-    p, v, u, f, r = (np.zeros(2) for _ in range(5))
-    head = REQ.size + 1
-    while True:
-        try:
-            msg = conn.recv_bytes()
-        except (EOFError, OSError):
-            return  # the RT process is gone
-        tag = msg[:1]
-        if tag == b"S":
-            (seq, p[0], p[1], v[0], v[1], u[0], u[1], f[0], f[1], r[0], r[1]) = REQ.unpack_from(msg, 1)
-            preview = None
-            if len(msg) > head:
-                preview = np.frombuffer(msg, dtype="<f8", offset=head).reshape(2, -1)
-            du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
-            out = b"R" + RES.pack(seq, du0, du1, status, slack, us) + event.encode()
-        elif tag == b"C":
-            name, args = pickle.loads(msg[1:])
+    a, r0 = slots.a, slots.res0
+    ev = slots.shm.buf[slots.ev0 : slots.ev0 + EVENT_BYTES]
+    x = np.zeros(11 + 2 * chain.horizon)
+    p, v, u, f, r = x[1:3], x[3:5], x[5:7], x[7:9], x[9:11]
+    last = 0.0
+    try:
+        while True:
+            try:  # the pipe's own timeout is in whole milliseconds (poll(2)): a short sleep, then a look
+                msg = conn.recv_bytes() if conn.poll(0) else None
+            except (EOFError, OSError):
+                return  # the RT process is gone
+            if msg is None:
+                time.sleep(POLL_S)
+            last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
+            if seq >= 0:
+                preview = x[11 : 11 + 2 * n].reshape(2, n) if n else None
+                du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
+                text = event.encode()[:EVENT_BYTES]
+                a[r0] += 1.0  # odd: writing
+                a[r0 + 1 : r0 + 8] = (seq, du0, du1, status, slack, us, len(text))
+                ev[: len(text)] = text
+                a[r0] += 1.0
+            if msg is None:
+                continue
+            if msg[:1] == b"C":
+                name, args = pickle.loads(msg[1:])
+                try:
+                    getattr(chain, name)(*args)
+                    out = b"A"
+                except Exception as exc:  # noqa: BLE001 - answered, the RT process raises it
+                    out = b"E" + f"{type(exc).__name__}: {exc}".encode()
+            else:
+                out = b"E" + f"unknown message {msg[:1]!r}".encode()
             try:
-                getattr(chain, name)(*args)
-                out = b"A"
-            except Exception as exc:  # noqa: BLE001 - answered, the RT process raises it
-                out = b"E" + f"{type(exc).__name__}: {exc}".encode()
-        else:
-            out = b"E" + f"unknown message {tag!r}".encode()
-        try:
-            conn.send_bytes(out)
-        except (OSError, EOFError):
-            return
+                conn.send_bytes(out)
+            except (OSError, EOFError):
+                return
+    finally:
+        del a, ev  # the block's exports, before it closes
+        slots.close()
 
 
 class SolverProcess:
-    """The RT process's handle of its solver process (see the module doc).
+    """The handle of a solver process (see the module doc).
 
     ``chain_cfg``/``dt``: the :class:`~experiment.control.chain.ChainConfig` and loop period (s) of the chain it
     serves; ``priority``: SCHED_FIFO priority (None: ordinary scheduling, no memory lock); ``cpus``: the CPUs it
-    may run on (None: all). Start it before the caller's own real-time settings: a spawned process inherits
-    SCHED_FIFO and the CPU mask through ``exec``.
+    may run on (None: all). The starter owns the shared block (unlinked by :meth:`stop`).
     """
 
     METHODS = ("set_limits", "set_budget", "reset")
@@ -119,38 +181,51 @@ class SolverProcess:
         self.conn: Any = None
         self.info: dict[str, Any] = {}
         self.lost: str | None = None
+        self.slots: _Slots | None = None
         self._pid: int | None = None
-        self._req = bytearray(1 + REQ.size)
-        self._req[0:1] = b"S"
+        self._owner = False
 
     def start(self, timeout: float = 60.0) -> SolverProcess:
         """Spawn the process and wait until it has built and warmed up its chain; :class:`SolverLost` if not."""
+        from experiment.control.chain import ControlChain
+
+        horizon = ControlChain(self.chain_cfg, self.dt).horizon
+        self.slots, self._owner = _Slots(None, horizon), True
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe(duplex=True)
-        args = (child, self.chain_cfg, self.dt, self.priority, self.cpus)
+        args = (child, self.chain_cfg, self.dt, self.priority, self.cpus, self.slots.shm.name)
         self.proc = ctx.Process(target=_solver_main, args=args, name="phri-solver", daemon=True)
         self.proc.start()
         child.close()
         self.conn = parent
-        msg = self._answer(timeout)
+        try:
+            msg = self._answer(timeout)
+        except SolverLost:
+            self.stop()
+            raise
         if msg[:1] != b"A":
             self.stop()
             raise SolverLost(f"MPC solver process did not start: {msg[1:].decode(errors='replace')}")
         self.info = pickle.loads(msg[1:])
         return self
 
+    @property
+    def handover(self) -> tuple[Any, int, str, int]:
+        """What another process needs to use this solver process (:meth:`over`): pipe end, pid, block, horizon."""
+        assert self.slots is not None
+        return self.conn, self.pid, self.slots.shm.name, self.slots.horizon
+
     @classmethod
-    def over(cls, conn: Any, pid: int) -> SolverProcess:
-        """The handle, in another process, of a solver process started elsewhere (its pipe end handed over: the RT
+    def over(cls, conn: Any, pid: int, block: str, horizon: int) -> SolverProcess:
+        """The handle, in another process, of a solver process started elsewhere (:attr:`handover`: the RT
         process's, its protocol process having started it)."""
-        self = cls.__new__(cls)
-        cls.__init__(self, None, 0.0)
-        self.conn, self._pid = conn, pid
+        self = cls(None, 0.0)
+        self.conn, self._pid, self.slots = conn, pid, _Slots(block, horizon)
         return self
 
     def release(self) -> Any:
         """Give the pipe end up (to hand it to another process): this handle keeps the process itself (its exit
-        code, :meth:`stop`), the other end's holder talks to it; the solver process ends when that end closes."""
+        code, :meth:`stop`) and the block; the solver process ends when the other end's holder closes it."""
         conn, self.conn = self.conn, None
         return conn
 
@@ -165,13 +240,19 @@ class SolverProcess:
         return SolverLost(self.lost)
 
     def _answer(self, timeout: float) -> bytes:
-        """The next message that is not a solve result (those are stale here: a command runs between ticks)."""
+        """The solver process's answer to a command (or its start)."""
         try:
-            while self.conn.poll(timeout):
-                msg = self.conn.recv_bytes()
-                if msg[:1] != b"R":
-                    return msg
-            raise self._lose(f"no answer within {timeout:g} s")
+            if self.conn.poll(timeout):
+                return self.conn.recv_bytes()
+        except (EOFError, OSError) as exc:
+            raise self._lose(type(exc).__name__) from exc
+        raise self._lose(f"no answer within {timeout:g} s")
+
+    def _check_alive(self) -> None:
+        """Raise :class:`SolverLost` if the solver process's pipe is at end-of-file (it is gone)."""
+        try:
+            if self.conn.poll(0):
+                self.conn.recv_bytes()  # nothing is due now: end-of-file raises
         except (EOFError, OSError) as exc:
             raise self._lose(type(exc).__name__) from exc
 
@@ -185,37 +266,53 @@ class SolverProcess:
         r: np.ndarray,
         r_preview: np.ndarray | None = None,
     ) -> None:
-        """Hand one solve over (SI units as :meth:`ControlChain.solve_mpc`); returns at once."""
+        """Hand solve ``seq`` over (SI units as :meth:`ControlChain.solve_mpc`); no system call, returns at once."""
         if self.lost is not None:
             raise SolverLost(self.lost)
-        p0, p1 = p.tolist()
-        v0, v1 = v.tolist()
-        u0, u1 = u_safe.tolist()
-        f0, f1 = fh_mean
-        REQ.pack_into(self._req, 1, seq, p0, p1, v0, v1, u0, u1, float(f0), float(f1), float(r[0]), float(r[1]))
-        msg = self._req if r_preview is None else self._req + np.ascontiguousarray(r_preview, "<f8").tobytes()
-        try:
-            self.conn.send_bytes(msg)
-        except (OSError, EOFError) as exc:
-            raise self._lose(type(exc).__name__) from exc
+        a = self.slots.a
+        a[0] += 1.0  # odd: writing
+        a[1] = seq
+        a[2], a[3] = p.tolist()
+        a[4], a[5] = v.tolist()
+        a[6], a[7] = u_safe.tolist()
+        a[8], a[9] = float(fh_mean[0]), float(fh_mean[1])
+        a[10], a[11] = float(r[0]), float(r[1])
+        if r_preview is None:
+            a[12] = 0.0
+        else:
+            n = min(r_preview.shape[1], self.slots.horizon)
+            a[12] = n
+            a[_REQ_N : _REQ_N + 2 * n] = r_preview[:, :n].ravel()
+        a[0] += 1.0
 
     def collect(self, seq: int, wait: bool = False) -> tuple[float, float, int, float, float, str] | None:
         """The result of solve ``seq`` as :meth:`ControlChain.solve_mpc` returns it, or None if it is not back
-        (``wait``: wait for it, up to :data:`LOST_AFTER_S`). Older results still queued are discarded."""
+        (``wait``: wait for it, up to :data:`LOST_AFTER_S`)."""
         if self.lost is not None:
             raise SolverLost(self.lost)
-        conn = self.conn
-        try:
-            while conn.poll(LOST_AFTER_S if wait else 0):
-                msg = conn.recv_bytes()
-                got, du0, du1, status, slack, us = RES.unpack_from(msg, 1)
-                if got == seq:
-                    return du0, du1, status, slack, us, msg[1 + RES.size :].decode()
-        except (EOFError, OSError) as exc:
-            raise self._lose(type(exc).__name__) from exc
-        if wait:
-            raise self._lose(f"no result within {LOST_AFTER_S:g} s")
-        return None
+        slots = self.slots
+        a, r0 = slots.a, slots.res0
+        end = None
+        while True:
+            s1 = a[r0]
+            if not int(s1) % 2 and a[r0 + 1] == seq:
+                _, du0, du1, status, slack, us, n = a[r0 + 1 : r0 + 8].tolist()
+                text = bytes(slots.shm.buf[slots.ev0 : slots.ev0 + int(n)]) if n else b""
+                if a[r0] == s1:
+                    return du0, du1, int(status), slack, us, text.decode(errors="replace")
+                continue
+            if not wait:
+                return None
+            now = time.monotonic()
+            end = end or now + LOST_AFTER_S
+            if now > end:
+                raise self._lose(f"no result within {LOST_AFTER_S:g} s")
+            self._check_alive()
+            time.sleep(POLL_S / 4)
+
+    def missing(self) -> None:
+        """A result was not back in time: :class:`SolverLost` if that is because the process is gone."""
+        self._check_alive()
 
     def command(self, name: str, *args: Any) -> None:
         """Run ``ControlChain.<name>(*args)`` in the solver process, after every solve handed over before it."""
@@ -232,8 +329,8 @@ class SolverProcess:
             raise ValueError(f"solver process: {name}: {msg[1:].decode(errors='replace')}")
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Close this pipe end; then, where the process was started, wait for it to end (killed if it does not:
-        it ends when the last end closes)."""
+        """Close this pipe end and the block; where the process was started, wait for it to end (killed if it
+        does not: it ends when the last pipe end closes) and unlink the block."""
         if self.conn is not None:
             with contextlib.suppress(OSError):
                 self.conn.close()
@@ -244,6 +341,9 @@ class SolverProcess:
                 self.proc.kill()
                 self.proc.join(timeout)
             self.proc = None
+        if self.slots is not None:
+            self.slots.close(unlink=self._owner)
+            self.slots = None
 
     def __enter__(self) -> SolverProcess:
         return self.start()

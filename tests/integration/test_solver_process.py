@@ -21,9 +21,9 @@ from experiment.storage.timeseries import read_timeseries
 DELAYED = {"mpc_delay_ticks": 1}
 
 
-def drive(chains, ticks, seed=1, events=None):
-    """Step every chain with the same inputs (a crude closed loop on the first chain's command); returns the
-    commands (ticks, len(chains), 2)."""
+def drive(chains, ticks, seed=1, events=None, preview=False):
+    """Step every chain with the same inputs (a crude closed loop on the first chain's command; ``preview``: a
+    moving reference over the horizon); returns the commands (ticks, len(chains), 2)."""
     rng = np.random.default_rng(seed)
     p, v, r = np.zeros(2), np.zeros(2), np.array([0.03, -0.02])
     out = np.zeros((ticks, len(chains), 2))
@@ -32,8 +32,12 @@ def drive(chains, ticks, seed=1, events=None):
             for c in chains:
                 events[k](c, p, v)
         f = rng.normal(0.0, 3.0, 2)
+        rp = None
+        if preview:
+            j = np.arange(1, chains[0].horizon + 1)
+            rp = np.vstack([0.03 * np.sin(0.002 * (k + 10 * j)), -0.02 * np.cos(0.002 * (k + 10 * j))])
         for j, c in enumerate(chains):
-            out[k, j] = c.step(p, v, f, r).u_c
+            out[k, j] = c.step(p, v, f, r, r_preview=rp).u_c
         p = p + 0.001 * v
         v = v + 0.001 * (out[k, 0] + f) / 5.0
     return out
@@ -46,8 +50,8 @@ def solver():
     sp.stop()
 
 
-@pytest.mark.parametrize("bound", ["axis", "norm"])
-def test_the_solver_process_computes_what_the_tick_computes(bound):
+@pytest.mark.parametrize(("bound", "preview"), [("axis", False), ("norm", False), ("axis", True)])
+def test_the_solver_process_computes_what_the_tick_computes(bound, preview):
     cfg = ChainConfig.from_dict({**DELAYED, "force_bound": bound})
     local, beside = ControlChain(cfg), ControlChain(cfg)
     with SolverProcess(cfg, 0.001) as sp:
@@ -57,7 +61,7 @@ def test_the_solver_process_computes_what_the_tick_computes(bound):
             c.set_limits(force_N=5.0, velocity_mps=0.3)
             c.reset(p, v)
 
-        u = drive([local, beside], 2000, events={1000: new_limits})
+        u = drive([local, beside], 2000, events={1000: new_limits}, preview=preview)
     assert np.abs(u[:, 0]).max() > 1.0  # the controller acted
     assert np.array_equal(u[:, 0], u[:, 1])  # bit for bit, limits and reset forwarded in order
     assert local.solves == beside.solves == 200 and beside.fallbacks == 0
@@ -66,13 +70,6 @@ def test_the_solver_process_computes_what_the_tick_computes(bound):
 def test_attaching_needs_the_delayed_timing(solver):
     with pytest.raises(ValueError, match="mpc_delay_ticks: 1"):
         ControlChain(ChainConfig()).attach_solver(solver)
-
-
-def wait_queued(solver, timeout=5.0):
-    """Until the solver process's answer is in the pipe (the tick reads it without waiting)."""
-    deadline = time.monotonic() + timeout
-    while not solver.conn.poll(0) and time.monotonic() < deadline:
-        time.sleep(0.001)
 
 
 def test_a_late_result_is_applied_when_it_is_back_and_a_missing_one_is_a_fallback(solver):
@@ -89,7 +86,7 @@ def test_a_late_result_is_applied_when_it_is_back_and_a_missing_one_is_a_fallbac
         assert out.solver == 0 and out.u_safe.tolist() == [4.0, 4.0] and c.fallbacks == 0
     finally:
         os.kill(solver.pid, signal.SIGCONT)
-    wait_queued(solver)
+    time.sleep(0.3)  # the solve (< 1 ms) is back now
     out = c.step(p, v, f, r)  # tick 2: back, applied now
     assert out.solver > 0 and out.u_safe[0] != 4.0 and c.late_results == 1 and c.fallbacks == 0
     for _ in range(7):
