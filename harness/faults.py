@@ -257,7 +257,7 @@ class Row:
 
     key: str
     fault: str
-    kind: str  # loop | host_gone | display | rt_parent | rt_signal
+    kind: str  # loop | host_gone | display | rt_parent | rt_signal | rt_solver
     mode: str  # lockstep | realtime
     inject: Callable[[Ctx], None] | None
     expect: str | None  # Fault name
@@ -512,6 +512,16 @@ ROWS: tuple[Row, ...] = (
     ),
     Row(
         "rt-sigterm", "SIGTERM to the RT process", "rt_signal", "realtime", None, "SIGNAL", "SIGTERM", "signal handler"
+    ),
+    Row(
+        "solver-death",
+        "MPC solver process death (SIGKILL)",
+        "rt_solver",
+        "realtime",
+        None,
+        "CONTROLLER_EXCEPTION",
+        "MPC solver process",
+        "result missing at the next MPC tick, pipe EOF",
     ),
 )
 ROW_KEYS: tuple[str, ...] = tuple(r.key for r in ROWS)
@@ -1020,7 +1030,8 @@ def _rt_config(channel: str, log: ForceLog, seed: int) -> Any:
         device="can",
         device_kw={"interface": "udp_multicast"},
         emulator={"mode": "realtime", "sim": sim, "watchdog_periods": WATCHDOG_PERIODS},
-        chain={"mpc": {"budget_us": 5000.0}},
+        # as the protocols run it: the MPC in its own process beside the loop (experiment.rt.solver_process)
+        chain={"mpc_delay_ticks": 1, "mpc": {"budget_us": 5000.0}},
         supervisor=dict(_LENIENT_TIMING),
         realtime=True,  # as deployed: SCHED_FIFO, pinning, GIL switch interval (a reported fallback if refused)
     )
@@ -1231,6 +1242,83 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         log.close()
 
 
+# MPC solver process death: its result is missing at the next MPC tick (<= 10 ms: the fallback, u_safe toward zero
+# within the du limits, holds from there); the latch comes with the pipe's end-of-file, which the OS gives only once
+# it has torn the process down (its 300 MB locked memory: 47-58 ms measured, 8-12 ms without mlockall)
+SOLVER_BOUND_MS = PARENT_BOUND_MS
+
+
+def _run_solver_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
+    """SIGKILL the MPC solver process mid-condition: the RT process must latch the fault (zero force from its tick,
+    within :data:`SOLVER_BOUND_MS` of the kill), keep answering, and refuse a reset (a lost solver is not restarted:
+    the fault stays latched); the MPC ticks between the kill and the latch fell back (noted)."""
+    from experiment.rt.process import ConditionSpec, RTError, RTProcess
+
+    res = Result(row.key, row.fault, "can/realtime, solver process", row.detected_by, row.expect)
+    channel = f"phri-faults-rt-{os.getpid()}-{next(_uid)}"
+    log = ForceLog(120_000)
+    stem = tmp / f"{row.key}-{next(_uid)}"
+    rt = RTProcess(_rt_config(channel, log, seed))
+    try:
+        rt.start(timeout=120)
+        solver_pid = rt.info.get("solver_pid")
+        if not solver_pid:
+            res.notes.append("the RT process has no solver process")
+            return res
+        spec = ConditionSpec(
+            condition=0, name=row.key, trace=str(stem), human=SpringHuman(), limits={"force_N": FORCE_N}
+        )
+        rt.start_condition(spec)
+        rt.wait_running(WARM, timeout=60.0)
+        time.sleep(0.2)
+        watcher = _FaultWatcher(rt.state)
+        pre = _pre_fault(rt.state)
+        if pre:
+            res.notes.append(pre)
+        t_kill = time.perf_counter()
+        os.kill(solver_pid, signal.SIGKILL)
+        fault = rt.wait_for("fault", 20)[1]
+        res.cause = fault["cause"]
+        t_detect = watcher.stop()
+        alive = rt.ping()["fault"] == fault["code"]
+        try:
+            rt.reset()
+            refused = False
+        except RTError as exc:
+            refused = "solver process" in str(exc)
+        rt.stop()
+        done = rt.wait_done(20)
+        _process_row_common(res, row, stem, log, t_kill, t_detect)
+        from experiment.rt.recorder import COL
+        from experiment.storage.timeseries import read_timeseries
+
+        a = read_timeseries(stem).to_numpy()
+        k0 = int(np.argmax(a[:, COL["fault"]] != 0))
+        solved = np.flatnonzero(a[:k0, COL["solver"]] > 0)
+        last = int(solved[-1]) if solved.size else 0
+        res.notes.append(
+            f"{int((a[last:k0, COL['solver']] == -1).sum())} MPC fallbacks between the last solve and the latch"
+        )
+        res.after = "reset refused"
+        res.after_ok = bool(alive and refused and done["fault"] == fault["code"] and done.get("rows"))
+        res.notes.append(f"RT process answering {alive}, reset refused {refused}, done: {done.get('rows')} rows")
+        res.ok = bool(
+            res.got == row.expect
+            and row.cause in res.cause
+            and res.zero_cmd_ticks is not None
+            and res.zero_cmd_ticks <= 1
+            and res.applied_ms_detect is not None
+            and res.applied_ms_detect <= 2.0
+            and res.applied_ms_inject is not None
+            and res.applied_ms_inject <= SOLVER_BOUND_MS
+            and res.after_ok
+        )
+        return res
+    finally:
+        rt.shutdown()
+        log.close()
+
+
 # ---------------------------------------------------------------------------------------------------------------
 def run_matrix(
     keys: Iterable[str] | None = None,
@@ -1278,6 +1366,8 @@ def run_matrix(
                     res = _run_display_row(row, seed + attempt, end)
                 elif row.kind == "rt_parent":
                     res = _run_protocol_death(row, seed + attempt, end, Path(tmp))
+                elif row.kind == "rt_solver":
+                    res = _run_solver_death(row, seed + attempt, end, Path(tmp))
                 else:
                     res = _run_rt_signal(row, seed + attempt, end, Path(tmp))
                 res.retries = attempt

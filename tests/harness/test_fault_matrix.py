@@ -92,8 +92,11 @@ def test_tolerated_faults_keep_the_session_running(matrix):
 @pytest.mark.slow
 def test_sessions_continue_after_reset_or_end_cleanly(matrix):
     for r in matrix.values():
-        assert r.after in ("continue", "runs on", "end") and r.after_ok, r
+        assert r.after in ("continue", "runs on", "end", "reset refused") and r.after_ok, r
     assert matrix["protocol-death"].after == "end" and matrix["rt-sigterm"].after == "end"
+    # a lost MPC solver process is not restarted: the RT process answers, the fault stays latched
+    assert matrix["solver-death"].after == "reset refused"
+    assert matrix["solver-death"].applied_ms_inject <= faults.SOLVER_BOUND_MS
     assert any("exit 'signal SIGTERM', exit code 0" in n for n in matrix["rt-sigterm"].notes)
 
 
