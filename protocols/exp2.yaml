@@ -30,6 +30,9 @@ controller:
   # the peak-force bound per axis (|u_x|, |u_y| <= F; the felt force can reach sqrt(2) F diagonally), as the
   # identified limit is per axis; `force_bound: norm` bounds |u| <= F instead (docs/controller.md)
   force_bound: axis
+  # each solve's increment enters one loop tick (1 ms) after the tick whose state it was solved from: the MPC runs
+  # in its own process beside the 1 kHz loop (docs/realtime.md), and pilot, replay and power simulate that timing
+  mpc_delay_ticks: 1
 
 # The identified limits of Experiment 1 (Sec. V.B): 12.5 N, 0.6 m/s, 0.3 m/s^2.
 # To use your own Exp 1 results replace this block by `constraints_file: ../data/identify/constraints.json`.
