@@ -31,6 +31,10 @@ The latest state is published in the :class:`~experiment.rt.shared_state.SharedS
 protocol process is gone when the RT process exits, the RT process unlinks that block (the survivor releases it);
 when both are gone, the next start does (:func:`experiment.shm.release_stale`).
 
+With ``controller.mpc_delay_ticks: 1`` (and :attr:`RTConfig.mpc_process`) :meth:`RTProcess.start` first starts
+the MPC's own process (:mod:`experiment.rt.solver_process`) and hands its end to the RT process, whose chain
+solves there (the ``ready`` info's ``solver_pid``); its death latches ``CONTROLLER_EXCEPTION`` (zero force).
+
 The protocol process notices the RT process's death from the pipe: :meth:`RTProcess.messages` records end-of-file
 in :attr:`RTProcess.lost` and :meth:`RTProcess.death` says why (with the exit code); ``RTExecutor`` polls it every
 20 ms while a condition runs.

@@ -16,8 +16,9 @@ that a tick makes no system call for it (a pipe write that wakes a process on an
 * the result, written by the solver process: solve number, du (2), status, slack, solve time (us), event text.
 
 The solver process looks for a new request every :data:`POLL_S` (and at its pipe, which carries the commands
-``set_limits``, ``set_budget`` and ``reset`` as a pickled ``(method, args)``, each answered ``A`` or ``E`` + the
-error). A command is run after any request written before it (the solver takes the request slot first).
+``set_limits``, ``set_budget`` and ``reset`` as JSON ``[method, args]`` (numbers and nulls: nothing is unpickled),
+each answered ``A`` or ``E`` + the error). A command is run after any request written before it (the solver takes
+the request slot first).
 
 Conventions, decided here:
 
@@ -42,9 +43,9 @@ Conventions, decided here:
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing as mp
 import os
-import pickle
 import signal
 import time
 from multiprocessing import shared_memory
@@ -119,7 +120,7 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
     except Exception as exc:  # noqa: BLE001 - reported to the starter, which raises
         conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
         return
-    conn.send_bytes(b"A" + pickle.dumps({"pid": os.getpid(), "applied": rep.applied, "failed": rep.failed}))
+    conn.send_bytes(b"A" + json.dumps({"pid": os.getpid(), "applied": rep.applied, "failed": rep.failed}).encode())
     a, r0 = slots.a, slots.res0
     ev = slots.shm.buf[slots.ev0 : slots.ev0 + EVENT_BYTES]
     x = np.zeros(11 + 2 * chain.horizon)
@@ -145,8 +146,10 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
             if msg is None:
                 continue
             if msg[:1] == b"C":
-                name, args = pickle.loads(msg[1:])
+                name, args = json.loads(msg[1:])
                 try:
+                    if name not in SolverProcess.METHODS:
+                        raise ValueError(f"not a solver command: {name!r}")
                     getattr(chain, name)(*args)
                     out = b"A"
                 except Exception as exc:  # noqa: BLE001 - answered, the RT process raises it
@@ -206,7 +209,7 @@ class SolverProcess:
         if msg[:1] != b"A":
             self.stop()
             raise SolverLost(f"MPC solver process did not start: {msg[1:].decode(errors='replace')}")
-        self.info = pickle.loads(msg[1:])
+        self.info = json.loads(msg[1:])
         return self
 
     @property
@@ -321,7 +324,7 @@ class SolverProcess:
         if self.lost is not None:
             raise SolverLost(self.lost)
         try:
-            self.conn.send_bytes(b"C" + pickle.dumps((name, args)))
+            self.conn.send_bytes(b"C" + json.dumps([name, list(args)]).encode())
         except (OSError, EOFError) as exc:
             raise self._lose(type(exc).__name__) from exc
         msg = self._answer(LOST_AFTER_S)
