@@ -18,18 +18,19 @@ pytestmark = pytest.mark.slow  # two pilots and a script: ~15 s
 
 
 def test_delayed_mpc_pilot_against_the_immediate_one(tmp_path: Path) -> None:
-    now = short_protocol(tmp_path, n_targets=3, timeout_s=2.0, name="now.yaml")
-    text = now.read_text(encoding="utf-8")
-    assert text.count("\ncontroller:\n") == 1
-    late = tmp_path / "late.yaml"
-    late.write_text(text.replace("\ncontroller:\n", "\ncontroller:\n  mpc_delay_ticks: 1\n"), encoding="utf-8")
+    late = short_protocol(tmp_path, n_targets=3, timeout_s=2.0, name="late.yaml")  # the shipped timing: 1
+    text = late.read_text(encoding="utf-8")
+    assert text.count("\n  mpc_delay_ticks: 1\n") == 1
+    now = tmp_path / "now.yaml"
+    now.write_text(text.replace("\n  mpc_delay_ticks: 1\n", "\n  mpc_delay_ticks: 0\n"), encoding="utf-8")
     trees = {}
     for name, proto in (("now", now), ("late", late)):
         trees[name] = tmp_path / name
         r = phri("pilot", str(proto), "--participants", "2", "--seed", "5", "--data", str(trees[name]), "--no-traces")
         assert r.returncode == 0 and "2/2 pilot sessions completed" in r.stdout, r.stderr
-    sj = json.loads((trees["late"] / "sourcedata/sub-P01/ses-exp2/session.json").read_text())
-    assert [c["mpc_delay_ticks"] for c in sj["controller"].values()] == [1, 1, 1, 1]  # per condition
+    for name, d in (("late", 1), ("now", 0)):
+        sj = json.loads((trees[name] / "sourcedata/sub-P01/ses-exp2/session.json").read_text())
+        assert [c["mpc_delay_ticks"] for c in sj["controller"].values()] == [d] * 4  # per condition
     r = subprocess.run([sys.executable, str(ROOT / "scripts/compare_pilots.py"), str(trees["now"]), str(trees["late"])],
                        capture_output=True, text=True, timeout=120)  # fmt: skip
     assert r.returncode == 0, r.stderr
