@@ -1244,8 +1244,10 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
 
 # MPC solver process death: its result is missing at the next MPC tick (<= 10 ms: the fallback, u_safe toward zero
 # within the du limits, holds from there); the latch comes with the pipe's end-of-file, which the OS gives only once
-# it has torn the process down (its 300 MB locked memory: 47-58 ms measured, 8-12 ms without mlockall)
-SOLVER_BOUND_MS = PARENT_BOUND_MS
+# it has torn the process down (measured in isolation: 9-11 ms with its touched pages locked, MCL_ONFAULT; 47-58 ms
+# when every mapped page, ~300 MB, was locked; in the matrix 13-22 ms): a 10 ms MPC period plus that, x5 for a slow
+# machine
+SOLVER_BOUND_MS = 100.0
 
 
 def _run_solver_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:

@@ -28,7 +28,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 _BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 _keep: list[Any] = []  # keeps the threadpoolctl limiter alive for the life of the process
 
@@ -60,10 +60,14 @@ def apply_realtime(
     lock_memory: bool = True,
     blas_threads: int | None = 1,
     freeze_gc: bool = True,
+    lock_on_fault: bool = False,
 ) -> RealtimeReport:
     """Apply the steps above to the calling process. ``priority=None``, ``cpu=None`` etc. skip a step;
     ``cpu=-1`` means the last CPU this process may run on; a set of CPUs places it on those (a helper process
-    beside the loop: the MPC solver)."""
+    beside the loop: the MPC solver); ``lock_on_fault`` locks only the pages the process touches (``MCL_ONFAULT``,
+    Linux >= 4.4) instead of every mapped page: the solver process, whose pipe the OS closes only after unlocking
+    its memory on death (measured: 47-58 ms with every mapped page, ~300 MB, locked; 9-11 ms on fault, 8 ms
+    unlocked)."""
     rep = RealtimeReport()
     if blas_threads is not None:
         for k in _BLAS_ENV:
@@ -92,9 +96,10 @@ def apply_realtime(
     if lock_memory:
         try:
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-            if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            flags = _MCL_CURRENT | _MCL_FUTURE | (_MCL_ONFAULT if lock_on_fault else 0)
+            if libc.mlockall(flags) != 0:
                 raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
-            rep.applied.append("memory locked")
+            rep.applied.append("memory locked" + (" (pages as touched)" if lock_on_fault else ""))
         except (OSError, AttributeError) as exc:
             rep.failed.append(f"mlockall ({exc})")
     if freeze_gc:

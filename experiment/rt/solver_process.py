@@ -37,7 +37,8 @@ Conventions, decided here:
   children) and hands its pipe end to the RT process (:meth:`release`, :meth:`over`); it dies with the RT
   process: end-of-file on its pipe ends it.
 * Real time: SCHED_FIFO one below the loop (the emulated device's priority), on the CPUs the loop is not pinned
-  to, memory locked, the numerics warmed up before ``ready`` (the placement as measured in docs/realtime.md).
+  to, the pages it touches locked (``MCL_ONFAULT``), the numerics warmed up before ``ready`` (the placement as
+  measured in docs/realtime.md).
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
     try:
         chain = ControlChain(chain_cfg, dt)
         slots = _Slots(block, chain.horizon)
-        rep = apply_realtime(priority, cpus, lock_memory=priority is not None)
+        rep = apply_realtime(priority, cpus, lock_memory=priority is not None, lock_on_fault=True)
         chain.warm_up()
     except Exception as exc:  # noqa: BLE001 - reported to the starter, which raises
         conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
