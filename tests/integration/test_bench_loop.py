@@ -22,9 +22,9 @@ from tests.paths import ROOT
 KEYS = ("ticks", "frac_late_0p5ms", "frac_late_1ms", "solve_p99_us", "frac_ticks_late_0p5ms", "skipped")
 
 
-def _bench(backend: str, out: Path) -> tuple[dict, str]:
+def _bench(backend: str, out: Path, *extra: str) -> tuple[dict, str]:
     cmd = [sys.executable, "-m", "experiment", "bench", "loop", "--seconds", "1", "--virtual-seconds", "1",
-           "--backend", backend, "--json", str(out)]  # fmt: skip
+           "--backend", backend, "--json", str(out), *extra]  # fmt: skip
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(out.read_text()), r.stdout
@@ -55,3 +55,15 @@ def test_bench_loop_prints_its_tables_and_writes_the_documented_keys(backend: st
     if backend == "sim":
         assert doc["stages"]["read_wait"]["mean_us"] == 0.0  # the simulated device never waits for its sample
         assert split["late_share_solving"] == split["late_share_other"] == 0.0
+    # the default: the MPC in its own process beside the loop, as the Exp 2 protocols run it
+    assert doc["mpc"] == "beside" and "MPC in its own process beside the loop" in text
+    assert "MPC solver: its own process" in text  # the RT process's real-time line names it
+    assert doc["stages"]["mpc"]["mean_us"] == 0.0 and doc["full"]["solves"] > 0.09 * doc["ticks"]
+    assert doc["solve_p99_us"] > 0 and doc["full"]["mpc_late"] >= 0
+
+
+@pytest.mark.slow
+def test_bench_loop_mpc_tick_solves_inside_the_tick(tmp_path: Path) -> None:
+    doc, text = _bench("sim", tmp_path / "loop.json", "--mpc", "tick")
+    assert doc["mpc"] == "tick" and "MPC in the tick" in text and "MPC solver" not in text
+    assert doc["stages"]["mpc"]["mean_us"] > 0.0 and doc["full"]["mpc_late"] == 0
