@@ -502,6 +502,17 @@ class RTProcess:
             self.state.close()
             self.state = None
 
+    def _beside_loop(self) -> tuple[int | None, set[int] | None]:
+        """SCHED_FIFO priority and CPUs of a process beside the loop (the emulated device, the MPC solver): one
+        below the loop, on the CPUs it is not pinned to; (None, None) when not real-time."""
+        cfg = self.cfg
+        if not cfg.realtime:
+            return None, None
+        allowed = sorted(os.sched_getaffinity(0))
+        loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
+        cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
+        return max(1, cfg.priority - 1), cpus
+
     def _spawn_solver(self) -> Any:
         """The MPC's own process when the chain solves a tick ahead of applying (``mpc_delay_ticks: 1``) and
         ``RTConfig.mpc_process``. Real-time: SCHED_FIFO one below the loop, off its CPU: on a rig that CPU is the
@@ -516,12 +527,7 @@ class RTProcess:
         chain = ChainConfig.from_dict(cfg.chain)
         if not (cfg.mpc_process and chain.mpc_enabled and chain.mpc_delay_ticks == 1):
             return None
-        prio = cpus = None
-        if cfg.realtime:
-            allowed = sorted(os.sched_getaffinity(0))
-            loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
-            cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
-            prio = max(1, cfg.priority - 1)
+        prio, cpus = self._beside_loop()
         try:
             return SolverProcess(chain, cfg.period_s, priority=prio, cpus=cpus).start()
         except SolverLost as exc:
@@ -530,13 +536,7 @@ class RTProcess:
     def _spawn_emulator(self, emu: dict[str, Any]) -> Any:
         from experiment.devices.emulator_process import EmulatorProcess
 
-        cfg = self.cfg
-        prio = cpus = None
-        if cfg.realtime:
-            allowed = sorted(os.sched_getaffinity(0))
-            loop_cpu = allowed[-1] if cfg.cpu == -1 else cfg.cpu
-            cpus = (set(allowed) - {loop_cpu}) or None if cfg.cpu is not None else None
-            prio = max(1, cfg.priority - 1)
+        prio, cpus = self._beside_loop()
         kw = {k: v for k, v in emu.items() if k not in ("interface", "channel")}
         return EmulatorProcess(priority=prio, cpus=cpus, **kw).start()
 
