@@ -1194,8 +1194,25 @@ def _run_protocol_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         log.close()
 
 
+def _arm_rt_row(rt: Any, row: Row, stem: Path, res: Result) -> _FaultWatcher:
+    """Start the row's condition in the started RT process ``rt`` (the spring human, the experiments' force limit,
+    trace ``stem``), let the controller push back for :data:`WARM` ticks, then watch the shared state for the
+    fault; a fault already latched goes into the row's notes (a VM stall: the row is re-run)."""
+    from experiment.rt.process import ConditionSpec
+
+    spec = ConditionSpec(condition=0, name=row.key, trace=str(stem), human=SpringHuman(), limits={"force_N": FORCE_N})
+    rt.start_condition(spec)
+    rt.wait_running(WARM, timeout=60.0)
+    time.sleep(0.2)
+    watcher = _FaultWatcher(rt.state)
+    pre = _pre_fault(rt.state)
+    if pre:
+        res.notes.append(pre)
+    return watcher
+
+
 def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
-    from experiment.rt.process import ConditionSpec, RTProcess
+    from experiment.rt.process import RTProcess
 
     res = Result(row.key, row.fault, "can/realtime, RT process", row.detected_by, row.expect)
     channel = f"phri-faults-rt-{os.getpid()}-{next(_uid)}"
@@ -1204,16 +1221,7 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
     rt = RTProcess(_rt_config(channel, log, seed))
     try:
         rt.start(timeout=120)
-        spec = ConditionSpec(
-            condition=0, name=row.key, trace=str(stem), human=SpringHuman(), limits={"force_N": FORCE_N}
-        )
-        rt.start_condition(spec)
-        rt.wait_running(WARM, timeout=60.0)
-        time.sleep(0.2)
-        watcher = _FaultWatcher(rt.state)
-        pre = _pre_fault(rt.state)
-        if pre:
-            res.notes.append(pre)
+        watcher = _arm_rt_row(rt, row, stem, res)
         t_kill = time.perf_counter()
         os.kill(rt.pid, signal.SIGTERM)
         fault = rt.wait_for("fault", 20)[1]
@@ -1254,7 +1262,7 @@ def _run_solver_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
     """SIGKILL the MPC solver process mid-condition: the RT process must latch the fault (zero force from its tick,
     within :data:`SOLVER_BOUND_MS` of the kill), keep answering, and refuse a reset (a lost solver is not restarted:
     the fault stays latched); the MPC ticks between the kill and the latch fell back (noted)."""
-    from experiment.rt.process import ConditionSpec, RTError, RTProcess
+    from experiment.rt.process import RTError, RTProcess
 
     res = Result(row.key, row.fault, "can/realtime, solver process", row.detected_by, row.expect)
     channel = f"phri-faults-rt-{os.getpid()}-{next(_uid)}"
@@ -1267,16 +1275,7 @@ def _run_solver_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         if not solver_pid:
             res.notes.append("the RT process has no solver process")
             return res
-        spec = ConditionSpec(
-            condition=0, name=row.key, trace=str(stem), human=SpringHuman(), limits={"force_N": FORCE_N}
-        )
-        rt.start_condition(spec)
-        rt.wait_running(WARM, timeout=60.0)
-        time.sleep(0.2)
-        watcher = _FaultWatcher(rt.state)
-        pre = _pre_fault(rt.state)
-        if pre:
-            res.notes.append(pre)
+        watcher = _arm_rt_row(rt, row, stem, res)
         t_kill = time.perf_counter()
         os.kill(solver_pid, signal.SIGKILL)
         fault = rt.wait_for("fault", 20)[1]
