@@ -1,8 +1,11 @@
 """The CAN message set of the handle (``phri.dbc``): a strict codec with CRC-8, and the bus-load arithmetic.
 
-Every frame of ``phri.dbc`` is classic CAN (11-bit id, at most 8 data bytes) and ends with a ``Crc`` byte:
+Every frame of ``phri.dbc`` has an 11-bit id and ends with a ``Crc`` byte:
 CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) over the two id bytes (little-endian) followed by the
-preceding data bytes. :class:`FrameCodec` encodes with cantools' strict range checks (an out-of-range or
+preceding data bytes. All are classic CAN (at most 8 data bytes) except ``PHRI_Sample``, a CAN FD frame (20 bytes,
+bit-rate switch) carrying a whole period's sample -- what the three classic status frames carry -- in one frame
+(a device sends one form or the other, :class:`~experiment.devices.firmware.FirmwareEmulator` ``sample_frame``;
+the host takes either). :class:`FrameCodec` encodes with cantools' strict range checks (an out-of-range or
 non-finite value raises :class:`FrameRangeError` before anything reaches a bus) and decodes with the checks the
 DBC implies (length, checksum, every signal inside its [min, max]); a bad frame raises :class:`FrameError`.
 
@@ -12,8 +15,8 @@ frame is one ``int.from_bytes`` plus a shift and a mask per signal. cantools sta
 parsed by it, and :meth:`FrameCodec.reference_encode` / :meth:`FrameCodec.reference_decode` are cantools itself);
 ``tests/unit/test_can_codec.py`` checks the compiled codec against cantools on many random and edge-value frames.
 
-``python -m experiment.devices.can_config`` prints the frame table and the bus load at the device rate
-(the numbers in ``docs/can-bus.md`` come from :func:`bus_load_table`).
+``python -m experiment.devices.can_config`` prints the frame table and the bus load at the device rate for both
+sample forms (the numbers in ``docs/can-bus.md`` come from :func:`bus_load_table`).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 import cantools
 from cantools.database.can import Database, Message
@@ -35,9 +39,13 @@ ID_FORCE_CMD = 0x040
 ID_POSITION = 0x100
 ID_VELOCITY = 0x101
 ID_FORCE = 0x102
+ID_SAMPLE = 0x110  # CAN FD
 ID_HEARTBEAT = 0x701
 
-STATUS_IDS = (ID_POSITION, ID_VELOCITY, ID_FORCE)  # the frames of one period's sample
+STATUS_IDS = (ID_POSITION, ID_VELOCITY, ID_FORCE)  # the classic frames of one period's sample
+SampleFrame = Literal["classic", "fd"]  # the sample as STATUS_IDS (classic CAN) or as ID_SAMPLE (one CAN FD frame)
+SAMPLE_FRAMES: tuple[SampleFrame, ...] = ("classic", "fd")
+FD_DATA_BITRATE = 2_000_000  # CAN FD data-phase bit rate assumed by the bus-load table (bit/s)
 HOST_IDS = frozenset((ID_FORCE_CMD, ID_REQUEST))  # the frames the host sends (and the device takes)
 
 # Device states (signal ``State``) and host requests (signal ``Request``).
@@ -302,61 +310,99 @@ def frame_bits_nominal(dlc: int, extended: bool = False) -> int:
     return (54 if extended else 34) + 8 * dlc + 13
 
 
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+def fd_frame_time_us(dlc: int, bitrate: int, data_bitrate: int, worst: bool = True) -> float:
+    """Bus time (us) of one CAN FD data frame (11-bit id, bit-rate switch) with ``dlc`` data bytes, incl. IFS.
+
+    ISO 11898-1:2015. At the nominal ``bitrate``: SOF, id, RRS, IDE, FDF, res, BRS (17 bits, worst case 4
+    dynamic stuff bits), then ACK slot and delimiter, 7-bit EOF, 3-bit intermission (12). At ``data_bitrate``:
+    ESI, DLC and the data (5 + 8 dlc bits; worst case the rest of floor((22 + 8 dlc - 1) / 4) dynamic stuff bits),
+    the stuff count (4), CRC-17 (dlc <= 16) or CRC-21 with its fixed stuff bits (6 or 7) and the CRC delimiter.
+    ``worst=False``: no dynamic stuff bits (the fixed ones are always there)."""
+    if dlc not in FD_LENGTHS:
+        raise ValueError(f"CAN FD carries one of {FD_LENGTHS} data bytes, got {dlc}")
+    crc, fixed = (17, 6) if dlc <= 16 else (21, 7)
+    dyn = (22 + 8 * dlc - 1) // 4 if worst else 0
+    arb_stuff = min(dyn, 4)
+    nominal = 17 + arb_stuff + 12
+    data = 5 + 8 * dlc + (dyn - arb_stuff) + 4 + crc + fixed + 1
+    return 1e6 * (nominal / bitrate + data / data_bitrate)
+
+
 @dataclass(frozen=True)
 class FrameLoad:
-    """One row of the bus-load table."""
+    """One row of the bus-load table: bus time per frame (us) and the fraction of the bus it takes."""
 
     name: str
     frame_id: int
     dlc: int
     rate_hz: float
-    bits_nominal: int
-    bits_worst: int
-    load_nominal: float  # fraction of the bit rate
+    us_nominal: float  # no stuff bits
+    us_worst: float  # worst-case bit stuffing
+    load_nominal: float  # fraction of the bus time
     load_worst: float
 
 
-def bus_load_table(period_s: float = 0.001, bitrate: int = 1_000_000, path: str | Path = DBC_PATH) -> list[FrameLoad]:
-    """Bus load per cyclic frame of the DBC at the device period ``period_s`` (s) and ``bitrate`` (bit/s).
+def bus_load_table(
+    period_s: float = 0.001,
+    bitrate: int = 1_000_000,
+    path: str | Path = DBC_PATH,
+    sample_frame: SampleFrame = "classic",
+    data_bitrate: int = FD_DATA_BITRATE,
+) -> list[FrameLoad]:
+    """Bus load per cyclic frame of the DBC at the device period ``period_s`` (s), ``bitrate`` (bit/s) and,
+    for CAN FD frames, ``data_bitrate`` (bit/s), for a device sending its sample as ``sample_frame``.
 
     A frame with ``GenMsgCycleTime`` = 1 ms is sent once per device period; longer cycle times scale with it
     (the heartbeat: every 10 periods). Event frames (fault/state, request) are not counted: they are rare.
     """
+    skip = {ID_SAMPLE} if sample_frame == "classic" else set(STATUS_IDS)
     rows = []
     for m in load_dbc(path).messages:
-        if not m.cycle_time:
+        if not m.cycle_time or m.frame_id in skip:
             continue
         rate = 1.0 / (period_s * m.cycle_time)
-        nom, worst = frame_bits_nominal(m.length), frame_bits_worst(m.length)
-        rows.append(
-            FrameLoad(m.name, m.frame_id, m.length, rate, nom, worst, nom * rate / bitrate, worst * rate / bitrate)
-        )
+        if m.is_fd:
+            nom = fd_frame_time_us(m.length, bitrate, data_bitrate, worst=False)
+            worst = fd_frame_time_us(m.length, bitrate, data_bitrate)
+        else:
+            nom, worst = (1e6 * f(m.length) / bitrate for f in (frame_bits_nominal, frame_bits_worst))
+        rows.append(FrameLoad(m.name, m.frame_id, m.length, rate, nom, worst, nom * rate * 1e-6, worst * rate * 1e-6))
     return rows
 
 
-def format_bus_load(period_s: float = 0.001, bitrate: int = 1_000_000) -> str:
+def format_bus_load(
+    period_s: float = 0.001,
+    bitrate: int = 1_000_000,
+    sample_frame: SampleFrame = "classic",
+    data_bitrate: int = FD_DATA_BITRATE,
+) -> str:
     """The bus-load table as Markdown (as quoted in docs/can-bus.md)."""
-    rows = bus_load_table(period_s, bitrate)
+    rows = bus_load_table(period_s, bitrate, sample_frame=sample_frame, data_bitrate=data_bitrate)
+    form = (
+        "classic CAN status frames"
+        if sample_frame == "classic"
+        else f"the CAN FD sample frame ({data_bitrate / 1e6:g} Mbit/s data phase)"
+    )
     out = [
-        f"Bus load at {1 / period_s:g} Hz device rate, {bitrate / 1e6:g} Mbit/s, 11-bit ids:",
+        f"Bus load at {1 / period_s:g} Hz device rate, {bitrate / 1e6:g} Mbit/s, 11-bit ids, sample as {form}:",
         "",
-        "| frame | id | DLC | rate (Hz) | bits (no stuffing) | bits (worst-case stuffing) | load | load worst |",
+        "| frame | id | DLC | rate (Hz) | us on the bus (no stuffing) | us (worst-case stuffing) | load | load worst |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
-            f"| {r.name} | 0x{r.frame_id:03X} | {r.dlc} | {r.rate_hz:g} | {r.bits_nominal} | {r.bits_worst} "
+            f"| {r.name} | 0x{r.frame_id:03X} | {r.dlc} | {r.rate_hz:g} | {r.us_nominal:.1f} | {r.us_worst:.1f} "
             f"| {100 * r.load_nominal:.1f} % | {100 * r.load_worst:.1f} % |"
         )
     tot_n = sum(r.load_nominal for r in rows)
     tot_w = sum(r.load_worst for r in rows)
-    bits_per_period = sum(r.bits_worst * r.rate_hz * period_s for r in rows)
+    us_per_period = sum(r.us_worst * r.rate_hz * period_s for r in rows)
     out.append(f"| **total** | | | | | | **{100 * tot_n:.1f} %** | **{100 * tot_w:.1f} %** |")
     out.append("")
-    out.append(
-        f"Worst case {bits_per_period:.1f} bits = {bits_per_period / bitrate * 1e6:.1f} us of bus time per "
-        f"{period_s * 1e3:g} ms period."
-    )
+    out.append(f"Worst case {us_per_period:.1f} us of bus time per {period_s * 1e3:g} ms period.")
     return "\n".join(out)
 
 
@@ -386,8 +432,9 @@ def format_frames() -> str:
 
 def main() -> None:
     print(format_frames())
-    print()
-    print(format_bus_load())
+    for form in SAMPLE_FRAMES:
+        print()
+        print(format_bus_load(sample_frame=form))
 
 
 if __name__ == "__main__":

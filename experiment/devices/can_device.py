@@ -6,8 +6,10 @@ given to ``can.Bus(...)``, so python-can resolves the rest (arguments, then the 
 ``socketcan``/``pcan``/``kvaser`` without code changes. ``bus=`` hands in a ready bus instead (e.g. a
 :class:`experiment.devices.firmware.FaultyBus`); it is then not shut down by ``close()``.
 
-Per period the device sends a position, a velocity and a force frame carrying the same 12-bit ``Seq``;
-``read()`` publishes the newest *complete* set. It waits at most ``read_timeout_s`` (s) for one and never raises
+Per period the device sends a position, a velocity and a force frame carrying the same 12-bit ``Seq`` (classic
+CAN), or the same signals in one CAN FD frame ``PHRI_Sample`` (a complete set by itself; the bus must be opened
+for CAN FD, e.g. ``fd: true`` on socketcan/PCAN); both forms are taken without configuration. ``read()``
+publishes the newest *complete* set. It waits at most ``read_timeout_s`` (s) for one and never raises
 because of the bus or a bad frame:
 
 - nothing new in time -> the last sample again with ``Status.STALE``; ``stats.consecutive_losses`` counts the
@@ -393,7 +395,19 @@ class CanDevice(Device):
             v = self.codec.decode(fid, msg.data)
         except cc.FrameError:
             return False
-        if fid in _MASK:
+        if fid == cc.ID_SAMPLE:
+            seq = self._unroll(int(v["Seq"]))
+            if seq is None:
+                return True
+            self.device_state, self.device_watchdog = int(v["State"]), bool(v["Watchdog"])
+            if seq > self._asm_seq:
+                self._asm_seq, self._asm_mask = seq, 0
+            if seq > self._ready_seq:  # a complete set by itself
+                r = self._ready
+                r[0], r[1], r[2], r[3], r[4], r[5] = v["Px"], v["Py"], v["Vx"], v["Vy"], v["Fx"], v["Fy"]
+                self._ready_seq = seq
+                self._ready_cmd = int(v["CmdCounter"])
+        elif fid in _MASK:
             seq = self._unroll(int(v["Seq"]))
             if seq is None:
                 return True

@@ -51,6 +51,7 @@ _STATUS = (
 )
 _IDX = {n: i for i, n in enumerate(_STATUS)}
 SPIN_S = 1e-4  # the emulator owns its process: it spins the last 0.1 ms before each period boundary (s)
+SAMPLE_FRAME = "fd"  # the emulated device in its own process sends its sample as one CAN FD frame
 PARENT_GRACE_S = 2.0  # after the parent is gone, the longest the emulator waits for its watchdog to trip
 
 
@@ -159,8 +160,10 @@ class EmulatorProcess:
 
     ``channel``/``port``: the multicast group and UDP port of the bus; ``priority``: SCHED_FIFO priority of the
     emulator process (None: ordinary scheduling); ``cpus``: the CPUs it may run on (None: all). Other keywords go
-    to :class:`~experiment.devices.firmware.FirmwareEmulator` (``mode``, ``spin_s`` (0.1 ms here), ``sim``,
-    ``human``, ``seed``, ``watchdog_periods``, ...; a ``sim`` or ``human`` must be picklable).
+    to :class:`~experiment.devices.firmware.FirmwareEmulator` (``mode``, ``spin_s`` (0.1 ms here),
+    ``sample_frame`` ("fd" here: the period's sample in one CAN FD frame, measured in docs/realtime.md: each frame
+    received costs the host ~40-60 us in python-can's ``udp_multicast``), ``sim``, ``human``, ``seed``,
+    ``watchdog_periods``, ...; a ``sim`` or ``human`` must be picklable).
     """
 
     def __init__(
@@ -174,6 +177,7 @@ class EmulatorProcess:
     ) -> None:
         emulator_kw.setdefault("mode", "realtime")
         emulator_kw.setdefault("spin_s", SPIN_S)
+        emulator_kw.setdefault("sample_frame", SAMPLE_FRAME)
         emulator_kw.pop("interface", None)
         self.channel = channel
         self.port = int(port)

@@ -2,9 +2,10 @@
 
 It owns its own ``can.Bus`` on the same channel as the host (python-can's ``virtual`` interface joins buses only
 inside one process, so it runs as a thread there). Each period it applies the latest force command, advances the
-physics by one period, samples the sensors and sends the status frames (position, velocity, F/T force with the
-device state and the ``CmdCounter`` of the command taken); every ``heartbeat_periods`` periods a heartbeat with
-the full sample counter.
+physics by one period, samples the sensors and sends the sample: ``sample_frame="classic"`` the three classic
+status frames (position, velocity, F/T force with the device state and the ``CmdCounter`` of the command taken),
+``"fd"`` the same signals in one CAN FD frame (``PHRI_Sample``, 20 bytes, bit-rate switch); every
+``heartbeat_periods`` periods a heartbeat with the full sample counter.
 
 State machine: ``INACTIVE`` (motors off) -ENABLE-> ``ACTIVE`` (commanded forces applied) -DISABLE-> ``INACTIVE``;
 the watchdog (no *fresh* command frame -- valid checksum and range, rolling counter changed -- for
@@ -37,8 +38,9 @@ Clocking:
   Each request is also answered with the current period's status frames (re-sent, not re-sampled), so the host
   can read the first sample before its first command.
 
-Fault injection (:class:`FaultInjector`, ``emulator.faults``) for the tests and the fault matrix: drop status
-frames (single, burst, permanent), corrupt checksums, out-of-range values with a valid checksum, a stuck sensor,
+Fault injection (:class:`FaultInjector`, ``emulator.faults``) for the tests and the fault matrix: drop a period's
+sample frames (single, burst, permanent), corrupt checksums and out-of-range values with a valid checksum (the
+position frame, or the FD sample frame), a stuck sensor,
 heartbeat off, bus-off (neither answers nor listens), and host-side bus errors through :class:`FaultyBus`.
 """
 
@@ -219,7 +221,9 @@ class FirmwareEmulator:
 
     ``sim`` is the handle physics (default: a :class:`HandleSim` with ``human`` and ``seed``);
     ``period_s`` (s) the device period; ``watchdog_periods`` the number of periods without a fresh command
-    after which forces go off; ``bus_kwargs`` go to ``can.Bus`` (default the ``virtual`` interface).
+    after which forces go off; ``sample_frame`` how the sample goes out ("classic": three classic CAN frames,
+    "fd": one CAN FD frame; the bus must then carry CAN FD: ``udp_multicast`` does by default, ``virtual`` always);
+    ``bus_kwargs`` go to ``can.Bus`` (default the ``virtual`` interface).
     """
 
     def __init__(
@@ -240,10 +244,14 @@ class FirmwareEmulator:
         faults: FaultInjector | None = None,
         phase_lead_s: float | None = 0.3e-3,
         spin_s: float = 0.0,
+        sample_frame: cc.SampleFrame = "classic",
         **bus_kwargs: object,
     ) -> None:
         if mode not in ("realtime", "lockstep"):
             raise ValueError(f"mode must be 'realtime' or 'lockstep', got {mode!r}")
+        if sample_frame not in cc.SAMPLE_FRAMES:
+            raise ValueError(f"sample_frame must be one of {cc.SAMPLE_FRAMES}, got {sample_frame!r}")
+        self.sample_frame: cc.SampleFrame = sample_frame
         if watchdog_periods < 1 or heartbeat_periods < 1:
             raise ValueError("watchdog_periods and heartbeat_periods must be >= 1")
         self.mode: Mode = mode
@@ -500,12 +508,12 @@ class FirmwareEmulator:
             self.on_step(self)
 
     # ---------------------------------------------------------------- frames
-    def _send(self, frame_id: int, data: bytes) -> None:
+    def _send(self, frame_id: int, data: bytes, fd: bool = False) -> None:
         bus = self.bus
         if bus is None:
             return
         try:
-            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=fd, bitrate_switch=fd))
             self.frames_tx += 1
         except can.CanError:
             self.send_errors += 1
@@ -538,8 +546,9 @@ class FirmwareEmulator:
         return out
 
     def _send_status(self, resend: bool = False) -> None:
-        """This period's position, velocity and force frames. ``resend`` (lockstep answer to a request): the
-        same period again; only a permanent drop applies, counted faults are left for the next period."""
+        """This period's sample: the position, velocity and force frames, or the one FD sample frame. ``resend``
+        (lockstep answer to a request): the same period again; only a permanent drop applies, counted faults are
+        left for the next period. Corrupt and out-of-range faults act on the frame carrying the position."""
         f = self.faults
         if resend:
             if f.drop_periods < 0:
@@ -547,31 +556,34 @@ class FirmwareEmulator:
         elif f.take("drop_periods"):
             return
         s = self._measured()
-        seq = s.seq % cc.SEQ_MOD
         c = self._clamp
+        v = {
+            "Px": c(s.p[0], -0.2, 0.2),
+            "Py": c(s.p[1], -0.2, 0.2),
+            "Vx": c(s.v[0], -4.0, 4.0),
+            "Vy": c(s.v[1], -4.0, 4.0),
+            "Fx": c(s.f[0], -300.0, 300.0),
+            "Fy": c(s.f[1], -300.0, 300.0),
+            "Seq": s.seq % cc.SEQ_MOD,
+            "State": self.state,
+            "Watchdog": int(self.watchdog_tripped),
+            "CmdCounter": self._last_counter or 0,  # the command taken at this period's start
+        }
+        fd = self.sample_frame == "fd"
+        pos_id = cc.ID_SAMPLE if fd else cc.ID_POSITION
         if not resend and f.take("range_periods"):
-            pos = self.codec.encode_raw(cc.ID_POSITION, {"Px": (1 << 21) - 1, "Py": 0, "Seq": seq})
+            raw = {g.name: round((v[g.name] - g.offset) / g.scale) for g in self.codec.compiled[pos_id].checked}
+            pos = self.codec.encode_raw(pos_id, raw | {"Px": (1 << 21) - 1})  # Px 0.2097 m > 0.2 m
         else:
-            pos = self.codec.encode(
-                cc.ID_POSITION, {"Px": c(s.p[0], -0.2, 0.2), "Py": c(s.p[1], -0.2, 0.2), "Seq": seq}
-            )
+            pos = self.codec.encode(pos_id, v)
         if not resend and f.take("corrupt_periods"):
             pos = pos[:-1] + bytes([pos[-1] ^ 0x5A])
-        vel = self.codec.encode(cc.ID_VELOCITY, {"Vx": c(s.v[0], -4.0, 4.0), "Vy": c(s.v[1], -4.0, 4.0), "Seq": seq})
-        frc = self.codec.encode(
-            cc.ID_FORCE,
-            {
-                "Fx": c(s.f[0], -300.0, 300.0),
-                "Fy": c(s.f[1], -300.0, 300.0),
-                "Seq": seq,
-                "State": self.state,
-                "Watchdog": int(self.watchdog_tripped),
-                "CmdCounter": self._last_counter or 0,  # the command taken at this period's start
-            },
-        )
+        if fd:
+            self._send(cc.ID_SAMPLE, pos, fd=True)
+            return
         self._send(cc.ID_POSITION, pos)
-        self._send(cc.ID_VELOCITY, vel)
-        self._send(cc.ID_FORCE, frc)
+        self._send(cc.ID_VELOCITY, self.codec.encode(cc.ID_VELOCITY, v))
+        self._send(cc.ID_FORCE, self.codec.encode(cc.ID_FORCE, v))
 
     def _flags(self) -> dict[str, float]:
         return {

@@ -40,10 +40,13 @@ def test_dbc_ids_and_layout_match_the_code() -> None:
         cc.ID_POSITION: "PHRI_Position",
         cc.ID_VELOCITY: "PHRI_Velocity",
         cc.ID_FORCE: "PHRI_Force",
+        cc.ID_SAMPLE: "PHRI_Sample",
         cc.ID_HEARTBEAT: "PHRI_Heartbeat",
     }
     for m in db.messages:
-        assert not m.is_extended_frame and m.length <= 8, m.name
+        assert not m.is_extended_frame, m.name
+        assert m.is_fd == (m.frame_id == cc.ID_SAMPLE), m.name
+        assert m.length in cc.FD_LENGTHS if m.is_fd else m.length <= 8, m.name
     codec = cc.FrameCodec()
     # resolution asked for: sub-micrometre position over +-0.2 m, ~0.01 N force, +-300 N command
     assert codec.resolution(cc.ID_POSITION, "Px") < 1e-6
@@ -57,6 +60,20 @@ def test_dbc_ids_and_layout_match_the_code() -> None:
         for s in m.signals:
             bits = s.length - (1 if s.is_signed else 0)
             assert abs(s.maximum / s.scale) <= 2**bits - 1 + 1e-6, (m.name, s.name)
+
+
+def test_the_fd_sample_frame_carries_the_classic_status_signals_unchanged() -> None:
+    """PHRI_Sample is the three status frames in one: the same signals (but each frame's own Crc, and one Seq) at
+    the same bit widths, scales, ranges and units, so the host's sample is the same whichever form arrives."""
+    db = cc.load_dbc()
+    fd = {s.name: s for s in db.get_message_by_frame_id(cc.ID_SAMPLE).signals[:-1]}
+    classic = {s.name: s for fid in cc.STATUS_IDS for s in db.get_message_by_frame_id(fid).signals[:-1]}
+    assert fd.keys() == classic.keys()
+    for name, s in fd.items():
+        c = classic[name]
+        assert (s.length, s.is_signed, s.scale, s.offset, s.minimum, s.maximum, s.unit) == (
+            c.length, c.is_signed, c.scale, c.offset, c.minimum, c.maximum, c.unit
+        ), name  # fmt: skip
 
 
 def test_every_frame_round_trips_over_the_virtual_bus(channel: str) -> None:
@@ -73,9 +90,9 @@ def test_every_frame_round_trips_over_the_virtual_bus(channel: str) -> None:
             for values in cases:
                 data = codec.encode(msg.frame_id, dict(values))
                 assert len(data) == msg.length
-                tx.send(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
+                tx.send(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False, is_fd=msg.is_fd))
                 got = rx.recv(timeout=1.0)
-                assert got is not None and got.arbitration_id == msg.frame_id
+                assert got is not None and got.arbitration_id == msg.frame_id and got.is_fd == msg.is_fd
                 back = codec.decode(got.arbitration_id, got.data)
                 for s in msg.signals[:-1]:
                     assert back[s.name] == pytest.approx(values[s.name], abs=abs(s.scale) / 2 + 1e-12), (
@@ -148,6 +165,17 @@ def test_frame_bits() -> None:
         cc.frame_bits_worst(9)
 
 
+def test_fd_frame_time() -> None:
+    # 20-byte FD frame, 1 / 2 Mbit/s: 29 nominal bits + 198 data-phase bits (CRC-21, 7 fixed stuff bits) unstuffed;
+    # worst case 45 dynamic stuff bits, 4 of them in the arbitration phase
+    assert cc.fd_frame_time_us(20, 1_000_000, 2_000_000, worst=False) == pytest.approx(29 + 198 / 2)
+    assert cc.fd_frame_time_us(20, 1_000_000, 2_000_000) == pytest.approx(33 + 239 / 2)
+    # at one rate throughout, an FD frame with 8 bytes is longer than the classic one (the wider CRC field)
+    assert cc.fd_frame_time_us(8, 1_000_000, 1_000_000) > cc.frame_bits_worst(8)
+    with pytest.raises(ValueError):
+        cc.fd_frame_time_us(9, 1_000_000, 2_000_000)
+
+
 def test_bus_load_at_1kHz_fits_1Mbit() -> None:
     rows = cc.bus_load_table(period_s=0.001, bitrate=1_000_000)
     names = {r.name for r in rows}
@@ -156,10 +184,14 @@ def test_bus_load_at_1kHz_fits_1Mbit() -> None:
     assert 0.3 < worst < 0.6  # 53 % worst case at 1 kHz on 1 Mbit/s
     text = cc.format_bus_load()
     assert f"{100 * worst:.1f} %" in text
+    fd = cc.bus_load_table(period_s=0.001, bitrate=1_000_000, sample_frame="fd")
+    assert {r.name for r in fd} == {"PHRI_ForceCmd", "PHRI_Sample", "PHRI_Heartbeat"}
+    assert sum(r.load_worst for r in fd) < 0.6 * worst  # one FD frame at 2 Mbit/s instead of three classic
 
 
 def test_doc_quotes_the_computed_tables() -> None:
 
     doc = (ROOT / "docs" / "can-bus.md").read_text()
     assert cc.format_bus_load() in doc
+    assert cc.format_bus_load(sample_frame="fd") in doc
     assert cc.format_frames() in doc

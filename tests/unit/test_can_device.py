@@ -27,6 +27,12 @@ def channel() -> str:
     return f"candev-{next(_counter)}-{uuid.uuid4().hex[:8]}"
 
 
+@pytest.fixture(params=cc.SAMPLE_FRAMES)
+def sample_frame(request: pytest.FixtureRequest) -> str:
+    """The device's sample as three classic CAN frames or one CAN FD frame: the host takes either the same way."""
+    return request.param
+
+
 class SpringHuman:
     """A human pulling the handle towards (0.05, -0.03) m with 200 N/m and 10 N s/m (test double of a person)."""
 
@@ -51,7 +57,7 @@ def _step(dev: CanDevice, fw: FirmwareEmulator, fx: float = 0.0, fy: float = 0.0
     return dev.read()
 
 
-def test_lockstep_closed_loop_matches_sim_device(channel: str) -> None:
+def test_lockstep_closed_loop_matches_sim_device(channel: str, sample_frame: str) -> None:
     """Same seed, same commands: the CAN path reproduces the sim device to the DBC's quantisation."""
     seed, n = 11, 1500
     sim = SimDevice(human=SpringHuman(), seed=seed)
@@ -70,7 +76,7 @@ def test_lockstep_closed_loop_matches_sim_device(channel: str) -> None:
     got = np.zeros((n, 7))
     seqs = np.zeros(n, dtype=int)
     flags = np.zeros(n, dtype=int)
-    with FirmwareEmulator(channel, mode="lockstep", human=SpringHuman(), seed=seed) as fw:
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame, human=SpringHuman(), seed=seed) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5) as dev:
             dev.enable()
             for k in range(n):
@@ -137,8 +143,8 @@ def test_disable_sends_zero_force_and_disable_and_is_idempotent(channel: str) ->
         dev.close()
 
 
-def test_dropped_frames_give_stale_with_consecutive_loss_count(channel: str) -> None:
-    with FirmwareEmulator(channel, mode="lockstep") as fw:
+def test_dropped_frames_give_stale_with_consecutive_loss_count(channel: str, sample_frame: str) -> None:
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.002) as dev:
             dev.enable()
             for _ in range(3):
@@ -208,8 +214,8 @@ def test_a_sample_made_without_the_last_command_is_flagged_cmd_late(channel: str
             assert dev.read().status == Status.ENABLED and dev.commands_late() == 1
 
 
-def test_corrupted_and_out_of_range_frames_give_range(channel: str) -> None:
-    with FirmwareEmulator(channel, mode="lockstep") as fw:
+def test_corrupted_and_out_of_range_frames_give_range(channel: str, sample_frame: str) -> None:
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.002) as dev:
             dev.enable()
             s = _step(dev, fw)
@@ -230,8 +236,8 @@ def test_corrupted_and_out_of_range_frames_give_range(channel: str) -> None:
             assert s.status == Status.ENABLED
 
 
-def test_stuck_sensor_repeats_the_frozen_value(channel: str) -> None:
-    with FirmwareEmulator(channel, mode="lockstep", human=SpringHuman(), seed=2) as fw:
+def test_stuck_sensor_repeats_the_frozen_value(channel: str, sample_frame: str) -> None:
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame, human=SpringHuman(), seed=2) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5) as dev:
             dev.enable()
             for _ in range(5):
@@ -250,8 +256,8 @@ def test_stuck_sensor_repeats_the_frozen_value(channel: str) -> None:
             assert not np.array_equal(_step(dev, fw).f, frozen)
 
 
-def test_heartbeat_loss_sets_fault(channel: str) -> None:
-    with FirmwareEmulator(channel, mode="lockstep", heartbeat_periods=10) as fw:
+def test_heartbeat_loss_sets_fault(channel: str, sample_frame: str) -> None:
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame, heartbeat_periods=10) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5, heartbeat_timeout_periods=25) as dev:
             dev.enable()
             for _ in range(30):
@@ -402,10 +408,13 @@ def test_python_can_configuration_resolution(channel: str, monkeypatch: pytest.M
             CanDevice(interface="nosuch").open()
 
 
-def test_realtime_emulator_end_to_end(channel: str) -> None:
+def test_realtime_emulator_end_to_end(channel: str, sample_frame: str) -> None:
     """Real-time clocking: a host loop at ~1 kHz reads fresh samples and its forces are applied. Host and
     emulator threads at SCHED_FIFO where permitted, as in the RT process (a busy CI neighbour starves them)."""
-    with rt_section() as rt, FirmwareEmulator(channel, mode="realtime", watchdog_periods=200) as fw:
+    with (
+        rt_section() as rt,
+        FirmwareEmulator(channel, mode="realtime", sample_frame=sample_frame, watchdog_periods=200) as fw,
+    ):
         rt.beside(fw.thread)  # as the RT process places it
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.0008) as dev:
             dev.enable()
