@@ -551,6 +551,20 @@ class Result:
     retries: int = 0
     wall_s: float = 0.0
 
+    def zeroed(self, inject_bound_ms: float | None = None) -> bool:
+        """The zero-force part of a process row's verdict: the command zero for good within a tick of the latch,
+        the applied force zero within 2 ms of it, and (``inject_bound_ms``) within that long of the injection."""
+        return bool(
+            self.zero_cmd_ticks is not None
+            and self.zero_cmd_ticks <= 1
+            and self.applied_ms_detect is not None
+            and self.applied_ms_detect <= 2.0
+            and (
+                inject_bound_ms is None
+                or (self.applied_ms_inject is not None and self.applied_ms_inject <= inject_bound_ms)
+            )
+        )
+
 
 # ---------------------------------------------------------------------------------------------------------------
 # in-process rows
@@ -1177,16 +1191,7 @@ def _run_protocol_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
             res.notes.append("RT process still running 30 s after its parent died")
             with contextlib.suppress(ProcessLookupError):
                 os.kill(rt_pid, signal.SIGKILL)
-        res.ok = bool(
-            res.got == row.expect
-            and res.zero_cmd_ticks is not None
-            and res.zero_cmd_ticks <= 1
-            and res.applied_ms_detect is not None
-            and res.applied_ms_detect <= 2.0
-            and res.applied_ms_inject is not None
-            and res.applied_ms_inject <= PARENT_BOUND_MS
-            and exited
-        )
+        res.ok = res.got == row.expect and res.zeroed(PARENT_BOUND_MS) and exited
         return res
     finally:
         if proto.is_alive():
@@ -1235,15 +1240,7 @@ def _run_rt_signal(row: Row, seed: int, end: bool, tmp: Path) -> Result:
             done["fault"] == 12 and ex["reason"] == "signal SIGTERM" and rt.proc.exitcode == 0 and done.get("rows")
         )
         res.notes.append(f"done: {done.get('rows')} rows, exit {ex['reason']!r}, exit code {rt.proc.exitcode}")
-        res.ok = bool(
-            res.got == row.expect
-            and row.cause in res.cause
-            and res.zero_cmd_ticks is not None
-            and res.zero_cmd_ticks <= 1
-            and res.applied_ms_detect is not None
-            and res.applied_ms_detect <= 2.0
-            and res.after_ok
-        )
+        res.ok = res.got == row.expect and row.cause in res.cause and res.zeroed() and res.after_ok
         return res
     finally:
         rt.shutdown()
@@ -1303,17 +1300,7 @@ def _run_solver_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         res.after = "reset refused"
         res.after_ok = bool(alive and refused and done["fault"] == fault["code"] and done.get("rows"))
         res.notes.append(f"RT process answering {alive}, reset refused {refused}, done: {done.get('rows')} rows")
-        res.ok = bool(
-            res.got == row.expect
-            and row.cause in res.cause
-            and res.zero_cmd_ticks is not None
-            and res.zero_cmd_ticks <= 1
-            and res.applied_ms_detect is not None
-            and res.applied_ms_detect <= 2.0
-            and res.applied_ms_inject is not None
-            and res.applied_ms_inject <= SOLVER_BOUND_MS
-            and res.after_ok
-        )
+        res.ok = res.got == row.expect and row.cause in res.cause and res.zeroed(SOLVER_BOUND_MS) and res.after_ok
         return res
     finally:
         rt.shutdown()

@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 from tests.paths import PROTOCOLS, ROOT
+
+# The environment of a ``phri run`` child in the tests: this checkout's code, no real-time scheduling, a supervisor
+# that tolerates a loaded CI machine's overruns, and no display.
+ENV = {
+    **os.environ,
+    "PHRI_RT_REALTIME": "0",
+    "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
+    "PYTHONPATH": str(ROOT),
+}
+ENV.pop("DISPLAY", None)
+ENV.pop("SDL_VIDEODRIVER", None)
 
 
 def phri(*args: str, timeout: float = 600, **kw: object) -> subprocess.CompletedProcess:

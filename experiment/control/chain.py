@@ -182,7 +182,6 @@ class ControlChain:
         self._seq = 0  # the last solve handed to the solver process, and the tick that handed it over
         self._seq_tick = 0
         self.late_results = 0  # results of the solver process applied later than the next tick
-        self._budget_us: float | None = None
 
     def attach_solver(self, remote: Any) -> None:
         """Solve the MPC in ``remote`` (an :class:`experiment.rt.solver_process.SolverProcess` started on this
@@ -235,7 +234,6 @@ class ControlChain:
         Virtual-time runs (pilot, replay, simulate) leave it None so they are deterministic."""
         for g in self.gpc:
             g.params = replace(g.params, budget_us=budget_us)
-        self._budget_us = budget_us
         if self.remote is not None:  # virtual time (None): the tick waits for the solver process's result
             self.remote.command("set_budget", budget_us)
 
@@ -295,7 +293,7 @@ class ControlChain:
         the fallback's cause) and counts it in ``solves``/``fallbacks``. The solver process
         (:mod:`experiment.rt.solver_process`) calls exactly this."""
         worst, slack, us, event = SOLVED, 0.0, 0.0, ""
-        du0 = du1 = 0.0
+        du = [0.0, 0.0]
         if self.planar is not None:
             refs: list[float | np.ndarray] = []
             for i, g in enumerate(self.gpc):
@@ -306,7 +304,7 @@ class ControlChain:
                     refs.append(float(r[i]))
             pl = self.planar
             worst = pl.solve(p, v, u_safe, fh_mean, refs)
-            du0, du1 = pl.du.tolist()
+            du = pl.du.tolist()
             if worst == FALLBACK:
                 event = f"axes xy: {pl.event}"
             slack, us = pl.slack, pl.solve_us
@@ -317,10 +315,7 @@ class ControlChain:
             else:
                 ri = float(r[i])  # held over the horizon: the solver's fast path
             st = g.solve(float(p[i]), float(v[i]), float(u_safe[i]), float(fh_mean[i]), ri)
-            if i == 0:
-                du0 = g.du
-            else:
-                du1 = g.du
+            du[i] = g.du
             if st == FALLBACK:
                 worst = FALLBACK
                 event = f"axis {'xy'[i]}: {g.event}"
@@ -330,7 +325,7 @@ class ControlChain:
             us += g.solve_us
         self.solves += 1
         self.fallbacks += worst == FALLBACK
-        return du0, du1, worst, slack, us, event
+        return du[0], du[1], worst, slack, us, event
 
     def _solve(self, p, v, r, r_preview, fh_mean) -> None:
         """This tick's MPC solve: in this process (the increment into ``_du``, its report into ``_report``, added
@@ -351,7 +346,7 @@ class ControlChain:
         one to apply. A result later than the next tick is applied at the first tick it is back (``late_results``
         counts them; u_safe is held until then); when it is not back by the next MPC tick (``last_chance``) that
         tick applies the fallback instead: the increment that decays u_safe toward zero (a ``fallbacks``)."""
-        res = self.remote.collect(self._seq, self._budget_us is None)
+        res = self.remote.collect(self._seq, self.gpc[0].params.budget_us is None)  # no budget: virtual time
         if res is None:
             if not last_chance:
                 return False

@@ -1,8 +1,7 @@
 """Latest loop state in shared memory, for the display and the protocol process (one writer, many readers).
 
-A flat float64 array in :mod:`multiprocessing.shared_memory` guarded by a seqlock: the writer (the real-time
-loop) makes ``seq`` odd, writes, then makes it even; a reader copies and retries if ``seq`` was odd or changed.
-The writer never waits for a reader, so no reader can delay a tick.
+A flat float64 array in :mod:`multiprocessing.shared_memory` guarded by a :class:`~experiment.rt.seqlock.Seqlock`
+(field ``seq``): the writer (the real-time loop) never waits for a reader, so no reader can delay a tick.
 
 Blocks are named ``phri_<creator pid>_<random>`` (``/dev/shm/phri_*`` on Linux). The creator (the protocol process)
 unlinks its block when it closes; the RT process unlinks it when it outlives its creator
@@ -16,6 +15,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
+from experiment.rt.seqlock import Seqlock
 from experiment.shm import PREFIX, SHM_DIR, block_name, creator_pid, pid_alive, release_stale
 
 __all__ = ["FIELDS", "INDEX", "PREFIX", "SHM_DIR", "SharedState", "creator_pid", "pid_alive", "release_stale"]
@@ -63,6 +63,7 @@ class SharedState:
             self.a[:] = 0.0
             self.a[INDEX["condition"]] = -1
             self.a[INDEX["target"]] = -1
+        self.lock = Seqlock(self.a)
         self._copy = np.zeros(len(FIELDS))
 
     @property
@@ -71,26 +72,22 @@ class SharedState:
 
     def begin(self) -> np.ndarray:
         """Writer: open a write; returns the raw array to fill (use INDEX)."""
-        self.a[0] += 1.0
-        return self.a
+        return self.lock.begin()
 
     def end(self) -> None:
         """Writer: close the write."""
-        self.a[0] += 1.0
+        self.lock.end()
 
     def snapshot(self, retries: int = 100) -> dict[str, float] | None:
         """Reader: a consistent copy as a dict, or None if the writer kept it busy for ``retries`` tries."""
-        for _ in range(retries):
-            s1 = self.a[0]
-            if int(s1) % 2:
-                continue
-            self._copy[:] = self.a
-            if self.a[0] == s1:
-                return dict(zip(FIELDS, self._copy.tolist(), strict=True))
-        return None
+        got = self.lock.read(self._take, retries)
+        return None if got is None else dict(zip(FIELDS, self._copy.tolist(), strict=True))
+
+    def _take(self, a: np.ndarray) -> None:
+        self._copy[:] = a
 
     def close(self) -> None:
-        del self.a
+        del self.a, self.lock  # the block's exports, before it closes
         self.shm.close()
         if self.owner:
             self.unlink()

@@ -7,7 +7,8 @@ the next loop tick (:meth:`collect`): the timing of ``controller.mpc_delay_ticks
 (pilot, replay) simulate exactly. The tick no longer contains the solve, and the solve no longer shares the RT
 process's interpreter (its GIL, its garbage, its cache).
 
-The hot path is a shared-memory block (``phri_<pid>_*``, :mod:`experiment.shm`) with two seqlocked slots, so
+The hot path is a shared-memory block (``phri_<pid>_*``, :mod:`experiment.shm`) with two slots, each under a
+:class:`~experiment.rt.seqlock.Seqlock`, so
 that a tick makes no system call for it (a pipe write that wakes a process on another CPU was measured at
 ~65 us per message on this VM, p99 ~180-470 us):
 
@@ -54,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from experiment.rt.seqlock import Seqlock
 from experiment.shm import block_name
 
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
@@ -82,9 +84,11 @@ class _Slots:
         self.ev0 = 8 * n
         if name is None:
             self.a[:] = 0.0
+        self.req = Seqlock(self.a[: self.res0])  # written by the RT process
+        self.res = Seqlock(self.a[self.res0 :])  # written by the solver process (+ the event text after the array)
 
     def close(self, unlink: bool = False) -> None:
-        del self.a
+        del self.a, self.req, self.res  # the block's exports, before it closes
         self.shm.close()
         if unlink:
             with contextlib.suppress(FileNotFoundError):
@@ -93,18 +97,21 @@ class _Slots:
 
 def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int, int]:
     """A new consistent request into ``x`` (the 11 values after the seqlock); (seqlock value, solve number,
-    preview length), or (last, -1, 0) when there is none."""
-    a = slots.a
-    s1 = a[0]
-    if s1 == last or int(s1) % 2:
+    preview length), or (last, -1, 0) when there is none (or it is being written: taken at the next look)."""
+    if slots.req.counter == last:
         return last, -1, 0
-    x[:11] = a[1:12]
-    n = int(a[12])
-    if n:
-        x[11 : 11 + 2 * n] = a[_REQ_N : _REQ_N + 2 * n]
-    if a[0] != s1:
+
+    def copy(a: np.ndarray) -> int:
+        x[:11] = a[1:12]
+        n = int(a[12])
+        if n:
+            x[11 : 11 + 2 * n] = a[_REQ_N : _REQ_N + 2 * n]
+        return n
+
+    got = slots.req.read(copy, retries=1)
+    if got is None:
         return last, -1, 0
-    return s1, int(x[0]), n
+    return got[0], int(x[0]), got[1]
 
 
 def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpus: set[int] | None, block: str) -> None:
@@ -122,7 +129,6 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
         conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
         return
     conn.send_bytes(b"A" + json.dumps({"pid": os.getpid(), "applied": rep.applied, "failed": rep.failed}).encode())
-    a, r0 = slots.a, slots.res0
     ev = slots.shm.buf[slots.ev0 : slots.ev0 + EVENT_BYTES]
     x = np.zeros(11 + 2 * chain.horizon)
     p, v, u, f, r = x[1:3], x[3:5], x[5:7], x[7:9], x[9:11]
@@ -140,10 +146,10 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
                 preview = x[11 : 11 + 2 * n].reshape(2, n) if n else None
                 du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
                 text = event.encode()[:EVENT_BYTES]
-                a[r0] += 1.0  # odd: writing
-                a[r0 + 1 : r0 + 8] = (seq, du0, du1, status, slack, us, len(text))
+                b = slots.res.begin()
+                b[1:8] = (seq, du0, du1, status, slack, us, len(text))
                 ev[: len(text)] = text
-                a[r0] += 1.0
+                slots.res.end()
             if msg is None:
                 continue
             if msg[:1] == b"C":
@@ -162,7 +168,7 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
             except (OSError, EOFError):
                 return
     finally:
-        del a, ev  # the block's exports, before it closes
+        del ev  # the block's export, before it closes
         slots.close()
 
 
@@ -273,8 +279,8 @@ class SolverProcess:
         """Hand solve ``seq`` over (SI units as :meth:`ControlChain.solve_mpc`); no system call, returns at once."""
         if self.lost is not None:
             raise SolverLost(self.lost)
-        a = self.slots.a
-        a[0] += 1.0  # odd: writing
+        lock = self.slots.req
+        a = lock.begin()
         a[1] = seq
         a[2], a[3] = p.tolist()
         a[4], a[5] = v.tolist()
@@ -287,7 +293,7 @@ class SolverProcess:
             n = min(r_preview.shape[1], self.slots.horizon)
             a[12] = n
             a[_REQ_N : _REQ_N + 2 * n] = r_preview[:, :n].ravel()
-        a[0] += 1.0
+        lock.end()
 
     def collect(self, seq: int, wait: bool = False) -> tuple[float, float, int, float, float, str] | None:
         """The result of solve ``seq`` as :meth:`ControlChain.solve_mpc` returns it, or None if it is not back
@@ -295,16 +301,20 @@ class SolverProcess:
         if self.lost is not None:
             raise SolverLost(self.lost)
         slots = self.slots
-        a, r0 = slots.a, slots.res0
+        buf, ev0 = slots.shm.buf, slots.ev0
+
+        def copy(b: np.ndarray) -> tuple[float, float, int, float, float, bytes] | None:
+            if b[1] != seq:
+                return None
+            _, du0, du1, status, slack, us, n = b[1:8].tolist()
+            return du0, du1, int(status), slack, us, bytes(buf[ev0 : ev0 + int(n)]) if n else b""
+
         end = None
         while True:
-            s1 = a[r0]
-            if not int(s1) % 2 and a[r0 + 1] == seq:
-                _, du0, du1, status, slack, us, n = a[r0 + 1 : r0 + 8].tolist()
-                text = bytes(slots.shm.buf[slots.ev0 : slots.ev0 + int(n)]) if n else b""
-                if a[r0] == s1:
-                    return du0, du1, int(status), slack, us, text.decode(errors="replace")
-                continue
+            got = slots.res.read(copy)
+            if got is not None and got[1] is not None:
+                du0, du1, status, slack, us, text = got[1]
+                return du0, du1, status, slack, us, text.decode(errors="replace")
             if not wait:
                 return None
             now = time.monotonic()

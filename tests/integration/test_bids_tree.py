@@ -112,7 +112,8 @@ def test_pilot_tree_files_hold_the_recording(pilot_tree: Path) -> None:
 @needs_validator
 def test_realtime_run_tree_is_valid_bids(tmp_path: Path) -> None:
     """A real-time `phri run` (RT process, 1 kHz, scripted answers) writes a tree the validator accepts."""
-    from tests.integration.test_runner import ENV, exp1
+    from tests.integration.test_runner import exp1
+    from tests.phri_cli import ENV
 
     (tmp_path / "exp1.yaml").write_text(exp1(False, 2))
     (tmp_path / "answers.yaml").write_text("format: phri-answers/1\ndefault: {exp1_force_rating: {force: 2}}\n")

@@ -8,7 +8,6 @@ tests; everything else is the real path (separate RT process, recorder, session 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -24,16 +23,7 @@ from experiment.storage.bids import dataset_description
 from experiment.storage.session import EVENT_COLUMNS, PARTICIPANT_COLUMNS, RATING_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from tests.paths import ROOT
-from tests.phri_cli import exp1_protocol_text
-
-ENV = {
-    **os.environ,
-    "PHRI_RT_REALTIME": "0",
-    "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
-    "PYTHONPATH": str(ROOT),
-}
-ENV.pop("DISPLAY", None)
-ENV.pop("SDL_VIDEODRIVER", None)
+from tests.phri_cli import ENV, exp1_protocol_text
 
 EXP1_CONDITIONS = '[{id: "1", peak_N: 4}, {id: "2", peak_N: 8}, {id: "3", peak_N: 12}]'
 

@@ -23,18 +23,10 @@ from experiment.rt.supervisor import Fault
 from experiment.storage.session import EVENT_COLUMNS, read_tsv
 from experiment.storage.timeseries import read_timeseries
 from tests.paths import ROOT
-from tests.phri_cli import short_protocol
+from tests.phri_cli import ENV, short_protocol
 
 pytestmark = pytest.mark.slow  # two sessions with the RT process: ~20 s
 
-ENV = {
-    **os.environ,
-    "PHRI_RT_REALTIME": "0",
-    "PHRI_SIM_SUPERVISOR": json.dumps({"max_overruns": 1_000_000, "max_stall_s": 5.0}),
-    "PYTHONPATH": str(ROOT),
-}
-ENV.pop("DISPLAY", None)
-ENV.pop("SDL_VIDEODRIVER", None)
 ANSWERS = """\
 format: phri-answers/1
 default:
