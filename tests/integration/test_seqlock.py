@@ -1,4 +1,5 @@
-"""The seqlock of the shared-memory slots: a reader in another process never keeps a half-written slot."""
+"""The seqlock of the shared-memory slots: a reader in another process never keeps a half-written slot (a real
+writer process, so an integration test)."""
 
 from __future__ import annotations
 
