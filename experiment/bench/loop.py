@@ -143,6 +143,13 @@ def controller_p99(ticks: int = 3000, pace_s: float = 0.0) -> dict[str, float]:
     return {"p50_us": r["p50_us"], "p99_us": r["p99_us"], "ticks": ticks}
 
 
+def _ratio(num: float, den: float) -> float:
+    """``num / den`` of two same-run figures; 1.0 when both are zero (nothing late in either), inf for x / 0."""
+    if den > 0:
+        return num / den
+    return 1.0 if num == 0 else math.inf
+
+
 def stage_table(stages: dict[str, dict[str, float]]) -> str:
     """The per-stage cost of one tick (us): p50 / p99 over the ticks, mean per tick (``mpc``: percentiles over
     the solving ticks, mean amortised over all ticks)."""
@@ -264,9 +271,9 @@ def main(args: argparse.Namespace) -> int:
         print(_row("+display", with_display))
     if with_lsl is not None:
         print(_row("+lsl", with_lsl))
-        r = with_lsl["frac_late_0p5ms"] / full["frac_late_0p5ms"] if full["frac_late_0p5ms"] > 0 else math.inf
+        r = _ratio(with_lsl["frac_late_0p5ms"], full["frac_late_0p5ms"])
         print(f"+lsl/full late>0.5ms: {r:.2f}x (same run; inlet received {with_lsl['received']} samples)")
-    ratio = full["frac_late_0p5ms"] / base["frac_late_0p5ms"] if base["frac_late_0p5ms"] > 0 else math.inf
+    ratio = _ratio(full["frac_late_0p5ms"], base["frac_late_0p5ms"])
     ok_ratio = full["frac_late_0p5ms"] <= 1.5 * base["frac_late_0p5ms"]
     ok_abs = full["frac_late_0p5ms"] < 0.005
     print(
@@ -292,13 +299,13 @@ def main(args: argparse.Namespace) -> int:
     print(stage_table(full["stages"]))
     busy = full["busy_p99_us"]
     print(f"full tick body (busy) p99 {busy:.0f} us (target <= 300 us: {'met' if busy <= 300 else 'NOT met'})")
-    solve_ratio = full["solve_p99_us"] / bench_ctrl["p99_us"] if bench_ctrl["p99_us"] > 0 else math.inf
+    solve_ratio = _ratio(full["solve_p99_us"], bench_ctrl["p99_us"])
     print(
         f"MPC solve p99 in the loop {full['solve_p99_us']:.0f} us vs `phri bench controller` p99 in this run "
         f"{bench_ctrl['p99_us']:.0f} us (same settings, {bench_ctrl['ticks']} ticks): {solve_ratio:.2f}x "
         f"(target <= 1.5x: {'met' if solve_ratio <= 1.5 else 'NOT met'})"
     )
-    paced_ratio = full["solve_p99_us"] / paced_ctrl["p99_us"] if paced_ctrl["p99_us"] > 0 else math.inf
+    paced_ratio = _ratio(full["solve_p99_us"], paced_ctrl["p99_us"])
     print(
         f"  the same solves outside the loop, one per {mpc_period_s * 1e3:.0f} ms sleeping in between (as the loop "
         f"solves): p99 {paced_ctrl['p99_us']:.0f} us; loop/paced {paced_ratio:.2f}x (what the loop itself adds; "

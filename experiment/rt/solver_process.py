@@ -14,7 +14,8 @@ that a tick makes no system call for it (a pipe write that wakes a process on an
 
 * the request, written by the RT process: solve number, p, v, u_safe, mean human force, r (2 each), the
   optional (2, N) reference preview;
-* the result, written by the solver process: solve number, du (2), status, slack, solve time (us), event text.
+* the result, written by the solver process: solve number, du (2), status, slack, solve time (us), the shadow's
+  solves so far (below), event text.
 
 The solver process looks for a new request every :data:`POLL_S` (and at its pipe, which carries the commands
 ``set_limits``, ``set_budget`` and ``reset`` as JSON ``[method, args]`` (numbers and nulls: nothing is unpickled),
@@ -40,6 +41,13 @@ Conventions, decided here:
 * Real time: SCHED_FIFO one below the loop (the emulated device's priority), on the CPUs the loop is not pinned
   to, the pages it touches locked (``MCL_ONFAULT``), the numerics warmed up before ``ready`` (the placement as
   measured in docs/realtime.md).
+* Warm ahead: a solve after 10 ms of sleep finds cold caches and costs ~3-4x a back-to-back one on this VM
+  (docs/realtime.md). With ``warm_ahead_s`` (default :data:`WARM_AHEAD_S`) the solver process keeps a second
+  chain of the same configuration (a shadow: same limits, resets, budget; never read) and, ``warm_ahead_s`` before
+  the next request is due (one MPC period after the last one), solves the last request again on it, so the real
+  solve runs on warm code paths. The shadow shares no state with the chain whose results go back (the results are
+  bit for bit the same with and without it: ``tests/integration/test_solver_process.py``); it costs one more
+  solve per MPC period on the solver's CPU. None: no shadow.
 """
 
 from __future__ import annotations
@@ -61,10 +69,12 @@ from experiment.shm import block_name
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
 POLL_S = 2e-4  # the solver process looks for a new request this often (s)
 EVENT_BYTES = 248  # the longest event text carried back (UTF-8, cut there)
+WARM_AHEAD_S = 1e-3  # the shadow solve this long before the next request is due (s); see the module doc
 # request slot: [seqlock, solve number, p (2), v (2), u_safe (2), mean human force (2), r (2), preview length]
-# + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, event length] + event
+# + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, shadow solves,
+# event length] + event
 _REQ_N = 13
-_RES_N = 8
+_RES_N = 9
 
 
 class SolverLost(RuntimeError):
@@ -114,17 +124,29 @@ def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int
     return got[0], int(x[0]), got[1]
 
 
-def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpus: set[int] | None, block: str) -> None:
-    """Entry point of the solver process: build the chain, apply the real-time settings, warm up, serve."""
+def _solver_main(
+    conn: Any,
+    chain_cfg: Any,
+    dt: float,
+    priority: int | None,
+    cpus: set[int] | None,
+    block: str,
+    warm_ahead_s: float | None,
+) -> None:
+    """Entry point of the solver process: build the chain (and its shadow), apply the real-time settings, warm up,
+    serve."""
     from experiment.control.chain import ControlChain
     from experiment.rt.realtime import apply_realtime
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the RT process decides
     try:
         chain = ControlChain(chain_cfg, dt)
+        shadow = None if warm_ahead_s is None else ControlChain(chain_cfg, dt)
         slots = _Slots(block, chain.horizon)
         rep = apply_realtime(priority, cpus, lock_memory=priority is not None, lock_on_fault=True)
         chain.warm_up()
+        if shadow is not None:
+            shadow.warm_up()
     except Exception as exc:  # noqa: BLE001 - reported to the starter, which raises
         conn.send_bytes(b"E" + f"{type(exc).__name__}: {exc}".encode())
         return
@@ -133,6 +155,11 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
     x = np.zeros(11 + 2 * chain.horizon)
     p, v, u, f, r = x[1:3], x[3:5], x[5:7], x[7:9], x[9:11]
     last = 0.0
+    period = chain.mpc_every * dt
+    if shadow is not None and period <= 2 * warm_ahead_s:
+        shadow = None  # an MPC period this short leaves no room to warm ahead
+    warm_at = due = None  # when the shadow solves the last request again, and when the next request is due
+    n = warmed = 0
     try:
         while True:
             try:  # the pipe's own timeout is in whole milliseconds (poll(2)): a short sleep, then a look
@@ -141,13 +168,21 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
                 return  # the RT process is gone
             if msg is None:
                 time.sleep(POLL_S)
-            last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
+            if warm_at is not None and warm_at <= time.perf_counter() < due:  # x still holds the last request
+                shadow.solve_mpc(p, v, u, f, r, x[11 : 11 + 2 * n].reshape(2, n) if n else None)
+                warm_at = None
+                warmed += 1
+            last, seq, n_new = _take_request(slots, last, x)  # before a command: it came after this request
             if seq >= 0:
+                n = n_new
+                if shadow is not None:
+                    now = time.perf_counter()
+                    warm_at, due = now + period - warm_ahead_s, now + period
                 preview = x[11 : 11 + 2 * n].reshape(2, n) if n else None
                 du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
                 text = event.encode()[:EVENT_BYTES]
                 b = slots.res.begin()
-                b[1:8] = (seq, du0, du1, status, slack, us, len(text))
+                b[1:9] = (seq, du0, du1, status, slack, us, warmed, len(text))
                 ev[: len(text)] = text
                 slots.res.end()
             if msg is None:
@@ -158,6 +193,8 @@ def _solver_main(conn: Any, chain_cfg: Any, dt: float, priority: int | None, cpu
                     if name not in SolverProcess.METHODS:
                         raise ValueError(f"not a solver command: {name!r}")
                     getattr(chain, name)(*args)
+                    if shadow is not None:
+                        getattr(shadow, name)(*args)
                     out = b"A"
                 except Exception as exc:  # noqa: BLE001 - answered, the RT process raises it
                     out = b"E" + f"{type(exc).__name__}: {exc}".encode()
@@ -177,14 +214,26 @@ class SolverProcess:
 
     ``chain_cfg``/``dt``: the :class:`~experiment.control.chain.ChainConfig` and loop period (s) of the chain it
     serves; ``priority``: SCHED_FIFO priority (None: ordinary scheduling, no memory lock); ``cpus``: the CPUs it
-    may run on (None: all). The starter owns the shared block (unlinked by :meth:`stop`).
+    may run on (None: all); ``warm_ahead_s`` (s): the shadow solve this long before a request is due (None: none;
+    see the module doc). The starter owns the shared block (unlinked by :meth:`stop`).
     """
 
     METHODS = ("set_limits", "set_budget", "reset")
 
-    def __init__(self, chain_cfg: Any, dt: float, priority: int | None = None, cpus: set[int] | None = None) -> None:
+    def __init__(
+        self,
+        chain_cfg: Any,
+        dt: float,
+        priority: int | None = None,
+        cpus: set[int] | None = None,
+        warm_ahead_s: float | None = WARM_AHEAD_S,
+    ) -> None:
+        if warm_ahead_s is not None and not warm_ahead_s > 0:
+            raise ValueError(f"warm_ahead_s must be > 0 s or None, got {warm_ahead_s}")
         self.chain_cfg = chain_cfg
         self.dt = dt
+        self.warm_ahead_s = warm_ahead_s
+        self.warm_solves = 0  # the shadow's solves (warm ahead) as of the last result collected
         self.priority = priority
         self.cpus = set(cpus) if cpus else None
         self.proc: Any = None
@@ -203,7 +252,7 @@ class SolverProcess:
         self.slots, self._owner = _Slots(None, horizon), True
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe(duplex=True)
-        args = (child, self.chain_cfg, self.dt, self.priority, self.cpus, self.slots.shm.name)
+        args = (child, self.chain_cfg, self.dt, self.priority, self.cpus, self.slots.shm.name, self.warm_ahead_s)
         self.proc = ctx.Process(target=_solver_main, args=args, name="phri-solver", daemon=True)
         self.proc.start()
         child.close()
@@ -306,7 +355,8 @@ class SolverProcess:
         def copy(b: np.ndarray) -> tuple[float, float, int, float, float, bytes] | None:
             if b[1] != seq:
                 return None
-            _, du0, du1, status, slack, us, n = b[1:8].tolist()
+            _, du0, du1, status, slack, us, warmed, n = b[1:9].tolist()
+            self.warm_solves = int(warmed)
             return du0, du1, int(status), slack, us, bytes(buf[ev0 : ev0 + int(n)]) if n else b""
 
         end = None

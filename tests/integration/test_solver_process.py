@@ -21,10 +21,12 @@ from experiment.storage.timeseries import read_timeseries
 DELAYED = {"mpc_delay_ticks": 1}
 
 
-def drive(chains, ticks, seed=1, events=None, preview=False):
+def drive(chains, ticks, seed=1, events=None, preview=False, pace_s=0.0):
     """Step every chain with the same inputs (a crude closed loop on the first chain's command; ``preview``: a
-    moving reference over the horizon); returns the commands (ticks, len(chains), 2)."""
+    moving reference over the horizon; ``pace_s`` > 0: one tick per ``pace_s`` of wall time, as a loop ticks);
+    returns the commands (ticks, len(chains), 2)."""
     rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
     p, v, r = np.zeros(2), np.zeros(2), np.array([0.03, -0.02])
     out = np.zeros((ticks, len(chains), 2))
     for k in range(ticks):
@@ -40,6 +42,8 @@ def drive(chains, ticks, seed=1, events=None, preview=False):
             out[k, j] = c.step(p, v, f, r, r_preview=rp).u_c
         p = p + 0.001 * v
         v = v + 0.001 * (out[k, 0] + f) / 5.0
+        if pace_s > 0:
+            time.sleep(max(0.0, t0 + (k + 1) * pace_s - time.perf_counter()))
     return out
 
 
@@ -50,8 +54,13 @@ def solver():
     sp.stop()
 
 
-@pytest.mark.parametrize(("bound", "preview"), [("axis", False), ("norm", False), ("axis", True)])
-def test_the_solver_process_computes_what_the_tick_computes(bound, preview):
+@pytest.mark.parametrize(
+    ("bound", "preview", "pace_s"),
+    [("axis", False, 0.0), ("norm", False, 0.0), ("axis", True, 0.0), ("axis", True, 0.001), ("norm", False, 0.001)],
+)
+def test_the_solver_process_computes_what_the_tick_computes(bound, preview, pace_s):
+    """Back to back, and paced at 1 kHz as the loop ticks: then the shadow chain solves ahead of every request
+    (warm ahead) and the results are still bit for bit those of the tick."""
     cfg = ChainConfig.from_dict({**DELAYED, "force_bound": bound})
     local, beside = ControlChain(cfg), ControlChain(cfg)
     with SolverProcess(cfg, 0.001) as sp:
@@ -61,10 +70,15 @@ def test_the_solver_process_computes_what_the_tick_computes(bound, preview):
             c.set_limits(force_N=5.0, velocity_mps=0.3)
             c.reset(p, v)
 
-        u = drive([local, beside], 2000, events={1000: new_limits}, preview=preview)
+        u = drive([local, beside], 2000, events={1000: new_limits}, preview=preview, pace_s=pace_s)
+        warmed = sp.warm_solves
     assert np.abs(u[:, 0]).max() > 1.0  # the controller acted
     assert np.array_equal(u[:, 0], u[:, 1])  # bit for bit, limits and reset forwarded in order
     assert local.solves == beside.solves == 200 and beside.fallbacks == 0
+    if pace_s:
+        assert warmed >= 100, warmed  # the shadow solved ahead of (most of) the 200 requests
+    else:
+        assert warmed <= 5, warmed  # requests 1 ms apart: none is ever due to be warmed for
 
 
 def test_attaching_needs_the_delayed_timing(solver):
