@@ -22,7 +22,8 @@ a solve costs here after 10 ms of other work; the loop/paced ratio is what the l
 Last, a whole Exp 2 pilot session in virtual time (:func:`session_virtual_time`: the calibrated simulated
 participant, as ``phri pilot`` runs it). Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute;
 busy p99 <= 300 us; loop solve p99 <= 1.5 x the bench's; ``virtual_time_factor`` (the Exp 2 chain, the bench's
-human) and ``virtual_time_factor_session`` (the whole session) >= 20. ``--json`` adds ``busy_p99_us``, ``stages``
+human) and ``virtual_time_factor_session`` (the whole session) >= 20. ``--json`` adds ``busy_p99_us``,
+``span_p99_us`` (the tick body and the stage ``after``), ``stages``
 (name -> p50_us/p99_us/mean_us), ``solve_p99_us_bench``, ``solve_p99_us_bench_paced``,
 ``commands_late_split`` (:func:`late_after_solves`) and ``virtual_time_factor_session`` to the keys of
 :data:`KEYS`.
@@ -154,10 +155,17 @@ def stage_table(stages: dict[str, dict[str, float]]) -> str:
     """The per-stage cost of one tick (us): p50 / p99 over the ticks, mean per tick (``mpc``: percentiles over
     the solving ticks, mean amortised over all ticks)."""
     lines = [f"{'stage':<11}{'p50 us':>8}{'p99 us':>8}{'mean us':>9}   (full run, per tick)"]
-    for name, st in stages.items():
+    body = {k: v for k, v in stages.items() if k != "after"}
+    for name, st in body.items():
         lines.append(f"{name:<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}")
-    total = sum(st["mean_us"] for st in stages.values())
-    lines.append(f"{'sum':<11}{'':>8}{'':>8}{total:9.1f}")
+    total = sum(st["mean_us"] for st in body.values())
+    lines.append(f"{'sum':<11}{'':>8}{'':>8}{total:9.1f}   (the tick body)")
+    if "after" in stages:
+        st = stages["after"]
+        lines.append(
+            f"{'after':<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}   (after the tick body: the "
+            "device's after_tick, off the sample-to-command path)"
+        )
     return "\n".join(lines)
 
 
@@ -298,7 +306,10 @@ def main(args: argparse.Namespace) -> int:
     print()
     print(stage_table(full["stages"]))
     busy = full["busy_p99_us"]
-    print(f"full tick body (busy) p99 {busy:.0f} us (target <= 300 us: {'met' if busy <= 300 else 'NOT met'})")
+    print(
+        f"full tick body (busy) p99 {busy:.0f} us (target <= 300 us: {'met' if busy <= 300 else 'NOT met'}); "
+        f"with the device's work after it (stage after) p99 {full['span_p99_us']:.0f} us"
+    )
     solve_ratio = _ratio(full["solve_p99_us"], bench_ctrl["p99_us"])
     print(
         f"MPC solve p99 in the loop {full['solve_p99_us']:.0f} us vs `phri bench controller` p99 in this run "
@@ -330,6 +341,7 @@ def main(args: argparse.Namespace) -> int:
         out["virtual_time_factor"] = vt["factor"]
         out["virtual_time_factor_session"] = fs
         out["busy_p99_us"] = full["busy_p99_us"]
+        out["span_p99_us"] = full["span_p99_us"]
         out["commands_late"] = late_cmds
         out["commands_late_split"] = late_split
         out["stages"] = full["stages"]

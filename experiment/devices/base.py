@@ -110,6 +110,11 @@ class Device(ABC):
     def state(self) -> DeviceState:
         """The lifecycle state (see the module docstring)."""
 
+    def after_tick(self) -> None:
+        """Per-tick work off the critical path: called once the tick's command is out, recorded and published, so
+        what it costs is not between the sample and the command (the loop's stage ``after``, outside the tick body).
+        Never raises for the bus; what it finds shows in the next ``read()``. Default: nothing to do."""
+
     def drain(self, max_s: float = 5.0) -> None:
         """Drop what the device queued while nothing ticked (idle), then read one fresh sample, so that ``enable()``
         finds its answer in time; at most ``max_s`` s. Never raises (a failure shows in the next tick's read).

@@ -145,7 +145,7 @@ class CanDevice(Device):
         self._sample = Sample()
         self._counter = 0
         self._req_counter = 0
-        self._bus_error_pending = False
+        self._pending = 0  # Status flags raised outside read() (a send's bus error, after_tick), for the next read
         self._opened = False
         # device state as last reported (any frame carrying it, in arrival order)
         self.device_state = cc.STATE_INACTIVE
@@ -240,9 +240,9 @@ class CanDevice(Device):
         st = self.stats
         st.reads += 1
         flags = 0
-        if self._bus_error_pending:
-            flags |= Status.BUS_ERROR
-            self._bus_error_pending = False
+        if self._pending:
+            flags |= self._pending
+            self._pending = 0
         deadline = time.perf_counter() + self.read_timeout_s
         flags |= self._pump(0.0, until_ready=False)  # drain what is queued (newest wins)
         wait0 = time.perf_counter_ns()
@@ -287,6 +287,13 @@ class CanDevice(Device):
         s.status = int(flags)
         return s
 
+    def after_tick(self) -> None:
+        """Take the frames queued since the read (the echo of the command just sent on ``udp_multicast``, a
+        heartbeat, a state frame), so the next ``read()`` finds only the period's sample; their RANGE/BUS_ERROR
+        flags go to that read."""
+        if self._opened and self.bus is not None:
+            self._pending |= self._pump(0.0)
+
     def commands_late(self) -> int:
         return self.stats.commands_late
 
@@ -324,7 +331,7 @@ class CanDevice(Device):
             bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         except can.CanError:
             self.stats.bus_errors += 1
-            self._bus_error_pending = True
+            self._pending |= Status.BUS_ERROR
             return False
         self.stats.frames_tx += 1
         return True

@@ -168,15 +168,17 @@ class FaultInjector:
     del _flag
 
     def drop(self, n: int = 1) -> None:
-        """Drop the status frames of the next ``n`` periods (``n=-1``: permanently, until ``clear()``)."""
+        """Drop the sample frames (three classic or one FD) of the next ``n`` periods (``n=-1``: permanently, until
+        ``clear()``)."""
         self._set_counted("drop_periods", n)
 
     def corrupt(self, n: int = 1) -> None:
-        """Send the next ``n`` periods' position frame with a wrong checksum."""
+        """Send the next ``n`` periods' position frame (or FD sample frame) with a wrong checksum."""
         self._set_counted("corrupt_periods", n)
 
     def out_of_range(self, n: int = 1) -> None:
-        """Send the next ``n`` periods' position frame with Px beyond the DBC range (checksum valid)."""
+        """Send the next ``n`` periods' position frame (or FD sample frame) with Px beyond the DBC range (checksum
+        valid)."""
         self._set_counted("range_periods", n)
 
     def take(self, name: str) -> bool:

@@ -56,12 +56,25 @@ S_UX, S_UY, S_STATUS, S_FAULT, S_ESTOP, S_RUNNING = (
 S_CONDITION, S_LATE, S_HEARTBEAT = (INDEX[n] for n in ("condition", "late", "heartbeat"))
 
 
-STAGES = ("read", "read_wait", "supervisor", "task", "chain", "mpc", "limiter", "write", "record", "publish")
+STAGES = (
+    "read",
+    "read_wait",
+    "supervisor",
+    "task",
+    "chain",
+    "mpc",
+    "limiter",
+    "write",
+    "record",
+    "publish",
+    "after",
+)
 """The stages of one tick timed by :meth:`LoopCore.tick`: device read + decode without its wait, the read's wait for
 the period's sample (:attr:`~experiment.devices.base.Device.wait_ns`: 0 on sim and replay), supervisor checks
 (timing, sample), task, controller chain without the MPC solve, MPC solve, independent limiter (with the
 supervisor's controller check), device encode + write (and the first tick of a fault's disable/flush), record,
-publish. Their sum is the tick body (busy)."""
+publish: their sum is the tick body (busy). Then ``after``, the device's work off the critical path
+(:meth:`~experiment.devices.base.Device.after_tick`: the CAN device takes the echo of its command), not in busy."""
 
 
 class TimingStats:
@@ -83,17 +96,19 @@ class TimingStats:
         # plain lists: an item increment on a list costs a fraction of one on a numpy array
         self.solve_h: list[int] = [0] * self.N_US
         self.busy_h: list[int] = [0] * self.N_US
+        self.span_h: list[int] = [0] * self.N_US  # tick body + after (timed ticks only: add_stages)
         self.late_h: list[int] = [0] * self.N_LATE
         self.stage_h: list[int] = [0] * (len(STAGES) * self.N_STAGE)
         self.stage_ns: list[int] = [0] * len(STAGES)
         self.reset()
 
     def add_stages(self, t: list[int], solve_ns: int, wait_ns: int = 0) -> None:
-        """One tick into the histograms of :data:`STAGES`: ``t`` the 10 boundaries :meth:`LoopCore.tick` takes
+        """One tick into the histograms of :data:`STAGES`: ``t`` the 11 boundaries :meth:`LoopCore.tick` takes
         (perf_counter_ns: start, then the ends of read, supervisor, task, chain (twice: ``t[4] == t[5]``), limiter,
-        write, record, publish); the read's span includes its wait ``wait_ns``, the chain's the solve ``solve_ns``."""
+        write, record, publish, after); the read's span includes its wait ``wait_ns``, the chain's the solve
+        ``solve_ns``."""
         h, tot, nb = self.stage_h, self.stage_ns, self.N_STAGE
-        for k in range(10):
+        for k in range(11):
             if k == 0:
                 d = t[1] - t[0] - wait_ns
             elif k == 1:
@@ -109,6 +124,8 @@ class TimingStats:
             tot[k] += d
             i = d // 100
             h[k * nb + (i if i < nb else nb - 1)] += 1
+        i = (t[10] - t[0]) // 1000
+        self.span_h[i if i < self.N_US else self.N_US - 1] += 1
 
     def _stage_summary(self) -> dict[str, dict[str, float]]:
         h = np.asarray(self.stage_h, dtype=np.int64).reshape(len(STAGES), self.N_STAGE)
@@ -126,6 +143,7 @@ class TimingStats:
         self.stage_ns[:] = [0] * len(STAGES)
         self.solve_h[:] = [0] * self.N_US
         self.busy_h[:] = [0] * self.N_US
+        self.span_h[:] = [0] * self.N_US
         self.late_h[:] = [0] * self.N_LATE
         self.ticks = 0
         self.solves = 0
@@ -198,6 +216,7 @@ class TimingStats:
             "busy_p50_us": self._pct(self.busy_h, 0.5, 1.0),
             "busy_p99_us": self._pct(self.busy_h, 0.99, 1.0),
             "busy_max_us": self.busy_max,
+            "span_p99_us": self._pct(self.span_h, 0.99, 1.0),  # tick body + the device's after_tick
             "cpu_per_tick_us": cpu_s / self.ticks * 1e6 if self.ticks else 0.0,
             "wall_s": wall_s,
             "stages": self._stage_summary(),
@@ -240,7 +259,7 @@ class LoopCore:
         self._sample: Sample | None = None
         self.t = 0.0
         self.tick_index = 0
-        self._ts = [0] * 10  # the stage boundaries of one tick (TimingStats.add_stages)
+        self._ts = [0] * 11  # the stage boundaries of one tick (TimingStats.add_stages)
         self._late0 = 0  # device.commands_late() at the start of the condition
         self._mpc_late0 = 0  # the chain's late_results (solver process) at the start of the condition
         self.time_stages = True  # per-stage histograms; run() turns them off in virtual time (nothing to budget)
@@ -478,6 +497,12 @@ class LoopCore:
                 task.publish(a, INDEX)
             st.end()
         ts[9] = t_end = pc()
+        try:
+            dev.after_tick()
+        except Exception as exc:  # noqa: BLE001
+            sup.trip(Fault.BUS_ERROR, f"device after_tick failed: {exc!r}", t)
+        if timed:
+            ts[10] = pc()
         stats = self.stats
         solve_us = out.solve_us if out.solver else 0.0
         stats.add(late, solve_us, (t_end - t_start) * 1e-3)

@@ -238,14 +238,15 @@ def test_timing_stats_percentiles_and_fractions():
 
 def test_stage_split_read_wait_and_mpc_out_of_their_spans():
     """The read's wait and the MPC solve are stages of their own, taken out of the read's and the chain's spans: the
-    stage means add up to the tick's span, and a tick without a solve leaves ``mpc``'s percentiles alone."""
+    stage means but ``after`` add up to the tick body's span (busy), and a tick without a solve leaves ``mpc``'s
+    percentiles alone."""
     st = TimingStats(0.001)
     # boundaries (ns): read 300 of which 200 waiting, supervisor 10, task 1, chain 150 of which 100 solving,
-    # limiter 5, write 60, record 12, publish 9
-    t = [0, 300, 310, 311, 461, 461, 466, 526, 538, 547]
+    # limiter 5, write 60, record 12, publish 9; then the device's after_tick 30
+    t = [0, 300, 310, 311, 461, 461, 466, 526, 538, 547, 577]
     st.add_stages([x * 1000 for x in t], solve_ns=100_000, wait_ns=200_000)
     st.add(0.0, 100.0, 547.0)
-    t2 = [0, 40, 50, 51, 71, 71, 76, 136, 148, 157]  # no solve, no wait
+    t2 = [0, 40, 50, 51, 71, 71, 76, 136, 148, 157, 207]  # no solve, no wait; after_tick 50
     st.add_stages([x * 1000 for x in t2], solve_ns=0, wait_ns=0)
     st.add(0.0, 0.0, 157.0)
     stages = st.summary()["stages"]
@@ -253,8 +254,9 @@ def test_stage_split_read_wait_and_mpc_out_of_their_spans():
     mean = {k: v["mean_us"] for k, v in stages.items()}
     assert mean == pytest.approx({"read": (100 + 40) / 2, "read_wait": 200 / 2, "supervisor": 10, "task": 1,
                                   "chain": (50 + 20) / 2, "mpc": 100 / 2, "limiter": 5, "write": 60, "record": 12,
-                                  "publish": 9})  # fmt: skip
-    assert sum(mean.values()) == pytest.approx((547 + 157) / 2)  # the busy time, stage by stage
+                                  "publish": 9, "after": (30 + 50) / 2})  # fmt: skip
+    body = sum(v for k, v in mean.items() if k != "after")
+    assert body == pytest.approx((547 + 157) / 2)  # the busy time, stage by stage
     assert stages["mpc"]["p50_us"] == pytest.approx(100, abs=0.15)  # over the solving tick only (0.1 us bins)
 
 
