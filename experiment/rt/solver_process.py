@@ -69,7 +69,7 @@ from experiment.shm import block_name
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
 POLL_S = 2e-4  # the solver process looks for a new request this often (s)
 EVENT_BYTES = 248  # the longest event text carried back (UTF-8, cut there)
-WARM_AHEAD_S = 1e-3  # the shadow solve this long before the next request is due (s); see the module doc
+WARM_AHEAD_S = 0.4e-3  # the shadow solve this long before the next request is due (s); see the module doc
 # request slot: [seqlock, solve number, p (2), v (2), u_safe (2), mean human force (2), r (2), preview length]
 # + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, shadow solves,
 # event length] + event
