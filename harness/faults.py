@@ -1093,7 +1093,10 @@ class _FaultWatcher:
                 return
             time.sleep(0.0002)
 
-    def stop(self) -> float | None:
+    def stop(self, wait_s: float = 1.0) -> float | None:
+        """The publishing tick's time, waiting up to ``wait_s`` for it: the RT process sends its fault message from
+        the latching tick before that tick publishes its state, so the message can be here first."""
+        self._thread.join(wait_s)
         self._stop.set()
         self._thread.join(2.0)
         return self.t
