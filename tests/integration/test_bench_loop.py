@@ -37,9 +37,10 @@ def test_bench_loop_prints_its_tables_and_writes_the_documented_keys(backend: st
         pytest.skip(f"the emulated CAN bus needs a private network namespace: {why}")
     doc, text = _bench(backend, tmp_path / "loop.json")
     assert doc["backend"] == backend
-    for k in (*KEYS, "baseline", "virtual_time_factor", "busy_p99_us", "stages", "solve_p99_us_bench",
+    for k in (*KEYS, "baseline", "virtual_time_factor", "busy_p99_us", "span_p99_us", "stages", "solve_p99_us_bench",
               "solve_p99_us_bench_paced", "commands_late", "virtual_time_factor_session"):  # fmt: skip
         assert k in doc, k
+    assert doc["span_p99_us"] >= doc["busy_p99_us"]  # the tick body and the device's after_tick
     assert set(KEYS) <= set(doc["baseline"])
     assert set(doc["stages"]) == set(STAGES)
     assert doc["ticks"] > 500 and doc["full"]["rows"] == doc["ticks"]
