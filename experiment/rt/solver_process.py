@@ -141,7 +141,9 @@ def _solver_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the RT process decides
     try:
         chain = ControlChain(chain_cfg, dt)
-        shadow = None if warm_ahead_s is None else ControlChain(chain_cfg, dt)
+        period = chain.mpc_every * dt
+        # the shadow only where the MPC period leaves room to warm ahead
+        shadow = ControlChain(chain_cfg, dt) if warm_ahead_s is not None and period > 2 * warm_ahead_s else None
         slots = _Slots(block, chain.horizon)
         rep = apply_realtime(priority, cpus, lock_memory=priority is not None, lock_on_fault=True)
         chain.warm_up()
@@ -155,11 +157,9 @@ def _solver_main(
     x = np.zeros(11 + 2 * chain.horizon)
     p, v, u, f, r = x[1:3], x[3:5], x[5:7], x[7:9], x[9:11]
     last = 0.0
-    period = chain.mpc_every * dt
-    if shadow is not None and period <= 2 * warm_ahead_s:
-        shadow = None  # an MPC period this short leaves no room to warm ahead
     warm_at = due = None  # when the shadow solves the last request again, and when the next request is due
-    n = warmed = 0
+    preview = None  # the last request's reference preview (a view into x)
+    warmed = 0
     try:
         while True:
             try:  # the pipe's own timeout is in whole milliseconds (poll(2)): a short sleep, then a look
@@ -169,12 +169,11 @@ def _solver_main(
             if msg is None:
                 time.sleep(POLL_S)
             if warm_at is not None and warm_at <= time.perf_counter() < due:  # x still holds the last request
-                shadow.solve_mpc(p, v, u, f, r, x[11 : 11 + 2 * n].reshape(2, n) if n else None)
+                shadow.solve_mpc(p, v, u, f, r, preview)
                 warm_at = None
                 warmed += 1
-            last, seq, n_new = _take_request(slots, last, x)  # before a command: it came after this request
+            last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
             if seq >= 0:
-                n = n_new
                 if shadow is not None:
                     now = time.perf_counter()
                     warm_at, due = now + period - warm_ahead_s, now + period
@@ -352,19 +351,20 @@ class SolverProcess:
         slots = self.slots
         buf, ev0 = slots.shm.buf, slots.ev0
 
-        def copy(b: np.ndarray) -> tuple[float, float, int, float, float, bytes] | None:
+        def copy(b: np.ndarray) -> tuple[list[float], bytes] | None:
             if b[1] != seq:
                 return None
-            _, du0, du1, status, slack, us, warmed, n = b[1:9].tolist()
-            self.warm_solves = int(warmed)
-            return du0, du1, int(status), slack, us, bytes(buf[ev0 : ev0 + int(n)]) if n else b""
+            vals = b[2:9].tolist()  # du (2), status, slack, solve_us, shadow solves, event length
+            n = int(vals[6])
+            return vals, bytes(buf[ev0 : ev0 + n]) if n else b""
 
         end = None
         while True:
             got = slots.res.read(copy)
             if got is not None and got[1] is not None:
-                du0, du1, status, slack, us, text = got[1]
-                return du0, du1, status, slack, us, text.decode(errors="replace")
+                (du0, du1, status, slack, us, warmed, _), text = got[1]
+                self.warm_solves = int(warmed)
+                return du0, du1, int(status), slack, us, text.decode(errors="replace")
             if not wait:
                 return None
             now = time.monotonic()
