@@ -122,7 +122,12 @@ class CompiledSignal:
 
 
 class CompiledMessage:
-    """A message of the DBC, compiled once from cantools for the per-tick encode/decode (see the module doc)."""
+    """A message of the DBC, compiled once from cantools for the per-tick encode/decode (see the module doc).
+
+    The hot functions are Python source generated for this message and compiled once (:attr:`source`): one
+    statement per signal and per CRC byte with every start bit, mask, sign bit, scale, offset and limit a constant,
+    no loop and no per-call lookup of the signal table. They compute exactly what cantools does (the same
+    rounding; ``tests/unit/test_can_codec.py`` compares them on many random and edge-value frames)."""
 
     def __init__(self, msg: Message) -> None:
         self.name = msg.name
@@ -138,80 +143,87 @@ class CompiledMessage:
             sigs.append(CompiledSignal(s.name, s.start, s.length, s.is_signed, s.scale, s.offset, lo, hi, integer))
         self.signals = tuple(sigs)
         self.checked = self.signals[:-1]  # all but the Crc byte
-        # flat per-signal tuples for the hot loops
-        self._fields = tuple(
-            (
-                g.name,
-                g.start,
-                g.mask,
-                (1 << (g.length - 1)) if g.signed else 0,
-                g.scale,
-                g.offset,
-                g.integer,
-                g.lo,
-                g.hi,
-            )
-            for g in self.checked
-        )
-        self._id_crc = _crc_id(self.frame_id)
+        self.source = self._generate()
+        ns: dict[str, object] = {"T": _CRC_TABLE, "FrameError": FrameError, "range_error": self._range_error}
+        for k, g in enumerate(self.checked):
+            tol = g.scale / 2 if g.scale > 0 else -g.scale / 2
+            ns |= {f"S{k}": g.scale, f"O{k}": g.offset, f"LO{k}": g.lo, f"HI{k}": g.hi}
+            ns |= {f"DLO{k}": g.lo - tol, f"DHI{k}": g.hi + tol}  # decode: the limit may round by half a step
+        exec(compile(self.source, f"<phri.dbc {self.name}>", "exec"), ns)  # noqa: S102 - our own generated code
+        self.crc = ns["crc"]
+        self.word = ns["word"]
+        self.decode = ns["decode"]
+        self.decode.__doc__ = """Physical values of a payload (and ``Crc``); FrameError on length or CRC,
+        FrameRangeError outside [min, max] by more than half a quantisation step."""
+        self.crc.__doc__ = "CRC-8 byte of a payload's first ``length - 1`` bytes (the frame id included)."
+        self.word.__doc__ = """The payload (without CRC) as a little-endian integer for physical ``values``;
+        FrameRangeError outside [min, max] / non-finite. Rounding as cantools: raw = round((value - offset) /
+        scale), Python's round (half to even); exact when scale and offset are integers and the quotient whole."""
+
+    def _generate(self) -> str:
+        """The source of ``crc(data)``, ``word(values)`` and ``decode(data)`` for this message."""
+        n = self.length
+        crc = [f"    c = T[{_crc_id(self.frame_id)} ^ data[0]]"]
+        crc += [f"    c = T[c ^ data[{i}]]" for i in range(1, n - 1)]
+        src = ["def crc(data):", *crc, "    return c ^ 0xFF", "", "def word(values):", "    w = 0"]
+        for k, g in enumerate(self.checked):
+            src += [
+                f"    v = values[{g.name!r}]",
+                f"    if not LO{k} <= v <= HI{k}:  # also taken for NaN",
+                f"        raise range_error({k}, v, True)",
+            ]
+            shift = f" << {g.start}" if g.start else ""
+            if g.integer:  # cantools' LinearIntegerConversion: exact when the quotient is whole
+                src += [f"    q, r = divmod(v - O{k}, S{k})", f"    raw = round(q if r == 0 else (v - O{k}) / S{k})"]
+            else:
+                src += [f"    raw = round((v - O{k}) / S{k})"]
+            src += [f"    w |= (raw & {g.mask}){shift}"]
+        src += ["    return w", "", "def decode(data):", f"    if len(data) != {n}:"]
+        src += [f'        raise FrameError(f"{self.name}: {{len(data)}} data bytes, expected {n}")']
+        src += [*crc, f"    if c ^ 0xFF != data[{n - 1}]:"]
+        src += [f"        raise FrameError({self.name + ': checksum mismatch'!r})"]
+        src += ["    w = int.from_bytes(data, 'little')"]
+        for k, g in enumerate(self.checked):
+            src += [f"    r = (w >> {g.start}) & {g.mask}" if g.start else f"    r = w & {g.mask}"]
+            if g.signed:
+                src += [f"    if r & {1 << (g.length - 1)}:", f"        r -= {g.mask + 1}"]
+            src += [f"    v{k} = r * S{k} + O{k}", f"    if v{k} < DLO{k} or v{k} > DHI{k}:"]
+            src += [f"        raise range_error({k}, v{k}, False)"]
+        items = ", ".join(f"{g.name!r}: v{k}" for k, g in enumerate(self.checked))
+        src += [f"    return {{{items}, 'Crc': data[{n - 1}]}}", ""]
+        return "\n".join(src)
+
+    def _range_error(self, k: int, v: float, encoding: bool) -> FrameRangeError:
+        g = self.checked[k]
+        if encoding and not math.isfinite(v):
+            return FrameRangeError(f"{self.name}.{g.name}: value {v!r} is not finite")
+        return FrameRangeError(f"{self.name}.{g.name}: {v!r} outside [{g.lo:g}, {g.hi:g}]")
+
+    def raw(self, values: dict[str, float]) -> dict[str, int]:
+        """The raw integer of every signal but the CRC for physical ``values`` (checked and rounded as
+        :meth:`encode`), e.g. to replace one by an out-of-range raw value for :meth:`encode_raw`."""
+        w = self.word(values)
+        out = {}
+        for g in self.checked:
+            r = (w >> g.start) & g.mask
+            out[g.name] = r - g.mask - 1 if g.signed and r >> (g.length - 1) else r
+        return out
 
     def encode(self, values: dict[str, float]) -> bytes:
-        """Payload for physical ``values`` with the CRC filled in; FrameRangeError outside [min, max] / non-finite.
-        Rounding as cantools: raw = round((value - offset) / scale), Python's round (half to even)."""
-        word = 0
-        for name, start, mask, _sign, scale, offset, integer, lo, hi in self._fields:
-            v = values[name]
-            if not lo <= v <= hi:  # also taken for NaN
-                if not math.isfinite(v):
-                    raise FrameRangeError(f"{self.name}.{name}: value {v!r} is not finite")
-                raise FrameRangeError(f"{self.name}.{name}: {v!r} outside [{lo:g}, {hi:g}]")
-            if integer:  # cantools' LinearIntegerConversion: exact when the quotient is whole
-                q, r = divmod(v - offset, scale)
-                raw = round(q if r == 0 else (v - offset) / scale)
-            else:
-                raw = round((v - offset) / scale)
-            word |= (raw & mask) << start
-        return self._finish(word)
+        """Payload for physical ``values`` with the CRC filled in; FrameRangeError outside [min, max] / non-finite
+        (see :attr:`word`)."""
+        return self._finish(self.word(values))
 
     def encode_raw(self, raw: dict[str, int]) -> bytes:
         """Payload from raw integers *without* range checks (fault injection only; masked to each field)."""
         word = 0
-        for f in self._fields:
-            word |= (int(raw[f[0]]) & f[2]) << f[1]
+        for g in self.checked:
+            word |= (int(raw[g.name]) & g.mask) << g.start
         return self._finish(word)
 
     def _finish(self, word: int) -> bytes:
-        data = bytearray(word.to_bytes(self.length - 1, "little"))
-        crc = self._id_crc
-        for b in data:
-            crc = _CRC_TABLE[crc ^ b]
-        data.append(crc ^ 0xFF)
-        return bytes(data)
-
-    def decode(self, data: bytes | bytearray) -> dict[str, float]:
-        """Physical values of a payload (and ``Crc``); FrameError on length or CRC, FrameRangeError outside
-        [min, max] by more than half a quantisation step."""
-        n = self.length
-        if len(data) != n:
-            raise FrameError(f"{self.name}: {len(data)} data bytes, expected {n}")
-        crc = self._id_crc
-        for i in range(n - 1):
-            crc = _CRC_TABLE[crc ^ data[i]]
-        if crc ^ 0xFF != data[n - 1]:
-            raise FrameError(f"{self.name}: checksum mismatch")
-        word = int.from_bytes(data, "little")
-        out: dict[str, float] = {}
-        for name, start, mask, sign, scale, offset, _integer, lo, hi in self._fields:
-            raw = (word >> start) & mask
-            if raw & sign:
-                raw -= mask + 1
-            v = raw * scale + offset
-            tol = scale / 2 if scale > 0 else -scale / 2
-            if v < lo - tol or v > hi + tol:
-                raise FrameRangeError(f"{self.name}.{name}: {v!r} outside [{lo:g}, {hi:g}]")
-            out[name] = v
-        out["Crc"] = data[n - 1]
-        return out
+        data = word.to_bytes(self.length - 1, "little")
+        return data + bytes((self.crc(data),))
 
 
 def _crc_id(frame_id: int) -> int:

@@ -29,6 +29,7 @@ before anything is sent -- the safety limiter clips first, so this is a programm
 
 from __future__ import annotations
 
+import select
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,9 +45,20 @@ from experiment.errors import UserError
 _HALF = cc.SEQ_MOD // 2
 _POS, _VEL, _FRC = 1, 2, 4
 _MASK = {cc.ID_POSITION: _POS, cc.ID_VELOCITY: _VEL, cc.ID_FORCE: _FRC}
+# the Status flags as plain ints for the per-tick code: an IntFlag operation costs ~2 us, an int one ~0.05 us
+_ENABLED, _FAULT, _WATCHDOG, _STALE = int(Status.ENABLED), int(Status.FAULT), int(Status.WATCHDOG), int(Status.STALE)
+_RANGE, _BUS_ERROR, _HEARTBEAT, _CMD_LATE = (
+    int(Status.RANGE),
+    int(Status.BUS_ERROR),
+    int(Status.HEARTBEAT),
+    int(Status.CMD_LATE),
+)
 
 
 EMULATED_INTERFACES = ("virtual", "udp_multicast")  # python-can interfaces on which the platform emulates the device
+# buses whose receive is one datagram per call on a socket of their own (``fileno()``), nothing buffered in Python:
+# for them "is anything queued?" is a poll(2) of that socket (~2 us) instead of an empty ``recv(0)`` (~6-15 us)
+_POLLABLE = ("UdpMulticastBus", "SocketcanBus")
 
 
 def resolve_bus_config(given: dict[str, Any] | None = None, config_file: str | Path | None = None) -> dict[str, Any]:
@@ -146,6 +158,7 @@ class CanDevice(Device):
         self._counter = 0
         self._req_counter = 0
         self._pending = 0  # Status flags raised outside read() (a send's bus error, after_tick), for the next read
+        self._queued: select.poll | None = None  # poll of the bus's socket where that answers "anything queued?"
         self._opened = False
         # device state as last reported (any frame carrying it, in arrival order)
         self.device_state = cc.STATE_INACTIVE
@@ -194,6 +207,9 @@ class CanDevice(Device):
             return
         if self.bus is None:
             self.bus = open_bus(self._bus_args)
+        if type(self.bus).__name__ in _POLLABLE:
+            self._queued = select.poll()
+            self._queued.register(self.bus.fileno(), select.POLLIN)
         self._opened = True
         self._request(cc.REQ_NOP)
 
@@ -216,6 +232,7 @@ class CanDevice(Device):
         if self.bus is not None and self._own_bus:
             self.bus.shutdown()
             self.bus = None
+        self._queued = None
         self._opened = False
 
     def reset(self) -> None:
@@ -246,7 +263,7 @@ class CanDevice(Device):
         deadline = time.perf_counter() + self.read_timeout_s
         flags |= self._pump(0.0, until_ready=False)  # drain what is queued (newest wins)
         wait0 = time.perf_counter_ns()
-        while self._ready_seq <= self._pub_seq and not flags & Status.BUS_ERROR:
+        while self._ready_seq <= self._pub_seq and not flags & _BUS_ERROR:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 break
@@ -263,12 +280,12 @@ class CanDevice(Device):
             s.t = self._ready_seq * self.spec.period_s
             st.consecutive_losses = 0
             if self._sent is not None and self._ready_cmd != self._sent:
-                flags |= Status.CMD_LATE  # produced without our last command: it missed the period boundary
+                flags |= _CMD_LATE  # produced without our last command: it missed the period boundary
                 st.commands_late += 1
             if self._hb_seq < 0:
                 self._hb_seq = self._pub_seq  # grace from the first sample on
         else:
-            flags |= Status.STALE
+            flags |= _STALE
             st.lost_total += 1
             st.consecutive_losses += 1
             st.max_consecutive_losses = max(st.max_consecutive_losses, st.consecutive_losses)
@@ -277,14 +294,14 @@ class CanDevice(Device):
                 st.heartbeat_losses += 1
             self._hb_lost = True
         if self.device_state == cc.STATE_ACTIVE:
-            flags |= Status.ENABLED
+            flags |= _ENABLED
         if self.device_state == cc.STATE_ERROR or self._hb_lost:
-            flags |= Status.FAULT
+            flags |= _FAULT
         if self._hb_lost:
-            flags |= Status.HEARTBEAT
+            flags |= _HEARTBEAT
         if self.device_watchdog:
-            flags |= Status.WATCHDOG
-        s.status = int(flags)
+            flags |= _WATCHDOG
+        s.status = flags
         return s
 
     def after_tick(self) -> None:
@@ -331,7 +348,7 @@ class CanDevice(Device):
             bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         except can.CanError:
             self.stats.bus_errors += 1
-            self._pending |= Status.BUS_ERROR
+            self._pending |= _BUS_ERROR
             return False
         self.stats.frames_tx += 1
         return True
@@ -350,7 +367,7 @@ class CanDevice(Device):
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 raise DeviceFault(f"CAN device did not answer within {self.enable_timeout_s:g} s")
-            if self._pump(remaining, until_answer=True) & Status.BUS_ERROR:
+            if self._pump(remaining, until_answer=True) & _BUS_ERROR:
                 raise DeviceFault("CAN bus error while waiting for the device")
         return self.device_state
 
@@ -362,19 +379,22 @@ class CanDevice(Device):
         bus = self.bus
         flags = 0
         deadline = time.perf_counter() + timeout
+        queued = self._queued
         for _ in range(256):  # bounded: never spin on a flooding bus
             remaining = max(deadline - time.perf_counter(), 0.0)
+            if remaining == 0.0 and queued is not None and not queued.poll(0):
+                break  # nothing queued: done without python-can's empty receive
             try:
                 msg = bus.recv(timeout=remaining)
             except can.CanError:
                 self.stats.bus_errors += 1
-                return flags | Status.BUS_ERROR
+                return flags | _BUS_ERROR
             if msg is None:
                 break
             self.stats.frames_rx += 1
             if not self._on_frame(msg):
                 self.stats.range_errors += 1
-                flags |= Status.RANGE
+                flags |= _RANGE
             if until_ready and self._ready_seq > self._pub_seq:
                 break
             if until_answer and self._answered == self._req_counter:

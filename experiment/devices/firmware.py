@@ -574,7 +574,7 @@ class FirmwareEmulator:
         fd = self.sample_frame == "fd"
         pos_id = cc.ID_SAMPLE if fd else cc.ID_POSITION
         if not resend and f.take("range_periods"):
-            raw = {g.name: round((v[g.name] - g.offset) / g.scale) for g in self.codec.compiled[pos_id].checked}
+            raw = self.codec.compiled[pos_id].raw(v)
             pos = self.codec.encode_raw(pos_id, raw | {"Px": (1 << 21) - 1})  # Px 0.2097 m > 0.2 m
         else:
             pos = self.codec.encode(pos_id, v)

@@ -59,6 +59,24 @@ def test_host_and_emulated_device_talk_across_processes() -> None:
     assert not emu.alive
 
 
+def test_read_after_a_stall_publishes_the_newest_of_the_queued_samples() -> None:
+    # the host stalls 30 ms: ~30 samples queue on its socket; read() takes them all (newest wins), not the oldest
+    with netns.private_netns(), EmulatorProcess(seed=0, watchdog_periods=500) as emu:
+        with CanDevice(**emu.bus_kwargs, read_timeout_s=0.002) as dev:
+            dev.enable()
+            assert _until(lambda: emu.state == cc.STATE_ACTIVE)
+            for _ in range(5):
+                dev.read()
+                dev.command(0.0, 0.0)
+                dev.after_tick()
+                time.sleep(0.03)
+                before = emu.seq
+                s = dev.read()
+                assert not s.status & Status.STALE
+                assert s.seq >= before - 1, (s.seq, before)  # the device's newest, not the first one queued
+                assert dev.stats.seq_gaps > 0
+
+
 class RestingHuman:
     """A hand resting on the handle (picklable; sent to the emulator process through RTProcess)."""
 
