@@ -155,17 +155,19 @@ def stage_table(stages: dict[str, dict[str, float]]) -> str:
     """The per-stage cost of one tick (us): p50 / p99 over the ticks, mean per tick (``mpc``: percentiles over
     the solving ticks, mean amortised over all ticks)."""
     lines = [f"{'stage':<11}{'p50 us':>8}{'p99 us':>8}{'mean us':>9}   (full run, per tick)"]
-    body = {k: v for k, v in stages.items() if k != "after"}
+    from experiment.rt.loop import BODY_STAGES
+
+    body = {k: v for k, v in stages.items() if k in BODY_STAGES}
     for name, st in body.items():
         lines.append(f"{name:<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}")
     total = sum(st["mean_us"] for st in body.values())
     lines.append(f"{'sum':<11}{'':>8}{'':>8}{total:9.1f}   (the tick body)")
-    if "after" in stages:
-        st = stages["after"]
-        lines.append(
-            f"{'after':<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}   (after the tick body: the "
-            "device's after_tick, off the sample-to-command path)"
-        )
+    for name, st in stages.items():
+        if name not in BODY_STAGES:
+            lines.append(
+                f"{name:<11}{st['p50_us']:8.1f}{st['p99_us']:8.1f}{st['mean_us']:9.1f}   (after the tick body: the "
+                "device's after_tick, off the sample-to-command path)"
+            )
     return "\n".join(lines)
 
 

@@ -413,6 +413,14 @@ class CanDevice(Device):
             return None
         return ref + delta
 
+    def _at_seq(self, raw: int) -> int | None:
+        """The full seq of a sample frame's 12-bit Seq (None: older than the newest seen, ignore the frame); a newer
+        one starts a new (partial) set."""
+        seq = self._unroll(raw)
+        if seq is not None and seq > self._asm_seq:
+            self._asm_seq, self._asm_mask = seq, 0
+        return seq
+
     def _on_frame(self, msg: can.Message) -> bool:
         """Take one frame into the state; False if it was rejected (bad length, checksum, range)."""
         fid = msg.arbitration_id
@@ -423,23 +431,19 @@ class CanDevice(Device):
         except cc.FrameError:
             return False
         if fid == cc.ID_SAMPLE:
-            seq = self._unroll(int(v["Seq"]))
+            seq = self._at_seq(int(v["Seq"]))
             if seq is None:
                 return True
             self.device_state, self.device_watchdog = int(v["State"]), bool(v["Watchdog"])
-            if seq > self._asm_seq:
-                self._asm_seq, self._asm_mask = seq, 0
             if seq > self._ready_seq:  # a complete set by itself
                 r = self._ready
                 r[0], r[1], r[2], r[3], r[4], r[5] = v["Px"], v["Py"], v["Vx"], v["Vy"], v["Fx"], v["Fy"]
                 self._ready_seq = seq
                 self._ready_cmd = int(v["CmdCounter"])
         elif fid in _MASK:
-            seq = self._unroll(int(v["Seq"]))
+            seq = self._at_seq(int(v["Seq"]))
             if seq is None:
                 return True
-            if seq > self._asm_seq:
-                self._asm_seq, self._asm_mask = seq, 0
             a = self._asm
             if fid == cc.ID_POSITION:
                 a[0], a[1] = v["Px"], v["Py"]

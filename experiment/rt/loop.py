@@ -75,6 +75,8 @@ the period's sample (:attr:`~experiment.devices.base.Device.wait_ns`: 0 on sim a
 supervisor's controller check), device encode + write (and the first tick of a fault's disable/flush), record,
 publish: their sum is the tick body (busy). Then ``after``, the device's work off the critical path
 (:meth:`~experiment.devices.base.Device.after_tick`: the CAN device takes the echo of its command), not in busy."""
+BODY_STAGES = STAGES[: STAGES.index("after")]
+"""The stages of the tick body (busy): all of :data:`STAGES` up to the device's ``after``."""
 
 
 class TimingStats:
