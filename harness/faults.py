@@ -351,8 +351,8 @@ ROWS: tuple[Row, ...] = (
         _set_fault("heartbeat"),
         "DEVICE_FAULT",
         "device reports heartbeat lost",
-        "host heartbeat timeout (50)",
-        52,
+        "host heartbeat timeout (250)",
+        252,
     ),
     Row(
         "recv-error",

@@ -59,6 +59,7 @@ EMULATED_INTERFACES = ("virtual", "udp_multicast")  # python-can interfaces on w
 # buses whose receive is one datagram per call on a socket of their own (``fileno()``), nothing buffered in Python:
 # for them "is anything queued?" is a poll(2) of that socket (~2 us) instead of an empty ``recv(0)`` (~6-15 us)
 _POLLABLE = ("UdpMulticastBus", "SocketcanBus")
+_PUMP_MAX = 256  # frames taken by one _pump at most
 
 
 def resolve_bus_config(given: dict[str, Any] | None = None, config_file: str | Path | None = None) -> dict[str, Any]:
@@ -127,7 +128,8 @@ class LinkStats:
 class CanDevice(Device):
     """The handle over CAN. ``read_timeout_s`` (s): longest wait in ``read()``; ``enable_timeout_s`` (s): longest
     wait for the device to confirm a request; ``heartbeat_timeout_periods``: device periods without a heartbeat
-    before the link is declared faulty."""
+    before the link is declared faulty (250: two and a half of the device's 100-period heartbeats, one lost
+    heartbeat frame is tolerated)."""
 
     def __init__(
         self,
@@ -139,7 +141,7 @@ class CanDevice(Device):
         spec: DeviceSpec | None = None,
         read_timeout_s: float = 0.0005,
         enable_timeout_s: float = 0.2,
-        heartbeat_timeout_periods: int = 50,
+        heartbeat_timeout_periods: int = 250,
         **bus_kwargs: object,
     ) -> None:
         if not read_timeout_s >= 0:
@@ -178,6 +180,7 @@ class CanDevice(Device):
         self._pub_seq = -1
         self._hb_seq = -1  # device seq of the last heartbeat
         self._hb_lost = False
+        self._hb_grace = False  # drain(): the next sample published restarts the heartbeat timeout
 
     # ---------------------------------------------------------------- lifecycle
     @property
@@ -190,13 +193,22 @@ class CanDevice(Device):
         return DeviceState.ACTIVE if self.device_state == cc.STATE_ACTIVE else DeviceState.INACTIVE
 
     def drain(self, max_s: float = 5.0) -> None:
-        """Stale frames are worthless: drop them straight from the bus (~5 us each), then read a fresh sample."""
+        """Take every frame queued (for at most ``max_s`` s), then read a fresh sample: of the samples only the
+        newest counts, but a heartbeat or a state frame among them is the device's word on its state. The host
+        drains when it starts listening again (a condition's start, the idle ticks between conditions): the periods
+        it did not listen do not count as the device's silence, so the heartbeat timeout restarts at the sample this
+        read publishes (a socket that overflowed while nobody read it has lost the newest heartbeats, not the
+        device)."""
         if self.bus is None:
             return
         end = time.monotonic() + max_s
         try:
-            while time.monotonic() < end and self.bus.recv(timeout=0.0) is not None:
-                pass
+            while time.monotonic() < end:
+                n = self.stats.frames_rx
+                self._pending |= self._pump(0.0)
+                if self.stats.frames_rx - n < _PUMP_MAX:
+                    break
+            self._hb_grace = True
             self.read()
         except Exception:  # noqa: BLE001 - a bus failure here is seen again by the supervisor when ticking
             return
@@ -282,8 +294,9 @@ class CanDevice(Device):
             if self._sent is not None and self._ready_cmd != self._sent:
                 flags |= _CMD_LATE  # produced without our last command: it missed the period boundary
                 st.commands_late += 1
-            if self._hb_seq < 0:
-                self._hb_seq = self._pub_seq  # grace from the first sample on
+            if self._hb_seq < 0 or self._hb_grace:
+                self._hb_seq = max(self._hb_seq, self._pub_seq)  # grace from the first sample (after a drain) on
+                self._hb_grace = False
         else:
             flags |= _STALE
             st.lost_total += 1
@@ -380,7 +393,7 @@ class CanDevice(Device):
         flags = 0
         deadline = time.perf_counter() + timeout
         queued = self._queued
-        for _ in range(256):  # bounded: never spin on a flooding bus
+        for _ in range(_PUMP_MAX):  # bounded: never spin on a flooding bus
             remaining = max(deadline - time.perf_counter(), 0.0)
             if remaining == 0.0 and queued is not None and not queued.poll(0):
                 break  # nothing queued: done without python-can's empty receive

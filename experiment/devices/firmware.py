@@ -5,7 +5,9 @@ inside one process, so it runs as a thread there). Each period it applies the la
 physics by one period, samples the sensors and sends the sample: ``sample_frame="classic"`` the three classic
 status frames (position, velocity, F/T force with the device state and the ``CmdCounter`` of the command taken),
 ``"fd"`` the same signals in one CAN FD frame (``PHRI_Sample``, 20 bytes, bit-rate switch); every
-``heartbeat_periods`` periods a heartbeat with the full sample counter.
+``heartbeat_periods`` periods (100: 100 ms, a usual CANopen heartbeat producer time) a heartbeat with the full
+sample counter. The fast supervision of the link is the sample itself (every period); each heartbeat costs the
+host one more receive in the tick that finds it (~50 us on ``udp_multicast``), so it is not sent every 10 ms.
 
 State machine: ``INACTIVE`` (motors off) -ENABLE-> ``ACTIVE`` (commanded forces applied) -DISABLE-> ``INACTIVE``;
 the watchdog (no *fresh* command frame -- valid checksum and range, rolling counter changed -- for
@@ -240,7 +242,7 @@ class FirmwareEmulator:
         period_s: float = 0.001,
         max_force_N: float = 300.0,
         watchdog_periods: int = 50,
-        heartbeat_periods: int = 10,
+        heartbeat_periods: int = 100,
         lockstep_timeout_s: float = 1.0,
         max_catchup: int = 50,
         faults: FaultInjector | None = None,

@@ -69,7 +69,7 @@ def test_detection_latencies_are_the_configured_policies(matrix):
     for k in ("solver-fail", "solver-raise", "solver-timeout"):
         assert 481 <= matrix[k].detect_ticks <= 500, matrix[k]
     assert matrix["controller-exc"].detect_ticks == 0 and matrix["recv-error"].detect_ticks == 0
-    assert 40 <= matrix["heartbeat"].detect_ticks <= 52
+    assert 150 <= matrix["heartbeat"].detect_ticks <= 252  # a heartbeat every 100 periods, lost after 250
     assert matrix["stall"].detect_ticks == 0  # the first tick after the stall
 
 

@@ -256,6 +256,37 @@ def test_stuck_sensor_repeats_the_frozen_value(channel: str, sample_frame: str) 
             assert not np.array_equal(_step(dev, fw).f, frozen)
 
 
+def test_drain_restarts_the_heartbeat_timeout_and_a_loss_after_it_is_still_a_fault(
+    channel: str, sample_frame: str
+) -> None:
+    # defaults: a heartbeat every 100 periods, lost after 250
+    with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame) as fw:
+        with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5) as dev:
+            dev.enable()
+            for _ in range(150):
+                s = _step(dev, fw)
+            assert dev.heartbeat_ok
+            # the host does not listen for 400 periods, and the heartbeats of that time never reach it (as on a
+            # socket that overflowed while nobody read it): its drain does not count that as the device's silence
+            fw.faults.heartbeat = False
+            for _ in range(400):
+                n = fw.periods
+                dev.command(0.0, 0.0)
+                _wait_periods(fw, n + 1)
+            fw.faults.heartbeat = True
+            dev.drain()
+            s = dev.read()
+            assert dev.heartbeat_ok and not s.status & Status.HEARTBEAT
+            for _ in range(150):
+                s = _step(dev, fw)
+            assert dev.heartbeat_ok and not s.status & Status.FAULT
+            # while it listens, a device silent for more than 250 periods is a fault
+            fw.faults.heartbeat = False
+            faulted_at = next((k for k in range(400) if _step(dev, fw).status & Status.HEARTBEAT), None)
+            assert faulted_at is not None and 150 <= faulted_at <= 251, faulted_at
+            assert dev.stats.heartbeat_losses == 1
+
+
 def test_heartbeat_loss_sets_fault(channel: str, sample_frame: str) -> None:
     with FirmwareEmulator(channel, mode="lockstep", sample_frame=sample_frame, heartbeat_periods=10) as fw:
         with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.5, heartbeat_timeout_periods=25) as dev:
