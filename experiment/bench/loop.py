@@ -23,7 +23,8 @@ Last, a whole Exp 2 pilot session in virtual time (:func:`session_virtual_time`:
 participant, as ``phri pilot`` runs it). Targets: full ``frac_late_0p5ms`` <= 1.5 x baseline and < 0.5 % absolute;
 busy p99 <= 300 us; loop solve p99 <= 1.5 x the bench's; ``virtual_time_factor`` (the Exp 2 chain, the bench's
 human) and ``virtual_time_factor_session`` (the whole session) >= 20. ``--json`` adds ``busy_p99_us``,
-``span_p99_us`` (the tick body and the stage ``after``), ``stages``
+``span_p99_us`` (the tick body and the stage ``after``), ``busy_p99_us_mpc_ticks`` / ``busy_p99_us_other_ticks``
+(busy p99 over the ticks that applied an MPC solve / the others), ``stages``
 (name -> p50_us/p99_us/mean_us), ``solve_p99_us_bench``, ``solve_p99_us_bench_paced``,
 ``commands_late_split`` (:func:`late_after_solves`) and ``virtual_time_factor_session`` to the keys of
 :data:`KEYS`.
@@ -312,6 +313,10 @@ def main(args: argparse.Namespace) -> int:
         f"full tick body (busy) p99 {busy:.0f} us (target <= 300 us: {'met' if busy <= 300 else 'NOT met'}); "
         f"with the device's work after it (stage after) p99 {full['span_p99_us']:.0f} us"
     )
+    print(
+        f"  busy p99 on the {full['solves']} ticks that applied an MPC solve {full['busy_p99_us_mpc_ticks']:.0f} us, "
+        f"on the other {full['ticks'] - full['solves']} ticks {full['busy_p99_us_other_ticks']:.0f} us"
+    )
     solve_ratio = _ratio(full["solve_p99_us"], bench_ctrl["p99_us"])
     print(
         f"MPC solve p99 in the loop {full['solve_p99_us']:.0f} us vs `phri bench controller` p99 in this run "
@@ -344,6 +349,8 @@ def main(args: argparse.Namespace) -> int:
         out["virtual_time_factor_session"] = fs
         out["busy_p99_us"] = full["busy_p99_us"]
         out["span_p99_us"] = full["span_p99_us"]
+        out["busy_p99_us_mpc_ticks"] = full["busy_p99_us_mpc_ticks"]
+        out["busy_p99_us_other_ticks"] = full["busy_p99_us_other_ticks"]
         out["commands_late"] = late_cmds
         out["commands_late_split"] = late_split
         out["stages"] = full["stages"]

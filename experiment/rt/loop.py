@@ -98,6 +98,7 @@ class TimingStats:
         # plain lists: an item increment on a list costs a fraction of one on a numpy array
         self.solve_h: list[int] = [0] * self.N_US
         self.busy_h: list[int] = [0] * self.N_US
+        self.busy_mpc_h: list[int] = [0] * self.N_US  # the ticks that applied an MPC solve (solve_us > 0)
         self.span_h: list[int] = [0] * self.N_US  # tick body + after (timed ticks only: add_stages)
         self.late_h: list[int] = [0] * self.N_LATE
         self.stage_h: list[int] = [0] * (len(STAGES) * self.N_STAGE)
@@ -145,6 +146,7 @@ class TimingStats:
         self.stage_ns[:] = [0] * len(STAGES)
         self.solve_h[:] = [0] * self.N_US
         self.busy_h[:] = [0] * self.N_US
+        self.busy_mpc_h[:] = [0] * self.N_US
         self.span_h[:] = [0] * self.N_US
         self.late_h[:] = [0] * self.N_LATE
         self.ticks = 0
@@ -180,7 +182,10 @@ class TimingStats:
             if solve_us > self.solve_max:
                 self.solve_max = solve_us
         i = int(busy_us)
-        self.busy_h[i if i < n else n - 1] += 1
+        i = i if i < n else n - 1
+        self.busy_h[i] += 1
+        if solve_us > 0.0:
+            self.busy_mpc_h[i] += 1
         if busy_us > self.busy_max:
             self.busy_max = busy_us
 
@@ -218,6 +223,10 @@ class TimingStats:
             "busy_p50_us": self._pct(self.busy_h, 0.5, 1.0),
             "busy_p99_us": self._pct(self.busy_h, 0.99, 1.0),
             "busy_max_us": self.busy_max,
+            # the same p99 over the ticks that applied an MPC solve (in its own process: the tick that takes the
+            # result back) and over the others
+            "busy_p99_us_mpc_ticks": self._pct(self.busy_mpc_h, 0.99, 1.0),
+            "busy_p99_us_other_ticks": self._pct(np.subtract(self.busy_h, self.busy_mpc_h), 0.99, 1.0),
             "span_p99_us": self._pct(self.span_h, 0.99, 1.0),  # tick body + the device's after_tick
             "cpu_per_tick_us": cpu_s / self.ticks * 1e6 if self.ticks else 0.0,
             "wall_s": wall_s,

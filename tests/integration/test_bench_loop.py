@@ -41,6 +41,8 @@ def test_bench_loop_prints_its_tables_and_writes_the_documented_keys(backend: st
               "solve_p99_us_bench_paced", "commands_late", "virtual_time_factor_session"):  # fmt: skip
         assert k in doc, k
     assert doc["span_p99_us"] >= doc["busy_p99_us"]  # the tick body and the device's after_tick
+    assert doc["busy_p99_us_mpc_ticks"] > 0 and doc["busy_p99_us_other_ticks"] > 0
+    assert "ticks that applied an MPC solve" in text
     assert set(KEYS) <= set(doc["baseline"])
     assert set(doc["stages"]) == set(STAGES)
     assert doc["ticks"] > 500 and doc["full"]["rows"] == doc["ticks"]

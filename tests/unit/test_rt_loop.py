@@ -236,6 +236,16 @@ def test_timing_stats_percentiles_and_fractions():
     assert s["late_max_ms"] == pytest.approx(2.0)
 
 
+def test_busy_p99_split_between_the_ticks_that_applied_a_solve_and_the_others():
+    st = TimingStats(0.001)
+    for i in range(1000):  # one tick in 10 applies a solve and is 100 us longer
+        solving = i % 10 == 0
+        st.add(late_s=0.0, solve_us=50.0 if solving else 0.0, busy_us=(300.0 if solving else 200.0) + i % 7)
+    s = st.summary()
+    assert s["busy_p99_us_mpc_ticks"] == 307.0 and s["busy_p99_us_other_ticks"] == 207.0  # upper bin edges
+    assert s["busy_p99_us"] == 307.0  # 10 % of the ticks: they make the whole run's p99
+
+
 def test_stage_split_read_wait_and_mpc_out_of_their_spans():
     """The read's wait and the MPC solve are stages of their own, taken out of the read's and the chain's spans: the
     stage means but ``after`` add up to the tick body's span (busy), and a tick without a solve leaves ``mpc``'s
