@@ -70,8 +70,8 @@ class SharedState:
     def name(self) -> str:
         return self.shm.name
 
-    def begin(self) -> np.ndarray:
-        """Writer: open a write; returns the raw array to fill (use INDEX)."""
+    def begin(self) -> memoryview:
+        """Writer: open a write; returns the slot to fill (a float64 memoryview; use INDEX)."""
         return self.lock.begin()
 
     def end(self) -> None:
@@ -83,7 +83,7 @@ class SharedState:
         got = self.lock.read(self._take, retries)
         return None if got is None else dict(zip(FIELDS, self._copy.tolist(), strict=True))
 
-    def _take(self, a: np.ndarray) -> None:
+    def _take(self, a: memoryview) -> None:
         self._copy[:] = a
 
     def close(self) -> None:

@@ -111,7 +111,7 @@ def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int
     if slots.req.counter == last:
         return last, -1, 0
 
-    def copy(a: np.ndarray) -> int:
+    def copy(a: memoryview) -> int:
         x[:11] = a[1:12]
         n = int(a[12])
         if n:
@@ -181,7 +181,7 @@ def _solver_main(
                 du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
                 text = event.encode()[:EVENT_BYTES]
                 b = slots.res.begin()
-                b[1:9] = (seq, du0, du1, status, slack, us, warmed, len(text))
+                b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8] = seq, du0, du1, status, slack, us, warmed, len(text)
                 ev[: len(text)] = text
                 slots.res.end()
             if msg is None:
@@ -340,7 +340,7 @@ class SolverProcess:
         else:
             n = min(r_preview.shape[1], self.slots.horizon)
             a[12] = n
-            a[_REQ_N : _REQ_N + 2 * n] = r_preview[:, :n].ravel()
+            self.slots.a[_REQ_N : _REQ_N + 2 * n] = r_preview[:, :n].ravel()  # the slot's numpy view
         lock.end()
 
     def collect(self, seq: int, wait: bool = False) -> tuple[float, float, int, float, float, str] | None:
@@ -351,7 +351,7 @@ class SolverProcess:
         slots = self.slots
         buf, ev0 = slots.shm.buf, slots.ev0
 
-        def copy(b: np.ndarray) -> tuple[list[float], bytes] | None:
+        def copy(b: memoryview) -> tuple[list[float], bytes] | None:
             if b[1] != seq:
                 return None
             vals = b[2:9].tolist()  # du (2), status, slack, solve_us, shadow solves, event length

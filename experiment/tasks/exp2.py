@@ -198,7 +198,7 @@ class TargetTask(Task):
                 self._finish(t, False)
         return False
 
-    def publish(self, a: np.ndarray, index: dict[str, int]) -> None:
+    def publish(self, a: memoryview, index: dict[str, int]) -> None:
         a[index["target"]] = float(self.current_target)
         a[index["targets_done"]] = float(self.targets_done)
         a[index["n_targets"]] = float(self.n_targets)
