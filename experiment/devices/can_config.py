@@ -125,9 +125,10 @@ class CompiledMessage:
     """A message of the DBC, compiled once from cantools for the per-tick encode/decode (see the module doc).
 
     The hot functions are Python source generated for this message and compiled once (:attr:`source`): one
-    statement per signal and per CRC byte with every start bit, mask, sign bit, scale, offset and limit a constant,
-    no loop and no per-call lookup of the signal table. They compute exactly what cantools does (the same
-    rounding; ``tests/unit/test_can_codec.py`` compares them on many random and edge-value frames)."""
+    statement per signal and per CRC byte with every start bit, mask and sign bit a literal and every scale,
+    offset and limit a name bound once, no loop and no per-call lookup of the signal table. They compute exactly
+    what cantools does (the same rounding; ``tests/unit/test_can_codec.py`` compares them on many random and
+    edge-value frames)."""
 
     def __init__(self, msg: Message) -> None:
         self.name = msg.name
@@ -144,12 +145,13 @@ class CompiledMessage:
         self.signals = tuple(sigs)
         self.checked = self.signals[:-1]  # all but the Crc byte
         self.source = self._generate()
-        ns: dict[str, object] = {"T": _CRC_TABLE, "FrameError": FrameError, "range_error": self._range_error}
+        ns: dict[str, object] = {"T": _CRC_TABLE, "range_error": self._range_error, "bad_frame": self._bad_frame}
         for k, g in enumerate(self.checked):
             tol = g.scale / 2 if g.scale > 0 else -g.scale / 2
-            ns |= {f"S{k}": g.scale, f"O{k}": g.offset, f"LO{k}": g.lo, f"HI{k}": g.hi}
+            ns |= {f"N{k}": g.name, f"S{k}": g.scale, f"O{k}": g.offset, f"LO{k}": g.lo, f"HI{k}": g.hi}
             ns |= {f"DLO{k}": g.lo - tol, f"DHI{k}": g.hi + tol}  # decode: the limit may round by half a step
-        exec(compile(self.source, f"<phri.dbc {self.name}>", "exec"), ns)  # noqa: S102 - our own generated code
+        # the source holds integers and names of its own only; the DBC's text (names) and values are in ``ns``
+        exec(compile(self.source, f"<phri.dbc {self.frame_id:#x}>", "exec"), ns)  # noqa: S102
         self.crc = ns["crc"]
         self.word = ns["word"]
         self.decode = ns["decode"]
@@ -161,37 +163,41 @@ class CompiledMessage:
         scale), Python's round (half to even); exact when scale and offset are integers and the quotient whole."""
 
     def _generate(self) -> str:
-        """The source of ``crc(data)``, ``word(values)`` and ``decode(data)`` for this message."""
-        n = self.length
-        crc = [f"    c = T[{_crc_id(self.frame_id)} ^ data[0]]"]
+        """The source of ``crc(data)``, ``word(values)`` and ``decode(data)`` for this message. Only integers
+        (``int``: lengths, bit positions, masks, indices) are written into it; everything else the DBC says (signal
+        names, scales, offsets, limits) is looked up by index (``N3``, ``S3``, ...) in the namespace the source is
+        run in, so no text of a DBC file can become code."""
+        n = int(self.length)
+        crc = [f"    c = T[{int(_crc_id(self.frame_id))} ^ data[0]]"]
         crc += [f"    c = T[c ^ data[{i}]]" for i in range(1, n - 1)]
         src = ["def crc(data):", *crc, "    return c ^ 0xFF", "", "def word(values):", "    w = 0"]
         for k, g in enumerate(self.checked):
-            src += [
-                f"    v = values[{g.name!r}]",
-                f"    if not LO{k} <= v <= HI{k}:  # also taken for NaN",
-                f"        raise range_error({k}, v, True)",
-            ]
-            shift = f" << {g.start}" if g.start else ""
+            start, mask = int(g.start), int(g.mask)
+            src += [f"    v = values[N{k}]", f"    if not LO{k} <= v <= HI{k}:  # also taken for NaN"]
+            src += [f"        raise range_error({k}, v, True)"]
             if g.integer:  # cantools' LinearIntegerConversion: exact when the quotient is whole
                 src += [f"    q, r = divmod(v - O{k}, S{k})", f"    raw = round(q if r == 0 else (v - O{k}) / S{k})"]
             else:
                 src += [f"    raw = round((v - O{k}) / S{k})"]
-            src += [f"    w |= (raw & {g.mask}){shift}"]
-        src += ["    return w", "", "def decode(data):", f"    if len(data) != {n}:"]
-        src += [f'        raise FrameError(f"{self.name}: {{len(data)}} data bytes, expected {n}")']
-        src += [*crc, f"    if c ^ 0xFF != data[{n - 1}]:"]
-        src += [f"        raise FrameError({self.name + ': checksum mismatch'!r})"]
+            src += [f"    w |= (raw & {mask}) << {start}" if start else f"    w |= raw & {mask}"]
+        src += ["    return w", "", "def decode(data):", f"    if len(data) != {n}:", "        raise bad_frame(data)"]
+        src += [*crc, f"    if c ^ 0xFF != data[{n - 1}]:", "        raise bad_frame(data)"]
         src += ["    w = int.from_bytes(data, 'little')"]
         for k, g in enumerate(self.checked):
-            src += [f"    r = (w >> {g.start}) & {g.mask}" if g.start else f"    r = w & {g.mask}"]
+            start, mask, sign = int(g.start), int(g.mask), 1 << (int(g.length) - 1)
+            src += [f"    r = (w >> {start}) & {mask}" if start else f"    r = w & {mask}"]
             if g.signed:
-                src += [f"    if r & {1 << (g.length - 1)}:", f"        r -= {g.mask + 1}"]
+                src += [f"    if r & {sign}:", f"        r -= {mask + 1}"]
             src += [f"    v{k} = r * S{k} + O{k}", f"    if v{k} < DLO{k} or v{k} > DHI{k}:"]
             src += [f"        raise range_error({k}, v{k}, False)"]
-        items = ", ".join(f"{g.name!r}: v{k}" for k, g in enumerate(self.checked))
+        items = ", ".join(f"N{k}: v{k}" for k in range(len(self.checked)))
         src += [f"    return {{{items}, 'Crc': data[{n - 1}]}}", ""]
         return "\n".join(src)
+
+    def _bad_frame(self, data: bytes | bytearray) -> FrameError:
+        if len(data) != self.length:
+            return FrameError(f"{self.name}: {len(data)} data bytes, expected {self.length}")
+        return FrameError(f"{self.name}: checksum mismatch")
 
     def _range_error(self, k: int, v: float, encoding: bool) -> FrameRangeError:
         g = self.checked[k]

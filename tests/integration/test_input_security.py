@@ -78,7 +78,12 @@ def test_no_code_from_data(path: Path) -> None:
     # local cluster preloads before forking its workers, a constant tuple of the caller, e.g. cmd_pilot.UNIT_MODULES)
     fixed = ("cli.py", "bench/cmd_bench.py", "devices/__init__.py", "exports.py", "parallel.py")
     allowed_import = {REPO / "experiment" / f for f in fixed}
+    # the CAN codec runs the source it generates from the DBC, which holds integers and names of its own only
+    # (test_generated_codec_source_holds_no_text_of_the_dbc below)
+    allowed_exec = {REPO / "experiment" / "devices" / "can_config.py"}
     for call, name in _calls(path):
+        if name == "exec" and path in allowed_exec:
+            continue
         if name in ("importlib.import_module", "__import__"):
             literal = bool(call.args) and isinstance(call.args[0], ast.Constant)
             if literal or path in allowed_import:
@@ -286,3 +291,21 @@ def test_short_pilot_writes_only_inside_its_tree_and_opens_no_socket(
     assert created and all(p.is_relative_to(tmp_path / "tree") for p in created), sorted(map(str, created))
     assert (tmp_path / "tree" / "sourcedata" / "sub-P01" / "ses-exp1" / "session.json").is_file()
     assert no_network == []
+
+
+def test_generated_codec_source_holds_no_text_of_the_dbc() -> None:
+    """The compiled CAN codec's source is integers, its own names and two fixed strings: no signal or message name,
+    no scale or limit of the DBC (they are bound by index in its namespace), so no DBC file can become code."""
+    from experiment.devices import can_config as cc
+
+    own = {"def", "crc", "word", "decode", "data", "values", "c", "T", "w", "v", "r", "q", "raw", "round", "divmod",
+           "len", "int", "from_bytes", "range_error", "bad_frame", "return", "if", "not", "or", "else", "raise",
+           "True", "False", "also", "taken", "for", "NaN", "xFF", "little", "Crc"}  # fmt: skip
+    codec = cc.FrameCodec()
+    for m in codec.compiled.values():
+        src = m.source
+        strings = re.findall(r"'[^']*'|\"[^\"]*\"", src)
+        assert set(strings) <= {"'little'", "'Crc'"}, (m.name, strings)
+        for word in re.findall(r"[A-Za-z_][A-Za-z_0-9]*", src):
+            assert word in own or re.fullmatch(r"(N|S|O|LO|HI|DLO|DHI|v)\d+", word), (m.name, word)
+        assert m.name not in src and not any(g.name in src for g in m.checked if g.name not in own)
