@@ -7,7 +7,8 @@ status frames (position, velocity, F/T force with the device state and the ``Cmd
 ``"fd"`` the same signals in one CAN FD frame (``PHRI_Sample``, 20 bytes, bit-rate switch); every
 ``heartbeat_periods`` periods (100: 100 ms, a usual CANopen heartbeat producer time) a heartbeat with the full
 sample counter. The fast supervision of the link is the sample itself (every period); each heartbeat costs the
-host one more receive in the tick that finds it (~50 us on ``udp_multicast``), so it is not sent every 10 ms.
+host one more receive in the tick that finds it (``phri bench codec``: 17-31 us hot on ``udp_multicast``), so it
+is not sent every 10 ms.
 
 State machine: ``INACTIVE`` (motors off) -ENABLE-> ``ACTIVE`` (commanded forces applied) -DISABLE-> ``INACTIVE``;
 the watchdog (no *fresh* command frame -- valid checksum and range, rolling counter changed -- for
