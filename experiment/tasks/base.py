@@ -60,7 +60,7 @@ class Task(ABC):
 
     def publish(self, a: memoryview, index: Mapping[str, int]) -> None:
         """Write the task fields of the shared state (``target``, ``targets_done``, ``n_targets``,
-        ``feedback``, ``feedback_t``) into the shared states slot ``a`` (see experiment.rt.shared_state.FIELDS)."""
+        ``feedback``, ``feedback_t``) into the shared state's slot ``a`` (see experiment.rt.shared_state.FIELDS)."""
         a[index["target"]] = -1.0
         a[index["targets_done"]] = 0.0
         a[index["n_targets"]] = 0.0
