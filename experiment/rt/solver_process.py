@@ -14,8 +14,8 @@ that a tick makes no system call for it (a pipe write that wakes a process on an
 
 * the request, written by the RT process: solve number, p, v, u_safe, mean human force, r (2 each), the
   optional (2, N) reference preview;
-* the result, written by the solver process: solve number, du (2), status, slack, solve time (us), the shadow's
-  solves so far (below), event text.
+* the result, written by the solver process: solve number, du (2), status, slack, solve time (us), the requests
+  the shadow warmed for so far (below), event text.
 
 The solver process looks for a new request every :data:`POLL_S` (and at its pipe, which carries the commands
 ``set_limits``, ``set_budget`` and ``reset`` as JSON ``[method, args]`` (numbers and nulls: nothing is unpickled),
@@ -44,10 +44,13 @@ Conventions, decided here:
 * Warm ahead: a solve after 10 ms of sleep finds cold caches and costs ~3-4x a back-to-back one on this VM
   (docs/realtime.md). With ``warm_ahead_s`` (default :data:`WARM_AHEAD_S`) the solver process keeps a second
   chain of the same configuration (a shadow: same limits, resets, budget; never read) and, ``warm_ahead_s`` before
-  the next request is due (one MPC period after the last one), solves the last request again on it, so the real
-  solve runs on warm code paths. The shadow shares no state with the chain whose results go back (the results are
-  bit for bit the same with and without it: ``tests/integration/test_solver_process.py``); it costs one more
-  solve per MPC period on the solver's CPU. None: no shadow.
+  the next request is due (one MPC period after the last one), solves the last request again on it, and again
+  every :data:`WARM_EVERY_S` until the request is in (at most one loop period after it was due), so the real solve
+  runs on warm code paths: one shadow solve alone left the caches cold again by the time the request came (the
+  solve p50 in ``phri bench loop`` 55-58 us against 41-43 us with the repeats, docs/controller.md). The shadow
+  shares no state with the chain whose results go back (the results are bit for bit the same with and without
+  it: ``tests/integration/test_solver_process.py``); it costs one more solve per 0.25 ms of the wait on the
+  solver's CPU. None: no shadow.
 """
 
 from __future__ import annotations
@@ -69,10 +72,11 @@ from experiment.shm import block_name
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
 POLL_S = 2e-4  # the solver process looks for a new request this often (s)
 EVENT_BYTES = 248  # the longest event text carried back (UTF-8, cut there)
-WARM_AHEAD_S = 0.4e-3  # the shadow solve this long before the next request is due (s); see the module doc
+WARM_AHEAD_S = 0.4e-3  # the first shadow solve this long before the next request is due (s); see the module doc
+WARM_EVERY_S = 0.25e-3  # then the shadow solves again this often until the request is in (s)
 # request slot: [seqlock, solve number, p (2), v (2), u_safe (2), mean human force (2), r (2), preview length]
-# + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, shadow solves,
-# event length] + event
+# + preview (2 N); result slot: [seqlock, solve number, du (2), status, slack, solve_us, requests the shadow
+# warmed for, event length] + event
 _REQ_N = 13
 _RES_N = 9
 
@@ -157,9 +161,9 @@ def _solver_main(
     x = np.zeros(11 + 2 * chain.horizon)
     p, v, u, f, r = x[1:3], x[3:5], x[5:7], x[7:9], x[9:11]
     last = 0.0
-    warm_at = due = None  # when the shadow solves the last request again, and when the next request is due
+    warm_at = due = None  # when the shadow solves the last request again next, and when the next request is due
     preview = None  # the last request's reference preview (a view into x)
-    warmed = 0
+    warmed, warming = 0, False  # the requests the shadow warmed for; whether it has for the one now due
     try:
         while True:
             try:  # the pipe's own timeout is in whole milliseconds (poll(2)): a short sleep, then a look
@@ -168,15 +172,20 @@ def _solver_main(
                 return  # the RT process is gone
             if msg is None:
                 time.sleep(POLL_S)
-            if warm_at is not None and warm_at <= time.perf_counter() < due:  # x still holds the last request
-                shadow.solve_mpc(p, v, u, f, r, preview)
-                warm_at = None
-                warmed += 1
+            if warm_at is not None:
+                now = time.perf_counter()
+                if warm_at <= now < due + dt:  # x still holds the last request
+                    shadow.solve_mpc(p, v, u, f, r, preview)
+                    warm_at = now + WARM_EVERY_S  # and again until the request is in
+                    if not warming:
+                        warming, warmed = True, warmed + 1
+                elif now >= due + dt:
+                    warm_at = None  # the request is a tick late: no more shadow solves for it
             last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
             if seq >= 0:
                 if shadow is not None:
                     now = time.perf_counter()
-                    warm_at, due = now + period - warm_ahead_s, now + period
+                    warm_at, due, warming = now + period - warm_ahead_s, now + period, False
                 preview = x[11 : 11 + 2 * n].reshape(2, n) if n else None
                 du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
                 text = event.encode()[:EVENT_BYTES]
@@ -232,7 +241,7 @@ class SolverProcess:
         self.chain_cfg = chain_cfg
         self.dt = dt
         self.warm_ahead_s = warm_ahead_s
-        self.warm_solves = 0  # the shadow's solves (warm ahead) as of the last result collected
+        self.warm_solves = 0  # the requests the shadow had warmed for (warm ahead), as of the last result collected
         self.priority = priority
         self.cpus = set(cpus) if cpus else None
         self.proc: Any = None
@@ -354,7 +363,7 @@ class SolverProcess:
         def copy(b: memoryview) -> tuple[list[float], bytes] | None:
             if b[1] != seq:
                 return None
-            vals = b[2:9].tolist()  # du (2), status, slack, solve_us, shadow solves, event length
+            vals = b[2:9].tolist()  # du (2), status, slack, solve_us, requests warmed for, event length
             n = int(vals[6])
             return vals, bytes(buf[ev0 : ev0 + n]) if n else b""
 

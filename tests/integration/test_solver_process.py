@@ -76,7 +76,7 @@ def test_the_solver_process_computes_what_the_tick_computes(bound, preview, pace
     assert np.array_equal(u[:, 0], u[:, 1])  # bit for bit, limits and reset forwarded in order
     assert local.solves == beside.solves == 200 and beside.fallbacks == 0
     if pace_s:
-        assert warmed >= 100, warmed  # the shadow solved ahead of (most of) the 200 requests
+        assert 100 <= warmed <= 200, warmed  # the shadow warmed for (most of) the 200 requests, each counted once
     else:
         assert warmed <= 5, warmed  # requests 1 ms apart: none is ever due to be warmed for
 
