@@ -33,6 +33,20 @@ class Status(IntFlag):
     CMD_LATE = 128  # the device made this sample without the host's last command (it came after the period boundary)
 
 
+# The same flags as plain ints, for the per-tick code (devices, supervisor): an IntFlag operation costs ~2 us on
+# the 2-core VM of docs/realtime.md, an int one ~0.05 us. One table: every per-tick user imports these.
+ST_ENABLED, ST_FAULT, ST_WATCHDOG, ST_STALE, ST_RANGE, ST_BUS_ERROR, ST_HEARTBEAT, ST_CMD_LATE = (
+    int(Status.ENABLED),
+    int(Status.FAULT),
+    int(Status.WATCHDOG),
+    int(Status.STALE),
+    int(Status.RANGE),
+    int(Status.BUS_ERROR),
+    int(Status.HEARTBEAT),
+    int(Status.CMD_LATE),
+)
+
+
 class DeviceState(StrEnum):
     """Lifecycle state of a device (ros2_control's hardware states, python-can's ``BusState`` in spirit)."""
 

@@ -39,20 +39,25 @@ import can
 import numpy as np
 
 from experiment.devices import can_config as cc
-from experiment.devices.base import Device, DeviceSpec, DeviceState, Sample, Status
+from experiment.devices.base import (
+    ST_BUS_ERROR,
+    ST_CMD_LATE,
+    ST_ENABLED,
+    ST_FAULT,
+    ST_HEARTBEAT,
+    ST_RANGE,
+    ST_STALE,
+    ST_WATCHDOG,
+    Device,
+    DeviceSpec,
+    DeviceState,
+    Sample,
+)
 from experiment.errors import UserError
 
 _HALF = cc.SEQ_MOD // 2
 _POS, _VEL, _FRC = 1, 2, 4
 _MASK = {cc.ID_POSITION: _POS, cc.ID_VELOCITY: _VEL, cc.ID_FORCE: _FRC}
-# the Status flags as plain ints for the per-tick code: an IntFlag operation costs ~2 us, an int one ~0.05 us
-_ENABLED, _FAULT, _WATCHDOG, _STALE = int(Status.ENABLED), int(Status.FAULT), int(Status.WATCHDOG), int(Status.STALE)
-_RANGE, _BUS_ERROR, _HEARTBEAT, _CMD_LATE = (
-    int(Status.RANGE),
-    int(Status.BUS_ERROR),
-    int(Status.HEARTBEAT),
-    int(Status.CMD_LATE),
-)
 
 
 EMULATED_INTERFACES = ("virtual", "udp_multicast")  # python-can interfaces on which the platform emulates the device
@@ -275,7 +280,7 @@ class CanDevice(Device):
         deadline = time.perf_counter() + self.read_timeout_s
         flags |= self._pump(0.0, until_ready=False)  # drain what is queued (newest wins)
         wait0 = time.perf_counter_ns()
-        while self._ready_seq <= self._pub_seq and not flags & _BUS_ERROR:
+        while self._ready_seq <= self._pub_seq and not flags & ST_BUS_ERROR:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 break
@@ -292,13 +297,13 @@ class CanDevice(Device):
             s.t = self._ready_seq * self.spec.period_s
             st.consecutive_losses = 0
             if self._sent is not None and self._ready_cmd != self._sent:
-                flags |= _CMD_LATE  # produced without our last command: it missed the period boundary
+                flags |= ST_CMD_LATE  # produced without our last command: it missed the period boundary
                 st.commands_late += 1
             if self._hb_seq < 0 or self._hb_grace:
                 self._hb_seq = max(self._hb_seq, self._pub_seq)  # grace from the first sample (after a drain) on
                 self._hb_grace = False
         else:
-            flags |= _STALE
+            flags |= ST_STALE
             st.lost_total += 1
             st.consecutive_losses += 1
             st.max_consecutive_losses = max(st.max_consecutive_losses, st.consecutive_losses)
@@ -307,13 +312,13 @@ class CanDevice(Device):
                 st.heartbeat_losses += 1
             self._hb_lost = True
         if self.device_state == cc.STATE_ACTIVE:
-            flags |= _ENABLED
+            flags |= ST_ENABLED
         if self.device_state == cc.STATE_ERROR or self._hb_lost:
-            flags |= _FAULT
+            flags |= ST_FAULT
         if self._hb_lost:
-            flags |= _HEARTBEAT
+            flags |= ST_HEARTBEAT
         if self.device_watchdog:
-            flags |= _WATCHDOG
+            flags |= ST_WATCHDOG
         s.status = flags
         return s
 
@@ -361,7 +366,7 @@ class CanDevice(Device):
             bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         except can.CanError:
             self.stats.bus_errors += 1
-            self._pending |= _BUS_ERROR
+            self._pending |= ST_BUS_ERROR
             return False
         self.stats.frames_tx += 1
         return True
@@ -380,7 +385,7 @@ class CanDevice(Device):
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 raise DeviceFault(f"CAN device did not answer within {self.enable_timeout_s:g} s")
-            if self._pump(remaining, until_answer=True) & _BUS_ERROR:
+            if self._pump(remaining, until_answer=True) & ST_BUS_ERROR:
                 raise DeviceFault("CAN bus error while waiting for the device")
         return self.device_state
 
@@ -401,13 +406,13 @@ class CanDevice(Device):
                 msg = bus.recv(timeout=remaining)
             except can.CanError:
                 self.stats.bus_errors += 1
-                return flags | _BUS_ERROR
+                return flags | ST_BUS_ERROR
             if msg is None:
                 break
             self.stats.frames_rx += 1
             if not self._on_frame(msg):
                 self.stats.range_errors += 1
-                flags |= _RANGE
+                flags |= ST_RANGE
             if until_ready and self._ready_seq > self._pub_seq:
                 break
             if until_answer and self._answered == self._req_counter:

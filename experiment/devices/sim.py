@@ -19,10 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 from experiment.control.plant import AxisParams, AxisPlant
-from experiment.devices.base import Device, DeviceSpec, DeviceState, Human, Sample, Status
+from experiment.devices.base import ST_ENABLED, Device, DeviceSpec, DeviceState, Human, Sample
 
 HANDLE = AxisParams(M=2.0, D=5.0, K=0.0)
-_ENABLED = int(Status.ENABLED)
 
 
 class HandleSim:
@@ -160,7 +159,7 @@ class SimDevice(Device):
     def read(self) -> Sample:
         s = self._sample
         self.sim.sample(s)
-        s.status = _ENABLED if self.enabled else 0
+        s.status = ST_ENABLED if self.enabled else 0
         return s
 
     def command(self, fx: float, fy: float) -> None:

@@ -33,7 +33,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from experiment.devices.base import DeviceSpec, Sample, Status
+from experiment.devices.base import ST_BUS_ERROR, ST_FAULT, ST_HEARTBEAT, ST_STALE, ST_WATCHDOG, DeviceSpec, Sample
 from experiment.errors import UserError
 
 
@@ -68,10 +68,7 @@ def fault_name(code: int) -> str:
         return str(code)
 
 
-_DEVICE_FAULT_FLAGS = int(Status.FAULT | Status.WATCHDOG)
-_WATCHDOG, _HEARTBEAT, _BUS_ERROR, _STALE = (
-    int(f) for f in (Status.WATCHDOG, Status.HEARTBEAT, Status.BUS_ERROR, Status.STALE)
-)
+_DEVICE_FAULT_FLAGS = ST_FAULT | ST_WATCHDOG
 
 
 @dataclass
@@ -244,19 +241,19 @@ class Supervisor:
         """Check one device sample; returns the latched fault code (0 if none)."""
         st = int(s.status)
         if st & _DEVICE_FAULT_FLAGS:
-            if st & _WATCHDOG:
+            if st & ST_WATCHDOG:
                 what = "watchdog"
-            elif st & _HEARTBEAT:
+            elif st & ST_HEARTBEAT:
                 what = "heartbeat lost"
             else:
                 what = "fault"
             self.trip(Fault.DEVICE_FAULT, f"device reports {what} (status={st})", t)
-        elif st & _BUS_ERROR:
+        elif st & ST_BUS_ERROR:
             self.trip(Fault.BUS_ERROR, f"device reports a bus error (status={st})", t)
         cfg = self.cfg
         # lost / stale frames: consecutive count, reset by any fresh frame
         seq = s.seq
-        if st & _STALE or (self._last_seq is not None and seq == self._last_seq):
+        if st & ST_STALE or (self._last_seq is not None and seq == self._last_seq):
             self._lost += 1
             if self._lost >= cfg.max_lost_frames:
                 self.trip(Fault.STALE_SENSOR, f"{self._lost} consecutive lost status frames", t)
