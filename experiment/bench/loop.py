@@ -320,12 +320,13 @@ def main(args: argparse.Namespace) -> int:
     solve_ratio = _ratio(full["solve_p99_us"], bench_ctrl["p99_us"])
     print(
         f"MPC solve p99 in the loop {full['solve_p99_us']:.0f} us vs `phri bench controller` p99 in this run "
-        f"{bench_ctrl['p99_us']:.0f} us (same settings, {bench_ctrl['ticks']} ticks): {solve_ratio:.2f}x "
+        f"{bench_ctrl['p99_us']:.0f} us (its recorded QPs, both axes, {bench_ctrl['ticks']} ticks back to back under "
+        f"the loop's real-time settings): {solve_ratio:.2f}x "
         f"(target <= 1.5x: {'met' if solve_ratio <= 1.5 else 'NOT met'})"
     )
     paced_ratio = _ratio(full["solve_p99_us"], paced_ctrl["p99_us"])
     print(
-        f"  the same solves outside the loop, one per {mpc_period_s * 1e3:.0f} ms sleeping in between (as the loop "
+        f"  the bench's solves outside the loop, one per {mpc_period_s * 1e3:.0f} ms sleeping in between (as the loop "
         f"solves): p99 {paced_ctrl['p99_us']:.0f} us; loop/paced {paced_ratio:.2f}x (what the loop itself adds; "
         f"paced/back-to-back {paced_ctrl['p99_us'] / max(bench_ctrl['p99_us'], 1e-9):.2f}x: the machine's cold-cache "
         "cost)"
