@@ -116,11 +116,11 @@ def late_after_solves(trace_stem: str) -> dict[str, float]:
     sample: that command missed the boundary)."""
     import numpy as np
 
-    from experiment.devices.base import Status
+    from experiment.devices.base import ST_CMD_LATE
     from experiment.storage.timeseries import read_timeseries
 
     df = read_timeseries(trace_stem)
-    late = (df["status"].to_numpy().astype(np.int64) & int(Status.CMD_LATE)) > 0
+    late = (df["status"].to_numpy().astype(np.int64) & ST_CMD_LATE) > 0
     solved = df["solve_us"].to_numpy() > 0
     late_next, solved_sent = late[1:], solved[:-1]
     n_s, n_o = int(solved_sent.sum()), int((~solved_sent).sum())

@@ -34,7 +34,7 @@ class Status(IntFlag):
 
 
 # The same flags as plain ints, for the per-tick code (devices, supervisor): an IntFlag operation costs ~2 us on
-# the 2-core VM of docs/realtime.md, an int one ~0.05 us. One table: every per-tick user imports these.
+# the 2-core VM of docs/realtime.md, an int one ~0.05 us. One table: every user of a flag as an int imports these.
 ST_ENABLED, ST_FAULT, ST_WATCHDOG, ST_STALE, ST_RANGE, ST_BUS_ERROR, ST_HEARTBEAT, ST_CMD_LATE = (
     int(Status.ENABLED),
     int(Status.FAULT),

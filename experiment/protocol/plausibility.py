@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from experiment.devices.base import Status
+from experiment.devices.base import ST_CMD_LATE
 
 HELD_MIN_N = 0.5
 PULSE_MIN_FRACTION = 0.25
@@ -63,7 +63,7 @@ def trace_warnings(df: pd.DataFrame, events: Iterable[tuple[float, float, str, M
             f"{cmd:g} N commanded, < {PULSE_MIN_FRACTION:.0%})"
         )
     if "status" in df:
-        late = int(np.count_nonzero(df["status"].to_numpy(dtype=float).astype(np.int64) & int(Status.CMD_LATE)))
+        late = int(np.count_nonzero(df["status"].to_numpy(dtype=float).astype(np.int64) & ST_CMD_LATE))
         if late > CMD_LATE_MAX * len(df):
             out.append(
                 f"{late} of {len(df)} commands ({100 * late / len(df):.1f} %) reached the device after its period "
