@@ -174,13 +174,13 @@ def _solver_main(
                 time.sleep(POLL_S)
             if warm_at is not None:
                 now = time.perf_counter()
-                if warm_at <= now < due + dt:  # x still holds the last request
+                if now >= due + dt:
+                    warm_at = None  # the request is a tick late: no more shadow solves for it
+                elif now >= warm_at:  # x still holds the last request
                     shadow.solve_mpc(p, v, u, f, r, preview)
                     warm_at = now + WARM_EVERY_S  # and again until the request is in
                     if not warming:
                         warming, warmed = True, warmed + 1
-                elif now >= due + dt:
-                    warm_at = None  # the request is a tick late: no more shadow solves for it
             last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
             if seq >= 0:
                 if shadow is not None:
