@@ -26,6 +26,7 @@ def _writer(name: str, seconds: float) -> None:
         for i in range(1, N + 1):  # element by element, as slowly as a tick writes its fields
             b[i] = k
         lock.end()
+        time.sleep(2e-5)  # a gap between writes, as between ticks: a reader then also finds closed windows
     del a, b, lock
     shm.close()
 
