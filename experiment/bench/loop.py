@@ -186,6 +186,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--lsl", action="store_true", help="add a run with LSL outlets on (experiment.bench.lsl_run)")
     p.add_argument(
+        "--idle-poll",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="idle-class pollers on the real-time CPUs (experiment.rt.idle_poll; RTConfig.idle_poll): auto (the "
+        "default, as `phri run`) only where the kernel has no cpuidle driver, on, off",
+    )
+    p.add_argument(
         "--mpc",
         choices=("beside", "tick"),
         default="beside",
@@ -224,7 +231,15 @@ def main(args: argparse.Namespace) -> int:
         emulator = {"mode": "realtime", "seed": 0}
         device_kw = {"interface": "udp_multicast"}
     chain = {"mpc_delay_ticks": 1 if args.mpc == "beside" else 0}
-    cfg = RTConfig(device=backend, device_kw=device_kw, emulator=emulator, realtime=not args.no_realtime, chain=chain)
+    idle_poll = {"auto": None, "on": True, "off": False}[args.idle_poll]
+    cfg = RTConfig(
+        device=backend,
+        device_kw=device_kw,
+        emulator=emulator,
+        realtime=not args.no_realtime,
+        chain=chain,
+        idle_poll=idle_poll,
+    )
     seconds = float(args.seconds)
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory(prefix="phri-bench-loop-") as tmp, RTProcess(cfg) as rt:

@@ -87,6 +87,11 @@ class RTConfig:
     # Lab Streaming Layer (experiment.rt.lsl; protocol lsl.enabled): None = off, else the stream metadata
     # {"participant": pseudonym, "protocol_sha256": hash}; the outlets exist from the RT process's start on
     lsl: dict[str, str] | None = None
+    # real-time only: the CPU wake-up latency request the RT process holds (us, /dev/cpu_dma_latency; None: none)
+    cpu_latency_us: int | None = 0
+    # real-time only: idle-class pollers on the RT process's CPUs (experiment.rt.idle_poll); None: only where the
+    # kernel has no cpuidle driver (where the latency request changes nothing)
+    idle_poll: bool | None = None
 
 
 class _RTServer:
@@ -169,7 +174,7 @@ class _RTServer:
             )
             self.rig.publisher = self.lsl  # the recorder's writer thread pushes each block it has written
         if cfg.realtime:
-            rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory)
+            rep = apply_realtime(cfg.priority, cfg.cpu, cfg.lock_memory, cpu_latency_us=cfg.cpu_latency_us)
             if self.emulator is not None:
                 self._emulator_priority(rep)
             self.rig.chain.warm_up()  # the numerics' first-call set-up (15 ms under mlockall) before any tick
@@ -431,6 +436,7 @@ class RTProcess:
         self.lost: str | None = None  # why the pipe ended (EOF / reset), set by messages(); None while it is open
         self.emulator: Any = None  # the emulated device's own process, when RTConfig.emulator asks for one
         self.solver: Any = None  # the MPC solver's own process, when the chain asks for one (RTConfig.mpc_process)
+        self.idle_poller: Any = None  # experiment.rt.idle_poll.IdlePoller, when RTConfig.idle_poll asks for one
 
     def start(self, timeout: float = 60.0) -> dict[str, Any]:
         """Spawn the process and wait for its ``ready`` message (returns its info).
@@ -466,6 +472,7 @@ class RTProcess:
                 target=rt_main, args=(child_conn, cfg, os.getpid(), solver_end), name="phri-rt", daemon=True
             )
             self.proc.start()
+            notes.extend(self._start_idle_poller())
         child_conn.close()  # so that the child's death is EOF here, and ours is EOF there
         if self.solver is not None:  # the RT process holds the solver's pipe now: its death ends the solver
             with contextlib.suppress(OSError):
@@ -487,6 +494,18 @@ class RTProcess:
             self.info["realtime"]["applied"].extend(notes)
             self.info["realtime_note"] += "; " + "; ".join(notes)
         return self.info
+
+    def _start_idle_poller(self) -> list[str]:
+        """Idle-class pollers on the CPUs of the RT process and its helpers (:mod:`experiment.rt.idle_poll`),
+        watching the RT process; real-time only."""
+        from experiment.rt.idle_poll import IdlePoller, cpuidle_driver, wanted
+
+        if not (self.cfg.realtime and wanted(self.cfg.idle_poll)):
+            return []
+        self.idle_poller = IdlePoller(os.sched_getaffinity(0), self.proc.pid).start()
+        why = "forced on" if self.cfg.idle_poll else f"cpuidle driver: {cpuidle_driver() or 'none'}"
+        cpus = ",".join(map(str, self.idle_poller.cpus))
+        return [f"idle pollers on CPU {cpus} (SCHED_IDLE, processes {self.idle_poller.pids}; {why})"]
 
     def _cleanup_if_not_started(self) -> None:
         """Start-up failed before the RT process was spawned (no namespace, emulator did not start): release."""
@@ -678,6 +697,9 @@ class RTProcess:
         if self.solver is not None:  # its pipe end was the RT process's: it has ended with it
             self.solver.stop()
             self.solver = None
+        if self.idle_poller is not None:
+            self.idle_poller.stop()
+            self.idle_poller = None
 
     def __enter__(self) -> RTProcess:
         self.start()

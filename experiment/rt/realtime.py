@@ -10,7 +10,12 @@ Steps (each optional, each reported):
 * single-threaded BLAS/OpenMP via ``threadpoolctl`` (and the ``*_NUM_THREADS`` variables for libraries loaded
   later) so a numpy call inside the tick never wakes a thread pool;
 * ``gc.collect(); gc.freeze()`` so the start-up objects are never scanned again; :func:`gc_pause` additionally
-  disables the collector for the duration of a condition (the loop allocates no containers per tick).
+  disables the collector for the duration of a condition (the loop allocates no containers per tick);
+* a CPU wake-up latency request of ``cpu_latency_us`` on ``/dev/cpu_dma_latency`` (the PM QoS request cyclictest
+  makes; needs root), held for the life of the process (the kernel drops it when the file closes): the cpuidle
+  driver then keeps the CPUs out of the idle states that take longer to leave. Without a cpuidle driver (VMs,
+  :func:`experiment.rt.idle_poll.cpuidle_driver`) the request changes nothing; :mod:`experiment.rt.idle_poll`
+  is the stand-in there.
 
 :func:`apply_realtime` never raises for a permission problem: the returned :class:`RealtimeReport` lists what was
 applied and what failed, and ``str(report)`` is the one-line note printed by the RT process and the benchmark.
@@ -23,6 +28,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import struct
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -30,7 +36,8 @@ from typing import Any
 
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 _BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
-_keep: list[Any] = []  # keeps the threadpoolctl limiter alive for the life of the process
+_keep: list[Any] = []  # keeps the threadpoolctl limiter and the latency request alive for the life of the process
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 
 
 @dataclass
@@ -61,13 +68,14 @@ def apply_realtime(
     blas_threads: int | None = 1,
     freeze_gc: bool = True,
     lock_on_fault: bool = False,
+    cpu_latency_us: int | None = None,
 ) -> RealtimeReport:
     """Apply the steps above to the calling process. ``priority=None``, ``cpu=None`` etc. skip a step;
     ``cpu=-1`` means the last CPU this process may run on; a set of CPUs places it on those (a helper process
     beside the loop: the MPC solver); ``lock_on_fault`` locks only the pages the process touches (``MCL_ONFAULT``,
     Linux >= 4.4) instead of every mapped page: the solver process, whose pipe the OS closes only after unlocking
     its memory on death (measured: 47-58 ms with every mapped page, ~300 MB, locked; 9-11 ms on fault, 8 ms
-    unlocked)."""
+    unlocked); ``cpu_latency_us`` (us, >= 0): hold that wake-up latency request (None: none)."""
     rep = RealtimeReport()
     if blas_threads is not None:
         for k in _BLAS_ENV:
@@ -102,6 +110,18 @@ def apply_realtime(
             rep.applied.append("memory locked" + (" (pages as touched)" if lock_on_fault else ""))
         except (OSError, AttributeError) as exc:
             rep.failed.append(f"mlockall ({exc})")
+    if cpu_latency_us is not None:
+        try:
+            fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
+            try:
+                os.write(fd, struct.pack("i", cpu_latency_us))
+            except OSError:
+                os.close(fd)
+                raise
+            _keep.append(fd)  # never closed: the process's end drops the request
+            rep.applied.append(f"CPU wake-up latency {cpu_latency_us} us requested")
+        except OSError as exc:
+            rep.failed.append(f"{CPU_DMA_LATENCY} ({exc})")
     if freeze_gc:
         gc.collect()
         gc.freeze()
