@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from experiment.devices.firmware import FaultInjector
-from experiment.shm import block_name
+from experiment.shm import open_block, unlink_block
 
 GROUP = "239.74.163.2"  # python-can's default IPv4 group (inside a private namespace nothing else is on it)
 PORT = 43113
@@ -109,7 +109,7 @@ def _emulator_main(
     from experiment.devices.firmware import FirmwareEmulator
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the host decides
-    shm = shared_memory.SharedMemory(name=status_name)
+    shm = open_block(status_name)
     box = [np.ndarray((len(_STATUS),), dtype=np.int64, buffer=shm.buf)]  # released before shm.close()
     sched = _apply_sched(priority, cpus)  # before the emulator's thread exists: it inherits both
     fw = None
@@ -206,7 +206,7 @@ class EmulatorProcess:
             raise RuntimeError("emulator process already started")
         ctx = mp.get_context("spawn")
         self.faults = FaultInjector(shared=True)
-        self._shm = shared_memory.SharedMemory(name=block_name(), create=True, size=8 * len(_STATUS))
+        self._shm = open_block(None, 8 * len(_STATUS))
         self._status = np.ndarray((len(_STATUS),), dtype=np.int64, buffer=self._shm.buf)
         self._status[:] = 0
         self._status[_IDX["state"]] = 0
@@ -274,8 +274,7 @@ class EmulatorProcess:
             self._status = self._status.copy()  # the last status stays readable
             shm, self._shm = self._shm, None
             shm.close()
-            with contextlib.suppress(FileNotFoundError):
-                shm.unlink()
+            unlink_block(shm.name)
         if self.faults is not None:
             self.faults.close()
 

@@ -49,7 +49,6 @@ heartbeat off, bus-off (neither answers nor listens), and host-side bus errors t
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
 from collections import deque
@@ -63,7 +62,7 @@ import numpy as np
 from experiment.devices import can_config as cc
 from experiment.devices.base import Human, Sample
 from experiment.devices.sim import HandleSim
-from experiment.shm import block_name
+from experiment.shm import open_block, unlink_block
 
 Mode = Literal["realtime", "lockstep"]
 _PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
@@ -93,9 +92,7 @@ class FaultInjector:
         self._owner = False
         if shared or name is not None:
             self._owner = name is None
-            self._shm = shared_memory.SharedMemory(
-                name=block_name() if self._owner else name, create=self._owner, size=8 * _N_SLOTS
-            )
+            self._shm = open_block(name, 8 * _N_SLOTS)
             self._a = np.ndarray((_N_SLOTS,), dtype=np.int64, buffer=self._shm.buf)
         else:
             self._a = np.zeros(_N_SLOTS, dtype=np.int64)
@@ -123,8 +120,7 @@ class FaultInjector:
         shm, self._shm = self._shm, None
         shm.close()
         if self._owner:
-            with contextlib.suppress(FileNotFoundError):
-                shm.unlink()
+            unlink_block(shm.name)
 
     def clear(self) -> None:
         a = self._a

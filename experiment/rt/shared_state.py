@@ -11,12 +11,10 @@ unlinks its block when it closes; the RT process unlinks it when it outlives its
 
 from __future__ import annotations
 
-from multiprocessing import shared_memory
-
 import numpy as np
 
 from experiment.rt.seqlock import Seqlock
-from experiment.shm import PREFIX, SHM_DIR, block_name, creator_pid, pid_alive, release_stale
+from experiment.shm import PREFIX, SHM_DIR, creator_pid, open_block, pid_alive, release_stale, unlink_block
 
 __all__ = ["FIELDS", "INDEX", "PREFIX", "SHM_DIR", "SharedState", "creator_pid", "pid_alive", "release_stale"]
 
@@ -53,10 +51,11 @@ class SharedState:
 
     def __init__(self, name: str | None = None, create: bool = False) -> None:
         size = len(FIELDS) * 8
-        if create and name is None:
+        if create and name is not None:
+            raise ValueError("a new shared state block takes a fresh name (name=None)")
+        if create:
             release_stale()
-            name = block_name()
-        self.shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
+        self.shm = open_block(None if create else name, size)
         self.owner = create
         self.a = np.ndarray((len(FIELDS),), dtype=np.float64, buffer=self.shm.buf)
         if create:
@@ -94,7 +93,4 @@ class SharedState:
 
     def unlink(self) -> None:
         """Remove the block's name (mappings stay valid until closed); a block already gone is fine."""
-        try:
-            self.shm.unlink()
-        except FileNotFoundError:
-            pass
+        unlink_block(self.shm.name)

@@ -61,13 +61,12 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
 
 from experiment.rt.seqlock import Seqlock
-from experiment.shm import block_name
+from experiment.shm import open_block, unlink_block
 
 LOST_AFTER_S = 5.0  # waiting this long for an answer (virtual time, commands) means the solver process is lost
 POLL_S = 2e-4  # the solver process looks for a new request this often (s)
@@ -92,7 +91,7 @@ class _Slots:
         self.horizon = horizon
         n = _REQ_N + 2 * horizon + _RES_N
         size = 8 * n + EVENT_BYTES
-        self.shm = shared_memory.SharedMemory(name=name or block_name(), create=name is None, size=size)
+        self.shm = open_block(name, size)
         self.a = np.ndarray((n,), dtype=np.float64, buffer=self.shm.buf)
         self.res0 = _REQ_N + 2 * horizon
         self.ev0 = 8 * n
@@ -105,8 +104,7 @@ class _Slots:
         del self.a, self.req, self.res  # the block's exports, before it closes
         self.shm.close()
         if unlink:
-            with contextlib.suppress(FileNotFoundError):
-                self.shm.unlink()
+            unlink_block(self.shm.name)
 
 
 def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int, int]:

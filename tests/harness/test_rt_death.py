@@ -67,6 +67,47 @@ def test_release_stale_removes_only_blocks_of_dead_creators() -> None:
         stale.unlink(missing_ok=True)
 
 
+KILLED_CREATOR = """
+import multiprocessing as mp, os, signal, sys
+from experiment.devices.firmware import FaultInjector
+from experiment.rt.shared_state import SHM_DIR, SharedState
+
+
+def creator(q):
+    st, faults = SharedState(create=True), FaultInjector(shared=True)
+    q.put([st.name, faults.block_name])
+    signal.pause()
+
+
+if __name__ == "__main__":
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    child = ctx.Process(target=creator, args=(q,))
+    child.start()
+    names = q.get(timeout=60)
+    reader = SharedState(names[0])  # an attach, as the display and the RT process make
+    os.kill(child.pid, signal.SIGKILL)
+    child.join()
+    reader.close()
+    SharedState(create=True).close()  # the next start releases the dead creator's blocks
+    print(sum((SHM_DIR / n).exists() for n in names))
+"""
+
+
+def test_blocks_of_a_killed_creator_are_released_once_without_tracker_warnings(tmp_path: Path) -> None:
+    """A spawned creator SIGKILLed, its blocks attached to and then released by the next start: gone, and no
+    "leaked shared_memory" warning from multiprocessing's resource tracker at the end (``phri bench faults``)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "killed_creator.py"
+    script.write_text(KILLED_CREATOR)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "0"  # both blocks released
+    assert "resource_tracker" not in out.stderr and "leaked" not in out.stderr, out.stderr
+
+
 @pytest.mark.slow
 def test_phri_run_faults_when_its_rt_process_is_killed_and_resumes(tmp_path: Path) -> None:
     inp = write_inputs(tmp_path, HarnessConfig())
