@@ -44,13 +44,15 @@ Conventions, decided here:
 * Warm ahead: a solve after 10 ms of sleep finds cold caches and costs ~3-4x a back-to-back one on this VM
   (docs/realtime.md). With ``warm_ahead_s`` (default :data:`WARM_AHEAD_S`) the solver process keeps a second
   chain of the same configuration (a shadow: same limits, resets, budget; never read) and, ``warm_ahead_s`` before
-  the next request is due (one MPC period after the last one), solves the last request again on it, and again
-  every :data:`WARM_EVERY_S` until the request is in (at most one loop period after it was due), so the real solve
-  runs on warm code paths: one shadow solve alone left the caches cold again by the time the request came (the
-  solve p50 in ``phri bench loop`` 55-58 us against 41-43 us with the repeats, docs/controller.md). The shadow
-  shares no state with the chain whose results go back (the results are bit for bit the same with and without
-  it: ``tests/integration/test_solver_process.py``); it costs one more solve per 0.25 ms of the wait on the
-  solver's CPU. None: no shadow.
+  the next request is due (one MPC period after the last one was due, :func:`next_due`), solves the last request
+  again on it, and again every :data:`WARM_EVERY_S` until the request is in (at most one loop period after it was
+  due), so the real solve runs on warm code paths: one shadow solve alone left the caches cold again by the time the
+  request came (the solve p50 in ``phri bench loop`` 55-58 us against 41-43 us with the repeats,
+  docs/controller.md). The schedule counts from when the last request was due, not from when it was found: counted
+  from a request found late, the next one came before its first shadow solve, and those unwarmed solves were the
+  slowest in the loop (docs/controller.md). The shadow shares no state with the chain whose results go back (the
+  results are bit for bit the same with and without it: ``tests/integration/test_solver_process.py``); it costs
+  one more solve per 0.25 ms of the wait on the solver's CPU. None: no shadow.
 """
 
 from __future__ import annotations
@@ -126,6 +128,17 @@ def _take_request(slots: _Slots, last: float, x: np.ndarray) -> tuple[float, int
     return got[0], int(x[0]), got[1]
 
 
+def next_due(due: float | None, found: float, period: float, dt: float) -> float:
+    """When the request after the one found at ``found`` is due (s, ``time.perf_counter``): one MPC ``period`` after
+    this one was due. The schedule is phase-locked to the loop's: a request found up to one loop tick ``dt`` after it
+    was ``due`` was written on time and found late (the poll, or the CPU held by the emulated device or an
+    interrupt), so the schedule stays; one found earlier moves it there; one found later than that (the loop skipped
+    ticks, or paused) starts it anew from ``found``."""
+    if due is not None and found <= due + dt:
+        found = min(found, due)
+    return found + period
+
+
 def _solver_main(
     conn: Any,
     chain_cfg: Any,
@@ -182,8 +195,8 @@ def _solver_main(
             last, seq, n = _take_request(slots, last, x)  # before a command: it came after this request
             if seq >= 0:
                 if shadow is not None:
-                    now = time.perf_counter()
-                    warm_at, due, warming = now + period - warm_ahead_s, now + period, False
+                    due = next_due(due, time.perf_counter(), period, dt)
+                    warm_at, warming = due - warm_ahead_s, False
                 preview = x[11 : 11 + 2 * n].reshape(2, n) if n else None
                 du0, du1, status, slack, us, event = chain.solve_mpc(p, v, u, f, r, preview)
                 text = event.encode()[:EVENT_BYTES]

@@ -14,7 +14,7 @@ from experiment.control.chain import ChainConfig, ControlChain
 from experiment.control.gpc import FALLBACK
 from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
 from experiment.rt.recorder import COL
-from experiment.rt.solver_process import SolverLost, SolverProcess
+from experiment.rt.solver_process import SolverLost, SolverProcess, next_due
 from experiment.rt.supervisor import Fault
 from experiment.storage.timeseries import read_timeseries
 
@@ -79,6 +79,59 @@ def test_the_solver_process_computes_what_the_tick_computes(bound, preview, pace
         assert 100 <= warmed <= 200, warmed  # the shadow warmed for (most of) the 200 requests, each counted once
     else:
         assert warmed <= 5, warmed  # requests 1 ms apart: none is ever due to be warmed for
+
+
+def test_the_warm_ahead_schedule_counts_from_when_a_request_was_due():
+    due = next_due(None, 5.0, 0.01, 0.001)  # the first request: the schedule starts where it was found
+    assert due == pytest.approx(5.01)
+    assert next_due(due, due + 0.0008, 0.01, 0.001) == pytest.approx(5.02)  # found 0.8 ms late: kept
+    assert next_due(due, due - 0.0002, 0.01, 0.001) == pytest.approx(5.0198)  # found early: moved there
+    assert next_due(due, due + 0.003, 0.01, 0.001) == pytest.approx(5.023)  # 3 ticks late (skipped): anew
+
+
+def stopped(pid: int) -> bool:
+    with open(f"/proc/{pid}/stat") as fh:
+        return fh.read().rsplit(")", 1)[1].split()[0] == "T"
+
+
+def spin_until(t: float) -> None:
+    while time.perf_counter() < t:
+        pass
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs: the solver's and this test's")
+def test_a_request_found_late_leaves_the_next_one_warmed_for():
+    """Every other request is found 0.8 ms late (the solver's CPU held: it is stopped just before the request is
+    written and for 0.8 ms after), as the emulated device or an interrupt holds it on a rig. The next request is
+    still warmed for, because the schedule counts from when a request was due: counted from when it was found, the
+    first shadow solve for the next one came 0.4 ms after it, and only about half the requests were warmed for."""
+    cfg = ChainConfig.from_dict(DELAYED)
+    period, n, z = 0.01, 60, np.zeros(2)
+    mine = os.sched_getaffinity(0)
+    cpu, other = sorted(mine)[:2]
+    os.sched_setaffinity(0, {cpu})  # the test spins: on a CPU of its own, not the solver's
+    try:
+        with SolverProcess(cfg, 0.001, cpus={other}) as sp:
+            t0 = time.perf_counter() + 0.05
+            for k in range(n):
+                at = t0 + k * period
+                time.sleep(max(0.0, at - time.perf_counter() - 0.002))
+                late = k % 2 == 0 and k > 0
+                if late:
+                    spin_until(at - 5e-5)  # after the shadow's solves ahead of it: only the finding is late
+                    os.kill(sp.pid, signal.SIGSTOP)
+                    while not stopped(sp.pid):
+                        pass
+                spin_until(at)
+                sp.submit(k + 1, z, z, z, z, np.array([0.01, 0.0]))
+                if late:
+                    spin_until(at + 8e-4)
+                    os.kill(sp.pid, signal.SIGCONT)
+                assert sp.collect(k + 1, wait=True) is not None
+            warmed = sp.warm_solves
+    finally:
+        os.sched_setaffinity(0, mine)
+    assert warmed >= 0.85 * (n - 1), warmed  # the first request has none before it
 
 
 def test_attaching_needs_the_delayed_timing(solver):
