@@ -229,6 +229,13 @@ class ControlChain:
             g.solve(0.0, 0.0, 0.0, 0.0, 0.0)
         self.reset()
 
+    def rehearse(self) -> None:
+        """The last MPC solve's QPs solved again in place, so that their data is in cache for the next solve and
+        nothing the next solve sees changes (:meth:`AxisGPC.rehearse`). The MPC solver process calls it just before
+        a request is due (:mod:`experiment.rt.solver_process`, warm ahead)."""
+        for g in (self.planar,) if self.planar is not None else self.gpc:
+            g.rehearse()
+
     def set_budget(self, budget_us: float | None) -> None:
         """Real time only: an MPC solve slower than ``budget_us`` (per axis) is discarded for the fallback.
         Virtual-time runs (pilot, replay, simulate) leave it None so they are deterministic."""

@@ -147,12 +147,14 @@ class DaqpWorkspace:
         self._finalizer = weakref.finalize(self, _free, lib, self._work, (self._qp, self._arrays))
         self.x = np.zeros(n)
         self.lam = np.zeros(m)
+        self.optimal = False  # the last solve ended optimal (what :meth:`rehearse` needs)
         self._res = _Result(self.x.ctypes.data, self.lam.ctypes.data)
         self._work_p, self._qp_p, self._res_p = (_ptr(ctypes.addressof(o)) for o in (self._work, self._qp, self._res))
         self._update, self._solve = lib.daqp_update_ldp, lib.daqp_solve
 
     def solve(self) -> tuple[int, int]:
         """Update the LDP from the current f and bounds and solve it, warm started from the last working set."""
+        self.optimal = False
         if self.setup_flag < 0:
             return self.setup_flag, 0
         flag = self._update(UPDATE_F_AND_BOUNDS, self._work_p, self._qp_p)
@@ -160,7 +162,21 @@ class DaqpWorkspace:
             return flag, 0
         self._solve(self._res_p, self._work_p)
         res = self._res
+        self.optimal = res.exitflag == EXIT_OPTIMAL
         return res.exitflag, res.iter
+
+    def rehearse(self) -> bool:
+        """Solve the last QP again, so that this workspace's data is in cache for the next solve (the MPC solver
+        process does it just before a request is due). From that QP's own optimal working set the solve ends in one
+        iteration with the same working set, solution and multipliers, bit for bit
+        (``tests/unit/test_control_daqp_workspace.py``): the next solve sees nothing of it. Only after an optimal
+        solve, and the caller must not have rewritten ``f`` or the bounds since (the GPC writes them only right
+        before a solve); returns whether it solved."""
+        if not self.optimal:
+            return False
+        self._update(UPDATE_F_AND_BOUNDS, self._work_p, self._qp_p)
+        self._solve(self._res_p, self._work_p)
+        return True
 
     def close(self) -> None:
         """Free the C workspace now (otherwise when the object is collected)."""

@@ -294,6 +294,12 @@ class AxisGPC:
             self._K = np.linalg.solve(self.H[:Nc, :Nc], np.eye(Nc))[0]  # first row of H^-1
             self._z_cf = np.zeros(self.n)
 
+    def rehearse(self) -> None:
+        """Solve the last QP again in place, its data into cache for the next solve and nothing changed
+        (:meth:`DaqpWorkspace.rehearse`; daqp only, and only after an optimal solve)."""
+        if self.params.backend == "daqp":
+            self._daqp.rehearse()
+
     def reset(self) -> None:
         """Forget warm-start state (after a failed solve, an e-stop reset or a condition change)."""
         self.z = np.zeros(self.n)
@@ -509,6 +515,10 @@ class PlanarGPC:
             g.reset()
         self._model.close()
         self._model = self._setup()
+
+    def rehearse(self) -> None:
+        """The joint QP solved again in place (:meth:`AxisGPC.rehearse`)."""
+        self._model.rehearse()
 
     @property
     def u_max(self) -> float:

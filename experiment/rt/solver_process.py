@@ -188,7 +188,8 @@ def _solver_main(
                 if now >= due + dt:
                     warm_at = None  # the request is a tick late: no more shadow solves for it
                 elif now >= warm_at:  # x still holds the last request
-                    shadow.solve_mpc(p, v, u, f, r, preview)
+                    shadow.solve_mpc(p, v, u, f, r, preview)  # the code paths, the shadow's data
+                    chain.rehearse()  # then the chain's own data (its last QPs again: nothing changes)
                     warm_at = now + WARM_EVERY_S  # and again until the request is in
                     if not warming:
                         warming, warmed = True, warmed + 1

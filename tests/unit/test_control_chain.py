@@ -21,17 +21,20 @@ class Push:
         out[1] = 0.0
 
 
-def run(chain: ControlChain, human, seconds: float = 2.5):
+def run(chain: ControlChain, human, seconds: float = 2.5, after_tick=None):
+    """The closed loop on the simulated device; ``after_tick(k, chain)`` runs after tick k's command."""
     dev = SimDevice(human=human, seed=1)
     dev.open()
     dev.enable()
     r = np.zeros(2)
     rows = []
-    for _ in range(int(seconds / chain.dt)):
+    for k in range(int(seconds / chain.dt)):
         s = dev.read()
         o = chain.step(s.p, s.v, s.f, r)
         dev.command(*o.u_c)
-        rows.append((s.t, s.p[0], o.u_safe[0], o.solver, o.p_d[0]))
+        rows.append((s.t, s.p[0], o.u_safe[0], o.solver, o.p_d[0], o.u_safe[1]))
+        if after_tick is not None:
+            after_tick(k, chain)
     return np.array(rows)
 
 
@@ -109,6 +112,37 @@ def test_warm_up_leaves_no_trace_in_what_the_chain_computes(force_bound):
     warm.warm_up()
     a, b = run(cold, Push(20.0), seconds=0.5), run(warm, Push(20.0), seconds=0.5)
     assert np.array_equal(a, b) and np.abs(a[:, 2]).max() > 1.0  # identical, and the MPC did push back
+
+
+class Sway:
+    """A human who pushes 20 N around a circle (period 0.8 s): both axes' input bounds active at times."""
+
+    def force(self, t, p, v, out):
+        out[0], out[1] = 20.0 * np.cos(7.85 * t), 20.0 * np.sin(7.85 * t)
+
+
+@pytest.mark.parametrize("force_bound", ["axis", "norm"])
+def test_rehearsing_the_last_solve_leaves_no_trace_in_what_the_chain_computes(force_bound):
+    """The MPC solver process solves the last QPs again just before a request is due (warm ahead). Rehearsed after
+    every tick, resets and new limits among them, the closed loop is bit-identical to one never rehearsed: after a
+    reset (an empty working set) there is nothing to rehearse, or the next solve would start elsewhere."""
+
+    def events(k, c):
+        if k % 700 == 350:
+            c.reset()
+        if k == 1000:
+            c.set_limits(force_N=6.0)
+
+    def rehearsed(k, c):
+        events(k, c)
+        c.rehearse()
+
+    plain = ControlChain(ChainConfig(force_bound=force_bound), dt=0.001)
+    again = ControlChain(ChainConfig(force_bound=force_bound), dt=0.001)
+    a = run(plain, Sway(), seconds=2.0, after_tick=events)
+    b = run(again, Sway(), seconds=2.0, after_tick=rehearsed)
+    assert np.array_equal(a, b)
+    assert np.abs(a[:, 2]).max() > 5.0 and np.abs(a[:, 5]).max() > 5.0  # the MPC worked on both axes
 
 
 @pytest.mark.parametrize("force_bound", ["axis", "norm"])

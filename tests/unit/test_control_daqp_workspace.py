@@ -43,6 +43,36 @@ def test_bit_identical_to_daqp_model_along_a_warm_started_sequence() -> None:
     assert max(iters) > 2  # the working set changed along the way: the warm start was exercised
 
 
+def test_rehearsing_solves_the_last_qp_again_and_changes_nothing() -> None:
+    """Along a warm-started sequence, a workspace that solves each QP again after solving it (``rehearse``, as the
+    MPC solver process does before a request is due) gives every x, multiplier, exit flag and iteration count of
+    one that does not, bit for bit; the solve again leaves its own x and multipliers as they were. A fresh
+    workspace (no optimal solve yet) has nothing to rehearse."""
+    g = _gpc()
+    rng = np.random.default_rng(5)
+    pairs = []
+    for _ in range(2):
+        f, ub, lb = g.f.copy(), g.ub.copy(), g.lb.copy()
+        pairs.append((DaqpWorkspace(g.H, f, g.A, ub, lb, np.zeros(ub.shape[0], dtype=np.intc)), f, ub, lb))
+    (plain, *va), (again, *vb) = pairs
+    assert again.rehearse() is False  # fresh: no working set to rehearse from
+    p, v, u, iters = 0.0, 0.0, 0.0, []
+    for k in range(400):
+        fh = 20.0 * np.sin(k / 40.0) + rng.normal(0.0, 2.0)
+        g.update_vectors(p, v, u, fh, 0.03 if k % 150 > 75 else 0.0)
+        for f, ub, lb in (va, vb):
+            f[:], ub[:], lb[:] = g.f, g.ub, g.lb
+        got = plain.solve()
+        assert again.solve() == got
+        assert again.x.tobytes() == plain.x.tobytes() and again.lam.tobytes() == plain.lam.tobytes()
+        assert again.rehearse() is True
+        assert again.x.tobytes() == plain.x.tobytes() and again.lam.tobytes() == plain.lam.tobytes()
+        iters.append(got[1])
+        u = float(np.clip(u + plain.x[0], -12.5, 12.5))
+        p, v = p + 1e-3 * v, v + 1e-3 * (u + fh - 5.0 * v) / 2.0
+    assert max(iters) > 2  # the working set changed along the way
+
+
 def test_arrays_are_read_in_place() -> None:
     g = _gpc()
     sense = np.zeros(g.ub.shape[0], dtype=np.intc)
