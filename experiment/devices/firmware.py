@@ -22,8 +22,10 @@ Clocking:
   late thread catches up the missed periods, a stall of more than ``max_catchup`` periods is skipped and counted).
   A command is applied in the period in which it arrived, by its bus timestamp, so a stalled emulator thread does
   not trip its own watchdog. ``phase_lead_s`` (default 0.3 ms; None: free-running) phase-locks the device period to
-  the host, as a CANopen SYNC consumer does: the period boundary drifts (at most 5 us per fresh command) until
-  fresh commands arrive ``phase_lead_s`` before it. The device clock keeps its rate; only its phase moves. When
+  the host, as a CANopen SYNC consumer does: each fresh command moves the period boundary by a tenth of its phase
+  error (at most 50 us) until fresh commands arrive ``phase_lead_s`` before it; after a slip (a host tick delayed
+  past the next boundary takes the next sample early, and then waits for every sample) it is back in ~12 periods
+  (docs/can-bus.md). The device clock keeps its rate; only its phase moves. When
   the host's cycle (a sample's arrival to its command's) plus the device's own period work leave room in the
   period, the status frames reach the host before its next tick and ``read()`` does not wait (the loop's stage
   ``read_wait``); when they fill it, the host waits in ``read()`` instead. A command that misses its boundary (a
@@ -65,8 +67,8 @@ from experiment.devices.sim import HandleSim
 from experiment.shm import open_block, unlink_block
 
 Mode = Literal["realtime", "lockstep"]
-_PHASE_GAIN = 0.05  # phase lock: fraction of the phase error corrected per fresh command
-_PHASE_STEP_S = 5e-6  # phase lock: largest shift of the device period per command (s)
+_PHASE_GAIN = 0.1  # phase lock: fraction of the phase error corrected per fresh command
+_PHASE_STEP_S = 50e-6  # phase lock: largest shift of the device period per command (s)
 _PREDRAIN_S = 0.3e-3  # realtime: the bus is also drained this long before each period boundary (s)
 Stuck = Literal["force", "position", "all"]
 

@@ -51,8 +51,11 @@ Conventions, decided here:
   docs/controller.md). The schedule counts from when the last request was due, not from when it was found: counted
   from a request found late, the next one came before its first shadow solve, and those unwarmed solves were the
   slowest in the loop (docs/controller.md). The shadow shares no state with the chain whose results go back (the
-  results are bit for bit the same with and without it: ``tests/integration/test_solver_process.py``); it costs
-  one more solve per 0.25 ms of the wait on the solver's CPU. None: no shadow.
+  results are bit for bit the same with and without it: ``tests/integration/test_solver_process.py``). After each
+  shadow solve the chain itself solves its last QPs again in place (:meth:`ControlChain.rehearse`: the same QP
+  from its own optimal working set, which changes nothing), so that the real solve finds its own data in cache,
+  not only the shadow's. It costs one more solve and two one-iteration daqp solves per 0.25 ms of the wait on the
+  solver's CPU. None: no shadow and no rehearsal.
 """
 
 from __future__ import annotations

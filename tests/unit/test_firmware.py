@@ -168,6 +168,34 @@ def test_realtime_device_clock_keeps_wall_time(channel: str) -> None:
     assert ds >= 0.7 * dt / 0.001 - 50 * fw.overruns, info
 
 
+def test_realtime_phase_lock_recovers_from_a_slip_in_tens_of_periods(channel: str) -> None:
+    """The device period locks to the host's commands (fresh ones arrive ``phase_lead_s`` before its boundary), so the
+    host's tick finds the period's sample already there. A tick that reads past the next boundary takes the next
+    period's sample early (a slip, as a tick delayed on a loaded VM does): every tick after it waits in ``read()``
+    until the lock has moved the boundary back, by about half a period. That takes tens of periods, not hundreds
+    (the lock's old 5 us step: ~110 periods)."""
+    ticks, slip_at = 1600, 800
+    waits = np.zeros(ticks)
+    with FirmwareEmulator(channel, mode="realtime", watchdog_periods=500) as fw:
+        with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.003) as dev:
+            dev.enable()
+            t0 = time.perf_counter()
+            for k in range(ticks):
+                at = t0 + k * 0.001 + (0.0007 if k == slip_at else 0.0)
+                time.sleep(max(0.0, at - time.perf_counter()))
+                dev.read()
+                waits[k] = dev.wait_ns * 1e-3
+                dev.command(1.0, 0.0)
+                dev.after_tick()
+            assert fw.state == cc.STATE_ACTIVE
+    before, after = waits[slip_at - 300 : slip_at], waits[slip_at + 1 :]
+    assert np.median(before) < 50.0, np.percentile(before, [50, 90, 99])  # locked: the sample is there
+    assert np.median(waits[slip_at + 1 : slip_at + 4]) > 200.0, waits[slip_at : slip_at + 6]  # the slip happened
+    waiting = np.nonzero(after < 100.0)[0]
+    recovered = int(waiting[np.argmax(np.convolve(after < 100.0, np.ones(20), "valid") == 20)])
+    assert recovered <= 80, (recovered, np.round(after[:100]))
+
+
 def test_emulator_rejects_bad_configuration() -> None:
     with pytest.raises(ValueError):
         FirmwareEmulator("x", mode="fast")  # type: ignore[arg-type]
