@@ -498,12 +498,12 @@ class RTProcess:
     def _start_idle_poller(self) -> list[str]:
         """Idle-class pollers on the CPUs of the RT process and its helpers (:mod:`experiment.rt.idle_poll`),
         watching the RT process; real-time only."""
-        from experiment.rt.idle_poll import IdlePoller, cpuidle_driver, wanted
+        from experiment.rt.idle_poll import IdlePoller, wanted
 
         if not (self.cfg.realtime and wanted(self.cfg.idle_poll)):
             return []
         self.idle_poller = IdlePoller(os.sched_getaffinity(0), self.proc.pid).start()
-        why = "forced on" if self.cfg.idle_poll else f"cpuidle driver: {cpuidle_driver() or 'none'}"
+        why = "forced on" if self.cfg.idle_poll else "no cpuidle driver"  # auto: wanted() found none
         cpus = ",".join(map(str, self.idle_poller.cpus))
         return [f"idle pollers on CPU {cpus} (SCHED_IDLE, processes {self.idle_poller.pids}; {why})"]
 
