@@ -73,6 +73,13 @@ _PREDRAIN_S = 0.3e-3  # realtime: the bus is also drained this long before each 
 Stuck = Literal["force", "position", "all"]
 
 
+def phase_shift(err_s: float) -> float:
+    """The phase lock's move of the device period boundary for one fresh command (s; positive: earlier):
+    ``_PHASE_GAIN`` of its phase error ``err_s`` (how much more than ``phase_lead_s`` before the boundary the
+    command arrived; negative: less), at most ``_PHASE_STEP_S`` either way."""
+    return max(-_PHASE_STEP_S, min(_PHASE_STEP_S, _PHASE_GAIN * err_s))
+
+
 _STUCK: tuple[Stuck | None, ...] = (None, "force", "position", "all")
 # slots of the FaultInjector array: counted faults as (requested by the setter, consumed by the emulator, permanent)
 _COUNTED = {"drop_periods": 0, "corrupt_periods": 3, "range_periods": 6}
@@ -427,8 +434,7 @@ class FirmwareEmulator:
                     if msg.arbitration_id == cc.ID_FORCE_CMD:
                         if self._on_command(msg) and lead_target is not None:
                             # phase lock: move the device period so fresh commands arrive lead_target before it
-                            err = deadline - (msg.timestamp - wall_offset) - lead_target
-                            t0 -= max(-_PHASE_STEP_S, min(_PHASE_STEP_S, _PHASE_GAIN * err))
+                            t0 -= phase_shift(deadline - (msg.timestamp - wall_offset) - lead_target)
                     else:
                         self._on_frame(msg)
                 self._step()

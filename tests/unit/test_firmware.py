@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 import uuid
 
@@ -13,7 +14,7 @@ import pytest
 from experiment.devices import can_config as cc
 from experiment.devices.base import Status
 from experiment.devices.can_device import CanDevice, DeviceFault
-from experiment.devices.firmware import FirmwareEmulator
+from experiment.devices.firmware import FirmwareEmulator, phase_shift
 
 _counter = itertools.count()
 
@@ -168,32 +169,40 @@ def test_realtime_device_clock_keeps_wall_time(channel: str) -> None:
     assert ds >= 0.7 * dt / 0.001 - 50 * fw.overruns, info
 
 
-def test_realtime_phase_lock_recovers_from_a_slip_in_tens_of_periods(channel: str) -> None:
+def slip_recovery(shift, periods: int = 400, slip_at: int = 100) -> tuple[float, int]:
+    """A model of the host's and the device's timing (ms; host tick k at time k): the device's boundary j at
+    ``j + phase`` sends sample j, in 0.05 ms at the host; the host reads the next sample it has not read, waiting
+    until it is there, and its command arrives 0.15 ms after the read; the device takes a command at its first
+    boundary after it and moves its phase by ``shift(error)`` (s), the error against a 0.3 ms lead. At
+    ``slip_at`` the host's tick starts 0.7 ms late and reads the newest sample there is: the next period's (a slip).
+    Returns the phase before the slip (ms) and the number of later ticks that waited more than 0.1 ms."""
+    phase, nxt, waited, before = 0.0, 0, 0, 0.0
+    for k in range(periods):
+        start = k + (0.7 if k == slip_at else 0.0)
+        if k == slip_at:
+            before = phase
+            nxt = max(nxt, math.floor(start - 0.05 - phase))  # the newest sample already there
+        read = max(start, nxt + phase + 0.05)
+        waited += k > slip_at and read - start > 0.1
+        nxt += 1
+        arrive = read + 0.15
+        boundary = math.ceil(arrive - phase) + phase
+        phase -= shift((boundary - arrive - 0.3) * 1e-3) * 1e3
+    return before, waited
+
+
+def test_realtime_phase_lock_recovers_from_a_slip_in_tens_of_periods() -> None:
     """The device period locks to the host's commands (fresh ones arrive ``phase_lead_s`` before its boundary), so the
-    host's tick finds the period's sample already there. A tick that reads past the next boundary takes the next
-    period's sample early (a slip, as a tick delayed on a loaded VM does): every tick after it waits in ``read()``
-    until the lock has moved the boundary back, by about half a period. That takes tens of periods, not hundreds
-    (the lock's old 5 us step: ~110 periods)."""
-    ticks, slip_at = 1600, 800
-    waits = np.zeros(ticks)
-    with FirmwareEmulator(channel, mode="realtime", watchdog_periods=500) as fw:
-        with CanDevice(interface="virtual", channel=channel, read_timeout_s=0.003) as dev:
-            dev.enable()
-            t0 = time.perf_counter()
-            for k in range(ticks):
-                at = t0 + k * 0.001 + (0.0007 if k == slip_at else 0.0)
-                time.sleep(max(0.0, at - time.perf_counter()))
-                dev.read()
-                waits[k] = dev.wait_ns * 1e-3
-                dev.command(1.0, 0.0)
-                dev.after_tick()
-            assert fw.state == cc.STATE_ACTIVE
-    before, after = waits[slip_at - 300 : slip_at], waits[slip_at + 1 :]
-    assert np.median(before) < 50.0, np.percentile(before, [50, 90, 99])  # locked: the sample is there
-    assert np.median(waits[slip_at + 1 : slip_at + 4]) > 200.0, waits[slip_at : slip_at + 6]  # the slip happened
-    waiting = np.nonzero(after < 100.0)[0]
-    recovered = int(waiting[np.argmax(np.convolve(after < 100.0, np.ones(20), "valid") == 20)])
-    assert recovered <= 80, (recovered, np.round(after[:100]))
+    host's tick finds the period's sample already there. A tick delayed past the next boundary takes the next
+    period's sample early (a slip, as a tick delayed on a loaded VM does), and every tick after it waits in
+    ``read()`` until the lock has moved the boundary back by about half a period. With the lock's law
+    (:func:`phase_shift`) that takes ~10 periods; with the earlier 5 us step ~110, which was the tick body's p99 in
+    30 s ``phri bench loop`` runs (docs/can-bus.md)."""
+    before, waited = slip_recovery(phase_shift)
+    assert -0.7 < before < -0.5  # locked: the sample ~0.55 ms before the host's tick
+    assert 5 <= waited <= 15, waited
+    _, waited_old = slip_recovery(lambda e: max(-5e-6, min(5e-6, 0.05 * e)))
+    assert waited_old > 80, waited_old
 
 
 def test_emulator_rejects_bad_configuration() -> None:
