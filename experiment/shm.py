@@ -52,13 +52,20 @@ def creator_pid(name: str) -> int | None:
     return int(parts[1])
 
 
-def pid_alive(pid: int) -> bool:
-    """True while ``pid`` runs (a zombie counts as gone)."""
+def proc_stat(pid: int) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name, or None when there is no such process: field k
+    of proc(5) is index k - 3 (``[0]`` the state, ``[2]`` the process group, ``[11]`` utime in clock ticks)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
-        return False
-    return stat.rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
+        return None
+    return stat.rsplit(")", 1)[-1].split()
+
+
+def pid_alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie counts as gone)."""
+    fields = proc_stat(pid)
+    return fields is not None and fields[0] not in ("Z", "X")
 
 
 def release_stale(shm_dir: Path = SHM_DIR) -> list[str]:

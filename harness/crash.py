@@ -72,7 +72,7 @@ from experiment.rt.clock import PERIOD_S
 from experiment.rt.recorder import MAX_LOST_S
 from experiment.rt.shared_state import FIELDS, INDEX
 from experiment.rt.supervisor import Fault
-from experiment.shm import pid_alive
+from experiment.shm import pid_alive, proc_stat
 from experiment.storage.layout import Layout
 
 #: the folder the ``experiment`` package under test was imported from: the children import the same code
@@ -324,8 +324,8 @@ def group_members(pgid: int) -> dict[int, str]:
         if not d.name.isdigit():
             continue
         try:
-            fields = (d / "stat").read_text().rsplit(")", 1)[-1].split()
-            if fields[0] in ("Z", "X") or int(fields[2]) != pgid:
+            fields = proc_stat(int(d.name))
+            if fields is None or fields[0] in ("Z", "X") or int(fields[2]) != pgid:
                 continue
             out[int(d.name)] = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")[:80]
         except (OSError, IndexError, ValueError):

@@ -53,6 +53,7 @@ from experiment.devices.can_config import STATE_ACTIVE
 from experiment.devices.sim import HandleSim
 from experiment.errors import UserError
 from experiment.rt.clock import PERIOD_S
+from experiment.shm import pid_alive
 
 WATCHDOG_PERIODS = 50  # firmware watchdog (device periods without a fresh command)
 FORCE_N = 12.5  # per-condition MPC force limit (the experiments' value)
@@ -1064,14 +1065,6 @@ def _protocol_standin(cfg: Any, spec: Any, q: Any) -> None:
         time.sleep(1.0)
 
 
-def _pid_gone(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
-    except (FileNotFoundError, ProcessLookupError):
-        return True
-
-
 class _FaultWatcher:
     """Reads the RT process's shared state (as the display does) in a thread until the fault shows; ``t`` is then
     the monotonic time (s) of the tick that published it (the RT process stamps every tick)."""
@@ -1177,9 +1170,9 @@ def _run_protocol_death(row: Row, seed: int, end: bool, tmp: Path) -> Result:
         os.kill(proto.pid, signal.SIGKILL)
         proto.join(10)
         end_t = time.monotonic() + 30
-        while not _pid_gone(rt_pid) and time.monotonic() < end_t:
+        while pid_alive(rt_pid) and time.monotonic() < end_t:
             time.sleep(0.01)
-        exited = _pid_gone(rt_pid)
+        exited = not pid_alive(rt_pid)
         res.cause = "protocol process lost (pipe closed or parent gone)"  # the RT process's cause, checked in trace
         t_detect = watcher.stop()
         state.close()

@@ -15,7 +15,7 @@ import pytest
 from experiment.rt.idle_poll import IdlePoller, cpuidle_driver, wanted
 from experiment.rt.process import RTConfig, RTProcess
 from experiment.rt.realtime import CPU_DMA_LATENCY
-from experiment.shm import pid_alive
+from experiment.shm import pid_alive, proc_stat
 
 
 def latency_request() -> int:
@@ -59,9 +59,9 @@ def test_a_poller_spins_idle_class_on_its_cpu_until_the_watched_process_ends() -
         (pid,) = poller.pids
         assert wait_until(lambda: os.sched_getscheduler(pid) == os.SCHED_IDLE), "the poller never went SCHED_IDLE"
         assert os.sched_getaffinity(pid) == {cpu}
-        ticks = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[11])  # utime
+        ticks = int(proc_stat(pid)[11])  # utime
         time.sleep(0.5)
-        ticks2 = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[11])
+        ticks2 = int(proc_stat(pid)[11])
         assert ticks2 > ticks, "the poller does not spin"
         watched.kill()
         watched.wait()

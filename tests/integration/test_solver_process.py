@@ -16,6 +16,7 @@ from experiment.rt.process import ConditionSpec, RTConfig, RTProcess
 from experiment.rt.recorder import COL
 from experiment.rt.solver_process import SolverLost, SolverProcess, next_due
 from experiment.rt.supervisor import Fault
+from experiment.shm import proc_stat
 from experiment.storage.timeseries import read_timeseries
 
 DELAYED = {"mpc_delay_ticks": 1}
@@ -89,11 +90,6 @@ def test_the_warm_ahead_schedule_counts_from_when_a_request_was_due():
     assert next_due(due, due + 0.003, 0.01, 0.001) == pytest.approx(5.023)  # 3 ticks late (skipped): anew
 
 
-def stopped(pid: int) -> bool:
-    with open(f"/proc/{pid}/stat") as fh:
-        return fh.read().rsplit(")", 1)[1].split()[0] == "T"
-
-
 def spin_until(t: float) -> None:
     while time.perf_counter() < t:
         pass
@@ -120,7 +116,7 @@ def test_a_request_found_late_leaves_the_next_one_warmed_for():
                 if late:
                     spin_until(at - 5e-5)  # after the shadow's solves ahead of it: only the finding is late
                     os.kill(sp.pid, signal.SIGSTOP)
-                    while not stopped(sp.pid):
+                    while proc_stat(sp.pid)[0] != "T":  # until it is stopped
                         pass
                 spin_until(at)
                 sp.submit(k + 1, z, z, z, z, np.array([0.01, 0.0]))
